@@ -17,16 +17,19 @@ find_package(Ceres 2.1 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(glog REQUIRED)
 
 add_compile_options(-Wall -Wextra)
 
-# physics: the forward model, header-only, templated on the scalar type.
-add_library(opmloc_physics INTERFACE)
-target_include_directories(opmloc_physics INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(opmloc_physics INTERFACE Eigen3::Eigen)
+# physics: the forward model, templated on the scalar type (headers), and the closed-loop
+# network solve.
+add_library(opmloc_physics STATIC src/physics/closed_loop.cpp)
+target_include_directories(opmloc_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen)
 
 # io: layout / couplings / poses files.
 add_library(opmloc_io STATIC
+  src/io/file_util.cpp
   src/io/json_util.cpp
   src/io/layout.cpp
   src/io/couplings_io.cpp
@@ -41,18 +44,27 @@ add_library(opmloc_acquisition STATIC
   src/acquisition/recording.cpp
   src/acquisition/recording_simulator.cpp
   src/acquisition/demodulator.cpp
+  src/acquisition/schedule.cpp
+  src/acquisition/raw_input.cpp
   src/acquisition/motion.cpp)
 target_link_libraries(opmloc_acquisition PUBLIC opmloc_io)
 
 # estimation: pair estimator, Fisher information / CRB, rigid fits, joint solver.
 add_library(opmloc_estimation STATIC
-  src/estimation/coupling_factor.cpp
+  src/estimation/statistics.cpp
+  src/estimation/noise_model.cpp
+  src/estimation/measurement_graph.cpp
+  src/estimation/network_state.cpp
+  src/estimation/edge_model.cpp
+  src/estimation/gauge.cpp
+  src/estimation/network_problem.cpp
+  src/estimation/covariance.cpp
+  src/estimation/model_error.cpp
   src/estimation/pair_estimator.cpp
   src/estimation/crb.cpp
-  src/estimation/rigid_fit.cpp
   src/estimation/joint_solver.cpp
   src/estimation/metrics.cpp)
-target_link_libraries(opmloc_estimation PUBLIC opmloc_acquisition Ceres::ceres)
+target_link_libraries(opmloc_estimation PUBLIC opmloc_io Ceres::ceres)
 
 # network: the patent's source rotation, averaging and chaining.
 add_library(opmloc_network STATIC
@@ -66,14 +78,15 @@ target_link_libraries(opmloc_layouts PUBLIC opmloc_io)
 
 # tracking: the extended Kalman filter and the streaming tracker.
 add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/tracker.cpp)
-target_link_libraries(opmloc_tracking PUBLIC opmloc_network)
+target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
 
 # report: self-contained HTML page.
 add_library(opmloc_report STATIC src/report/report.cpp)
 target_link_libraries(opmloc_report PUBLIC opmloc_estimation)
 
-add_executable(opmloc src/cli/main.cpp src/cli/demo.cpp)
-target_link_libraries(opmloc PRIVATE opmloc_tracking opmloc_layouts opmloc_report CLI11::CLI11)
+add_executable(opmloc src/cli/main.cpp src/cli/demo.cpp src/cli/cmd_layout.cpp src/cli/cmd_acquisition.cpp
+  src/cli/cmd_localize.cpp src/cli/cmd_track.cpp src/cli/cmd_output.cpp)
+target_link_libraries(opmloc PRIVATE opmloc_tracking opmloc_layouts opmloc_report CLI11::CLI11 glog::glog)
 set_target_properties(opmloc PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 # python: pybind11 module for Debian's /usr/bin/python3, package in build/python/opmloc.
@@ -83,7 +96,7 @@ if(OPMLOC_BUILD_PYTHON)
   set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python for the bindings")
   find_package(pybind11 CONFIG REQUIRED)
   pybind11_add_module(opmloc_python NO_EXTRAS src/python/bindings.cpp)
-  target_link_libraries(opmloc_python PRIVATE opmloc_network opmloc_layouts)
+  target_link_libraries(opmloc_python PRIVATE opmloc_network opmloc_layouts opmloc_acquisition)
   set_target_properties(opmloc_python PROPERTIES OUTPUT_NAME _core
     LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python/opmloc)
   foreach(f __init__.py mne.py)

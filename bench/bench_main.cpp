@@ -9,7 +9,6 @@
 #include "acquisition/coupling_simulator.h"
 #include "acquisition/demodulator.h"
 #include "acquisition/recording_simulator.h"
-#include "estimation/coupling_factor.h"
 #include "physics/coupling_jacobian.h"
 #include "estimation/joint_solver.h"
 #include "estimation/pair_estimator.h"
@@ -39,7 +38,7 @@ static void BM_Coupling3x3(benchmark::State& state) {
   Vec3d p = kP;
   for (auto _ : state) {
     benchmark::DoNotOptimize(p);
-    CouplingMatrix<double> C = relative_coupling<double>(m, m, {}, p, kR, FieldModel::kExact);
+    CouplingMatrix<double> C = relative_coupling<double>(EmitterCoils::of(m), ReceiverAxes::of(m, {}), p, kR, FieldModel::kExact);
     benchmark::DoNotOptimize(C);
   }
   state.SetLabel(state.range(0) == 1 ? "dipole" : "exact helmholtz");
@@ -53,30 +52,27 @@ static void BM_Coupling3x3WithJacobians(benchmark::State& state) {
   const bool dipole = state.range(0) % 2 == 1;
   const SensorModel& m = model(dipole);
   const Pose ps, pr{kP, kR};
+  const EmitterCoils src = EmitterCoils::of(m);
+  const ReceiverAxes rcv = ReceiverAxes::of(m, {});
   if (state.range(0) < 2) {
     CouplingMatrix<double> C;
-    CouplingJacobian Js, Jr;
+    CouplingDerivatives D;
     for (auto _ : state) {
-      coupling_with_jacobians(m, m, {}, ps, pr, FieldModel::kExact, &C, &Js, &Jr);
-      benchmark::DoNotOptimize(Jr);
+      coupling_with_jacobians(src, rcv, ps, pr, FieldModel::kExact, false, &C, &D);
+      benchmark::DoNotOptimize(D);
     }
     state.SetLabel(dipole ? "dipole, analytic chain" : "exact helmholtz, analytic chain");
     return;
   }
-  CouplingFactor f;
-  f.src = &m;
-  f.rcv = &m;
-  f.measured = Eigen::VectorXd::Zero(9);
-  f.set_covariance(Eigen::MatrixXd());
-  f.R_ref_rcv = kR;
-  const double xs[6] = {0, 0, 0, 0, 0, 0};
-  const double xr[6] = {kP(0), kP(1), kP(2), 0, 0, 0};
   using J12 = ceres::Jet<double, 12>;
   for (auto _ : state) {
-    J12 a[6], b[6], res[9];
-    for (int i = 0; i < 6; ++i) { a[i] = J12(xs[i], i); b[i] = J12(xr[i], 6 + i); }
-    f(a, b, res);
-    benchmark::DoNotOptimize(res);
+    J12 x[12];
+    for (int i = 0; i < 12; ++i) x[i] = J12(0.0, i);
+    const Vec3<J12> p_s(x[0], x[1], x[2]), w_s(x[3], x[4], x[5]);
+    const Vec3<J12> p_r = kP.cast<J12>() + Vec3<J12>(x[6], x[7], x[8]), w_r(x[9], x[10], x[11]);
+    const CouplingMatrix<J12> C = coupling<J12>(src, rcv, p_s, exp_so3(w_s), p_r, Mat3<J12>(exp_so3(w_r) * kR.cast<J12>()),
+                                                FieldModel::kExact);
+    benchmark::DoNotOptimize(C);
   }
   state.SetLabel(dipole ? "dipole, Jet<12>" : "exact helmholtz, Jet<12>");
 }
@@ -88,7 +84,7 @@ static void BM_PairSolve(benchmark::State& state) {
   const double sigma = 200e-15 / std::sqrt(0.2);
   std::mt19937_64 rng(1);
   std::normal_distribution<double> g;
-  Eigen::MatrixXd C = relative_coupling<double>(m, m, {}, kP, kR, FieldModel::kExact);
+  Eigen::MatrixXd C = relative_coupling<double>(EmitterCoils::of(m), ReceiverAxes::of(m, {}), kP, kR, FieldModel::kExact);
   for (int i = 0; i < 9; ++i) C.data()[i] += sigma * g(rng);
   PairProblem P{&m, &m, {}, {C}, {Eigen::MatrixXd::Identity(9, 9) * sigma * sigma}};
   PairOptions o;
@@ -116,7 +112,7 @@ static void joint_bench(benchmark::State& state, bool full) {
       PosesFile P = localize(nominal, C);
       benchmark::DoNotOptimize(P);
     } else {
-      JointResult r = solve_joint(nominal, C);
+      JointResult r = solve_joint(nominal, MeasurementGraph::build(nominal, C));
       benchmark::DoNotOptimize(r);
     }
   }

@@ -25,7 +25,8 @@ ZStats zscores(const CouplingSet& demod, const Layout& truth) {
   double s = 0, s2 = 0;
   int beyond = 0;
   for (const auto& m : demod.measurements) {
-    const auto C = element_coupling(truth.element(m.source), truth.element(m.receiver), FieldModel::kExact);
+    const auto C = element_coupling(truth.element(truth.ref(m.source)), truth.element(truth.ref(m.receiver)),
+                                    FieldModel::kExact);
     for (int i = 0; i < C.rows(); ++i)
       for (int j = 0; j < C.cols(); ++j) {
         const int q = i * static_cast<int>(C.cols()) + j;
@@ -42,42 +43,59 @@ ZStats zscores(const CouplingSet& demod, const Layout& truth) {
   return z;
 }
 
-void round_trip(const std::string& protocol) {
+struct RoundTrip {
+  ZStats z;
+  double ratio_p = 0, ratio_o = 0, err_p = 0, err_o = 0;
+  int sensors = 0, pairs = 0;
+};
+
+RoundTrip round_trip_once(const std::string& protocol, std::uint64_t seed) {
   const Layout nominal = helmet_preset("adult32");
   const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 21);
   RecordingSimOptions o;
   o.protocol = protocol;
-  o.seed = 5;
+  o.seed = seed;
   const SimulatedRecording rec = simulate_recording(truth, o);
   DemodReport rep;
   const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, &rep);
-  const ZStats z = zscores(C, truth);
+  RoundTrip r;
+  r.z = zscores(C, truth);
+  r.pairs = rep.pairs;
   // What the same noise gives at coupling level: the bound with the demodulated sigmas.
-  std::vector<Pose> poses;
-  for (const auto& e : truth.sensors) poses.push_back(e.pose);
-  const Eigen::MatrixXd F = network_fisher(truth, poses, C.measurements);
-  std::vector<bool> active(truth.sensors.size(), true);
-  const GaugeCovariance gc = gauge_covariances(F, poses, Gauge{}, active);
-  std::vector<PoseEstimate> bound(truth.sensors.size());
-  for (size_t i = 0; i < bound.size(); ++i) bound[i].covariance = gc.covariance[i];
-  double crb_p, crb_o;
-  rms_std(bound, &crb_p, &crb_o);
-  const PosesFile P = localize(nominal, C);
-  const ShapeError e = shape_error(P.sensors, truth);
-  std::printf("[ %s ] %d pairs, acquisition %.1f s; z: rms %.3f, mean %.3f, >8: %.4f%%; "
-              "pose %.1f um / %.4f deg = %.2f / %.2f x coupling-level CRB\n",
-              protocol.c_str(), rep.pairs, rec.acquisition_time, z.rms, z.mean,
-              100 * z.frac_beyond_8, e.rms_position * 1e6, e.rms_orientation * 180 / kPi,
-              e.rms_position / crb_p, e.rms_orientation / crb_o);
-  EXPECT_GE(z.rms, 0.9);
-  EXPECT_LE(z.rms, 1.15);
-  EXPECT_LE(std::abs(z.mean), 0.05);
-  EXPECT_LE(z.frac_beyond_8, 0.001);
-  EXPECT_EQ(e.sensors, 32);
-  EXPECT_LE(e.rms_position / crb_p, 1.5);
-  EXPECT_LE(e.rms_orientation / crb_o, 1.5);
-  EXPECT_LE(e.rms_position, 1e-4);
-  EXPECT_LE(e.rms_orientation, 0.2 * kPi / 180);
+  const CrbResult crb = acquisition_crb(truth, MeasurementGraph::build(truth, C), CrbOptions{});
+  const ShapeError e = shape_error(localize(nominal, C).sensors, truth);
+  r.sensors = e.sensors;
+  r.err_p = e.rms_position;
+  r.err_o = e.rms_orientation;
+  r.ratio_p = e.rms_position / crb.rms_position;
+  r.ratio_o = e.rms_orientation / crb.rms_orientation;
+  return r;
+}
+
+// Three seeded recordings: one draw of 32 sensors scatters (weak global modes), so the
+// accuracy is asserted on the RMS over the draws and loosely on each.
+void round_trip(const std::string& protocol) {
+  double sp = 0, so = 0;
+  for (std::uint64_t seed : {5, 6, 7}) {
+    const RoundTrip r = round_trip_once(protocol, seed);
+    std::printf("[ %s ] seed %lu: %d pairs; z: rms %.3f, mean %.3f, >8: %.4f%%; pose %.1f um / %.4f deg = %.2f / %.2f x "
+                "coupling-level CRB\n", protocol.c_str(), seed, r.pairs, r.z.rms, r.z.mean, 100 * r.z.frac_beyond_8,
+                r.err_p * 1e6, r.err_o * 180 / kPi, r.ratio_p, r.ratio_o);
+    EXPECT_GE(r.z.rms, 0.9);
+    EXPECT_LE(r.z.rms, 1.15);
+    EXPECT_LE(std::abs(r.z.mean), 0.05);
+    EXPECT_LE(r.z.frac_beyond_8, 0.001);
+    EXPECT_EQ(r.sensors, 32);
+    EXPECT_LE(r.ratio_p, 2.0);
+    EXPECT_LE(r.ratio_o, 2.0);
+    EXPECT_LE(r.err_p, 1e-4);
+    EXPECT_LE(r.err_o, 0.2 * kPi / 180);
+    sp += r.ratio_p * r.ratio_p / 3;
+    so += r.ratio_o * r.ratio_o / 3;
+  }
+  std::printf("[ %s ] RMS over the draws: %.2f / %.2f x CRB\n", protocol.c_str(), std::sqrt(sp), std::sqrt(so));
+  EXPECT_LE(std::sqrt(sp), 1.35);
+  EXPECT_LE(std::sqrt(so), 1.35);
 }
 
 }  // namespace
@@ -120,8 +138,8 @@ TEST(Acquisition, AmbientFieldIsRejected) {
 TEST(Acquisition, SaturatedAndNonlinearSamplesAreFlaggedAndExcluded) {
   Layout truth = helmet_preset("adult8");
   // Put sensor 2 1.2 cm from sensor 1: the couplings there exceed the linear range.
-  truth.sensors[1].pose.position = truth.sensors[0].pose.position + 0.012 * truth.sensors[0].pose.R.col(0);
-  truth.sensors[1].pose.R = truth.sensors[0].pose.R;
+  const Pose p0 = truth.sensors()[0].pose;
+  truth.set_pose(EmitterRef::of(SensorIndex(1)), Pose{p0.position + 0.012 * p0.R.col(0), p0.R});
   RecordingSimOptions o;
   o.ambient = "shielded";
   o.linear_range = 2e-9;
@@ -148,12 +166,11 @@ TEST(Acquisition, FixedSourcesEmitToo) {
   Layout truth = helmet_preset("adult8");
   Element s;
   s.id = "X1";
-  s.fixed_source = true;
+  s.kind = ElementKind::kFixedSource;
   s.pose.position = Vec3d(0, 0, 0.2);
   s.model.coils = truth.default_model.coils;
   for (auto& c : s.model.coils) { c.radius = 0.02; c.turns = 20; }
-  truth.sources.push_back(s);
-  truth.rebuild_index();
+  truth.add(s);
   RecordingSimOptions o;
   o.zone_radius = 0.3;
   const SimulatedRecording rec = simulate_recording(truth, o);

@@ -30,7 +30,8 @@ PairDraw draw_pair(const SensorModel& m, double sigma, std::mt19937_64& rng) {
   PairDraw d;
   d.truth.position = dist(rng) * random_unit(rng);
   d.truth.R = random_rotation(rng);
-  d.coupling = relative_coupling<double>(m, m, {}, d.truth.position, d.truth.R, FieldModel::kExact);
+  d.coupling = relative_coupling<double>(EmitterCoils::of(m), ReceiverAxes::of(m, {}), d.truth.position, d.truth.R,
+                                        FieldModel::kExact);
   for (int i = 0; i < d.coupling.size(); ++i) d.coupling.data()[i] += sigma * g(rng);
   return d;
 }
@@ -163,7 +164,7 @@ HelmetRun run_helmet(const std::string& preset, int draws, bool patent, std::uin
     so_.window = kWindow;
     so_.seed = 1000 + seed0 + k;
     const CouplingSet C = simulate_couplings(truth, so_);
-    const CrbResult crb = layout_crb(truth, kRho, kWindow, 0.20, Gauge{});
+    const CrbResult crb = layout_crb(truth, test::crb_options(kRho, kWindow));
     const PosesFile P = localize(nominal, C);
     for (const auto& e : P.sensors) out.all_ok = out.all_ok && e.ok();
     const ShapeError err = shape_error(P.sensors, truth);
@@ -218,12 +219,12 @@ TEST(JointSolver, ReferenceSensorAnchorsTheFrame) {
   lo.reference = "S005";
   const PosesFile P = localize(nominal, simulate_couplings(truth, o), lo);
   const PoseEstimate& ref = P.sensors[4];
-  EXPECT_NEAR((ref.pose.position - nominal.sensors[4].pose.position).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((ref.pose.position - nominal.sensors()[4].pose.position).norm(), 0.0, 1e-12);
   EXPECT_NEAR(ref.covariance.norm(), 0.0, 1e-30);
   // Others: relative to the reference as in the truth.
   const Vec3d d_est = P.sensors[10].pose.position - ref.pose.position;
-  const Mat3d Rfix = nominal.sensors[4].pose.R * truth.sensors[4].pose.R.transpose();
-  const Vec3d d_true = Rfix * (truth.sensors[10].pose.position - truth.sensors[4].pose.position);
+  const Mat3d Rfix = nominal.sensors()[4].pose.R * truth.sensors()[4].pose.R.transpose();
+  const Vec3d d_true = Rfix * (truth.sensors()[10].pose.position - truth.sensors()[4].pose.position);
   EXPECT_LT((d_est - d_true).norm(), 1e-4);
 }
 
@@ -233,16 +234,13 @@ TEST(JointSolver, FixedSourcesAnchorTheFrameWithoutAFit) {
   for (int k = 0; k < 3; ++k) {
     Element s;
     s.id = "X" + std::to_string(k + 1);
-    s.fixed_source = true;
+    s.kind = ElementKind::kFixedSource;
     s.pose.position = 0.15 * Vec3d(std::cos(2 * kPi * k / 3), std::sin(2 * kPi * k / 3), 0.3);
     s.model.coils = nominal.default_model.coils;
     for (auto& c : s.model.coils) { c.radius = 0.02; c.turns = 20; }
-    nominal.sources.push_back(s);
+    nominal.add(s);
   }
-  nominal.rebuild_index();
-  Layout truth = perturb_layout(nominal, 0.004, 0.1, 8);
-  truth.sources = nominal.sources;
-  truth.rebuild_index();
+  const Layout truth = perturb_layout(nominal, 0.004, 0.1, 8);  // fixed sources stay put
   CouplingSimOptions o;
   o.noise_density = kRho;
   o.window = kWindow;
@@ -252,7 +250,7 @@ TEST(JointSolver, FixedSourcesAnchorTheFrameWithoutAFit) {
   double worst = 0;
   for (size_t i = 0; i < P.sensors.size(); ++i) {
     ASSERT_TRUE(P.sensors[i].ok());
-    worst = std::max(worst, (P.sensors[i].pose.position - truth.sensors[i].pose.position).norm());
+    worst = std::max(worst, (P.sensors[i].pose.position - truth.sensors()[i].pose.position).norm());
   }
   EXPECT_LT(worst, 1e-4);  // absolute, no rigid alignment
   EXPECT_LE(mean_nees(P.sensors, truth, nominal, false) / 6, 1.6);
@@ -266,7 +264,7 @@ TEST(JointSolver, UnmeasuredSensorIsUnreachableAndTheRestStillOk) {
   CouplingSet C = simulate_couplings(nominal, o);
   std::erase_if(C.measurements, [](const Measurement& m) { return m.source == "S016" || m.receiver == "S016"; });
   const PosesFile P = localize(nominal, C);
-  EXPECT_EQ(P.sensors[15].status, "unreachable");
+  EXPECT_EQ(P.sensors[15].status, Status::kUnreachable);
   for (int i = 0; i < 15; ++i) EXPECT_TRUE(P.sensors[i].ok()) << i;
   EXPECT_FALSE(poses_to_json(P)["sensors"][15].contains("position"));
 }
@@ -288,7 +286,7 @@ TEST(Localize, Mini8ExampleFromTheIndependentImplementationIsWithinItsBound) {
   const CouplingSet C = read_couplings(test::shared_examples("mini8_couplings_noisy.json"), nominal);
   const PosesFile P = localize(nominal, C);
   const ShapeError e = shape_error(P.sensors, truth);
-  const CrbResult crb = layout_crb(truth, 200e-15, 0.2, 0.20, Gauge{});
+  const CrbResult crb = layout_crb(truth, test::crb_options(200e-15, 0.2));
   std::printf("[ mini8 ] joint: %.1f um / %.3f deg; CRB %.1f um / %.3f deg\n", e.rms_position * 1e6,
               e.rms_orientation * 180 / kPi, crb.rms_position * 1e6, crb.rms_orientation * 180 / kPi);
   EXPECT_EQ(e.sensors, 8);

@@ -49,14 +49,14 @@ std::string error_after(const std::string& from, const std::string& to) {
 
 TEST(LayoutParser, AcceptsTheFullFormat) {
   const Layout L = parse_layout(Json::parse(kGood), "L.json");
-  ASSERT_EQ(L.sensors.size(), 2u);
-  ASSERT_EQ(L.sources.size(), 1u);
-  EXPECT_EQ(L.sensors[1].gains[1], 1.1);
-  EXPECT_EQ(L.sensors[0].model.coils[1].turns, 2);
-  EXPECT_EQ(L.sensors[0].model.coils[2].type, CoilType::kDipole);
-  EXPECT_DOUBLE_EQ(L.sensors[0].model.coils[2].offset(2), 0.001);
-  EXPECT_TRUE(L.sources[0].fixed_source);
-  EXPECT_DOUBLE_EQ(L.sensors[1].pose.R(1, 0), 1.0);  // x axis [0,1,0] is column 0
+  ASSERT_EQ(L.sensors().size(), 2u);
+  ASSERT_EQ(L.sources().size(), 1u);
+  EXPECT_EQ(L.sensors()[1].gains[1], 1.1);
+  EXPECT_EQ(L.sensors()[0].model.coils[1].turns, 2);
+  EXPECT_EQ(L.sensors()[0].model.coils[2].type, CoilType::kDipole);
+  EXPECT_DOUBLE_EQ(L.sensors()[0].model.coils[2].offset(2), 0.001);
+  EXPECT_EQ(L.sources()[0].kind, ElementKind::kFixedSource);
+  EXPECT_DOUBLE_EQ(L.sensors()[1].pose.R(1, 0), 1.0);  // x axis [0,1,0] is column 0
 }
 
 TEST(LayoutParser, RejectsNonJsonNamingTheFile) {

@@ -2,8 +2,9 @@
 
 #include <ceres/jet.h>
 
-#include "estimation/coupling_factor.h"
 #include "physics/coupling.h"
+#include "physics/coupling_jacobian.h"
+#include "physics/se3.h"
 #include "test_util.h"
 
 using namespace opmloc;
@@ -149,40 +150,85 @@ SensorModel trixial_model(CoilType type) {
   return m;
 }
 
-void check_jacobians(const Pose& src, const Pose& rcv, CoilType type) {
+// The Jet oracle: the coupling as a function of left perturbations of both poses
+// (d_src, d_rcv: 6 each), of the axis rotations (3 per receiver axis), of the coil
+// rotations (3 per coil), gains (n) and scales (m), all at zero.
+constexpr int kOracleDim = 6 + 6 + 9 + 9 + 3 + 3;
+using JetN = ceres::Jet<double, kOracleDim>;
+
+CouplingMatrix<JetN> oracle(const EmitterCoils& src, const ReceiverAxes& rcv, const Pose& ps, const Pose& pr,
+                            FieldModel model) {
+  JetN x[kOracleDim];
+  for (int k = 0; k < kOracleDim; ++k) x[k] = JetN(0.0, k);
+  auto vec = [&](int o) { return Vec3<JetN>(x[o], x[o + 1], x[o + 2]); };
+  const Vec3<JetN> p_s = ps.position.cast<JetN>() + vec(0);
+  const Mat3<JetN> R_s = exp_so3(vec(3)) * ps.R.cast<JetN>();
+  const Vec3<JetN> p_r = pr.position.cast<JetN>() + vec(6);
+  const Mat3<JetN> R_r = exp_so3(vec(9)) * pr.R.cast<JetN>();
+  std::array<Vec3<JetN>, 3> axis, coil_axis;
+  std::array<JetN, 3> gain, scale;
+  for (int i = 0; i < 3; ++i) {
+    axis[i] = exp_so3(vec(12 + 3 * i)) * rcv.axis[i].cast<JetN>();
+    coil_axis[i] = exp_so3(vec(21 + 3 * i)) * src.coil[i].axis.cast<JetN>();
+    gain[i] = rcv.gain[i] + x[30 + i];
+    scale[i] = src.scale[i] + x[33 + i];
+  }
+  return generic_coupling<JetN>(src, coil_axis, scale, axis, gain, rcv.n, p_s, R_s, p_r, R_r, model);
+}
+
+void check_against_oracle(const Pose& ps, const Pose& pr, CoilType type, double tol) {
   const SensorModel model = trixial_model(type);
-  const std::vector<double> gains = {1.0, 1.02, 0.97};
-  CouplingFactor f;
-  f.src = &model;
-  f.rcv = &model;
-  f.gains = &gains;
-  f.measured = Eigen::VectorXd::Zero(9);
-  f.set_covariance(Eigen::MatrixXd());
-  f.R_ref_src = src.R;
-  f.R_ref_rcv = rcv.R;
-  double xs[6] = {src.position(0), src.position(1), src.position(2), 0, 0, 0};
-  double xr[6] = {rcv.position(0), rcv.position(1), rcv.position(2), 0, 0, 0};
-  Eigen::MatrixXd Js, Jr;
-  factor_jacobians(f, xs, xr, &Js, &Jr);
-  for (int side = 0; side < 2; ++side) {
-    double* x = side == 0 ? xs : xr;
-    const Eigen::MatrixXd& J = side == 0 ? Js : Jr;
+  EmitterCoils src = EmitterCoils::of(model);
+  src.scale = {1.0, 0.97, 1.04};
+  const ReceiverAxes rcv = ReceiverAxes::of(model, {1.0, 1.02, 0.97});
+  CouplingMatrix<double> C;
+  CouplingDerivatives D;
+  coupling_with_jacobians(src, rcv, ps, pr, FieldModel::kExact, true, &C, &D);
+  const CouplingMatrix<JetN> J = oracle(src, rcv, ps, pr, FieldModel::kExact);
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      const int row = 3 * i + j;
+      const auto& v = J(i, j).v;
+      const double scale = std::max(v.norm(), 1e-30);
+      EXPECT_NEAR(C(i, j), J(i, j).a, 1e-12 * std::abs(J(i, j).a) + 1e-30);
+      EXPECT_LE((D.src_pose.row(row).transpose() - v.segment<6>(0)).norm(), tol * scale) << "source pose " << row;
+      EXPECT_LE((D.rcv_pose.row(row).transpose() - v.segment<6>(6)).norm(), tol * scale) << "receiver pose " << row;
+      EXPECT_LE((D.axis_rot.row(row).transpose() - v.segment<3>(12 + 3 * i)).norm(), tol * scale) << "axis " << row;
+      EXPECT_LE((D.coil_rot.row(row).transpose() - v.segment<3>(21 + 3 * j)).norm(), tol * scale) << "coil " << row;
+      EXPECT_NEAR(D.gain(row), v(30 + i), tol * scale) << "gain " << row;
+      EXPECT_NEAR(D.scale(row), v(33 + j), tol * scale) << "scale " << row;
+    }
+}
+
+// Central differences of the double path (the oracle's own check).
+void check_central_differences(const Pose& ps, const Pose& pr, CoilType type) {
+  const SensorModel model = trixial_model(type);
+  const EmitterCoils src = EmitterCoils::of(model);
+  const ReceiverAxes rcv = ReceiverAxes::of(model, {1.0, 1.02, 0.97});
+  CouplingMatrix<double> C;
+  CouplingDerivatives D;
+  coupling_with_jacobians(src, rcv, ps, pr, FieldModel::kExact, false, &C, &D);
+  for (int side = 0; side < 2; ++side)
     for (int k = 0; k < 6; ++k) {
       const double h = k < 3 ? 1e-7 : 1e-6;
-      double r1[9], r0[9];
-      const double keep = x[k];
-      x[k] = keep + h;
-      f(xs, xr, r1);
-      x[k] = keep - h;
-      f(xs, xr, r0);
-      x[k] = keep;
-      Eigen::VectorXd num(9);
-      for (int a = 0; a < 9; ++a) num(a) = (r1[a] - r0[a]) / (2 * h);
-      const double scale = std::max(J.col(k).norm(), 1e-30);
-      EXPECT_LE((J.col(k) - num).norm() / scale, 2e-6)
-          << (side == 0 ? "source" : "receiver") << " parameter " << k;
+      Vec6d d = Vec6d::Zero();
+      d(k) = h;
+      auto at = [&](double sgn) {
+        Pose a = ps, b = pr;
+        Pose& q = side == 0 ? a : b;
+        q.position += sgn * d.head<3>();
+        q.R = exp_so3(Vec3d(sgn * d.tail<3>())) * q.R;
+        return coupling<double>(src, rcv, a.position, a.R, b.position, b.R, FieldModel::kExact);
+      };
+      const CouplingMatrix<double> num = (at(1) - at(-1)) / (2 * h);
+      const auto& J = side == 0 ? D.src_pose : D.rcv_pose;
+      Eigen::VectorXd col(9), nv(9);
+      for (int r = 0; r < 9; ++r) {
+        col(r) = J(r, k);
+        nv(r) = num(r / 3, r % 3);
+      }
+      EXPECT_LE((col - nv).norm() / std::max(col.norm(), 1e-30), 2e-6) << (side ? "receiver " : "source ") << k;
     }
-  }
 }
 }  // namespace
 
@@ -190,8 +236,7 @@ TEST(Coupling, JacobiansMatchCentralDifferencesAtIdentity) {
   Pose src;  // identity
   Pose rcv;
   rcv.position = Vec3d(0.01, 0.02, 0.025);
-  for (CoilType t : {CoilType::kHelmholtz, CoilType::kLoop, CoilType::kDipole})
-    check_jacobians(src, rcv, t);
+  for (CoilType t : {CoilType::kHelmholtz, CoilType::kLoop, CoilType::kDipole}) check_central_differences(src, rcv, t);
 }
 
 TEST(Coupling, JacobiansMatchCentralDifferencesAtRandomPoses) {
@@ -200,7 +245,7 @@ TEST(Coupling, JacobiansMatchCentralDifferencesAtRandomPoses) {
   for (int k = 0; k < 10; ++k) {
     Pose src{0.05 * random_unit(rng), random_rotation(rng)};
     Pose rcv{src.position + dist(rng) * random_unit(rng), random_rotation(rng)};
-    check_jacobians(src, rcv, k % 2 ? CoilType::kHelmholtz : CoilType::kLoop);
+    check_central_differences(src, rcv, k % 2 ? CoilType::kHelmholtz : CoilType::kLoop);
   }
 }
 
@@ -209,7 +254,20 @@ TEST(Coupling, JacobiansMatchCentralDifferencesNearTheCoilAxis) {
   Pose rcv;
   rcv.position = Vec3d(1e-9, -2e-9, 0.03);  // on the z coil's axis to 1e-9 m
   rcv.R = exp_so3(Vec3d(0.1, 0.2, -0.3));
-  check_jacobians(src, rcv, CoilType::kHelmholtz);
+  check_central_differences(src, rcv, CoilType::kHelmholtz);
+}
+
+TEST(Coupling, AnalyticPoseAndCalibrationJacobiansMatchTheJetPath) {
+  std::mt19937_64 rng(21);
+  std::uniform_real_distribution<double> dist(0.02, 0.15);
+  for (CoilType type : {CoilType::kHelmholtz, CoilType::kLoop, CoilType::kDipole})
+    for (int k = 0; k < 15; ++k) {
+      const Pose ps{0.05 * random_unit(rng), random_rotation(rng)};
+      const Pose pr{ps.position + dist(rng) * random_unit(rng), random_rotation(rng)};
+      check_against_oracle(ps, pr, type, 1e-9);
+    }
+  // At identity and next to the axis too.
+  check_against_oracle(Pose{}, Pose{Vec3d(1e-9, -2e-9, 0.03), exp_so3(Vec3d(0.1, 0.2, -0.3))}, CoilType::kHelmholtz, 1e-8);
 }
 
 TEST(Coupling, ConventionsAxesAsColumnsAndPositiveMoment) {
@@ -217,7 +275,9 @@ TEST(Coupling, ConventionsAxesAsColumnsAndPositiveMoment) {
   // along +z (positive current, moment +z), read on the receiver's third axis.
   SensorModel m = trixial_model(CoilType::kHelmholtz);
   for (auto& c : m.coils) c.offset.setZero();
-  const CouplingMatrix<double> C = coupling<double>(m, m, {}, Vec3d::Zero(), Mat3d::Identity(),
+  const EmitterCoils src = EmitterCoils::of(m);
+  const ReceiverAxes rcv = ReceiverAxes::of(m, {});
+  const CouplingMatrix<double> C = coupling<double>(src, rcv, Vec3d::Zero(), Mat3d::Identity(),
                                                     Vec3d(0, 0, 0.05), Mat3d::Identity(),
                                                     FieldModel::kExact);
   EXPECT_GT(C(2, 2), 0);
@@ -225,42 +285,10 @@ TEST(Coupling, ConventionsAxesAsColumnsAndPositiveMoment) {
   // Receiver rotated 90 deg about z: its x axis is the outer y axis (R columns).
   Mat3d R;
   R << 0, -1, 0, 1, 0, 0, 0, 0, 1;
-  const CouplingMatrix<double> C2 = coupling<double>(m, m, {}, Vec3d::Zero(), Mat3d::Identity(),
+  const CouplingMatrix<double> C2 = coupling<double>(src, rcv, Vec3d::Zero(), Mat3d::Identity(),
                                                      Vec3d(0.05, 0, 0), R, FieldModel::kExact);
   // The x coil's field at +x is along +x, i.e. along the receiver's -y axis.
   EXPECT_LT(C2(1, 0), 0);
   EXPECT_NEAR(C2(0, 0), 0, 1e-20);
 }
 
-TEST(Coupling, AnalyticChainRuleJacobiansMatchTheJetPath) {
-  std::mt19937_64 rng(21);
-  std::uniform_real_distribution<double> dist(0.02, 0.15), ang(-0.5, 0.5);
-  for (CoilType type : {CoilType::kHelmholtz, CoilType::kLoop, CoilType::kDipole}) {
-    const SensorModel model = trixial_model(type);
-    const std::vector<double> gains = {1.0, 1.02, 0.97};
-    for (int k = 0; k < 20; ++k) {
-      CouplingFactor f;
-      f.src = &model;
-      f.rcv = &model;
-      f.gains = &gains;
-      f.measured = Eigen::VectorXd::Constant(9, 1e-11);
-      Eigen::MatrixXd cov = Eigen::MatrixXd::Identity(9, 9) * 1e-26;
-      cov(0, 1) = cov(1, 0) = 3e-27;  // a full covariance: non-diagonal whitener
-      f.set_covariance(cov);
-      f.R_ref_src = random_rotation(rng);
-      f.R_ref_rcv = random_rotation(rng);
-      const Vec3d ps = 0.05 * random_unit(rng), pr = ps + dist(rng) * random_unit(rng);
-      const double xs[6] = {ps(0), ps(1), ps(2), ang(rng), ang(rng), ang(rng)};
-      const double xr[6] = {pr(0), pr(1), pr(2), ang(rng), ang(rng), ang(rng)};
-      Eigen::MatrixXd Js, Jr;
-      Eigen::VectorXd r;
-      factor_jacobians(f, xs, xr, &Js, &Jr, &r);
-      double res[9], js[54], jr[54];
-      factor_evaluate(f, xs, f.R_ref_src, xr, f.R_ref_rcv, res, js, jr);
-      const Eigen::Map<const Eigen::Matrix<double, 9, 6, Eigen::RowMajor>> As(js), Ar(jr);
-      EXPECT_LE((r - Eigen::Map<const Eigen::VectorXd>(res, 9)).norm(), 1e-9 * r.norm());
-      EXPECT_LE((As - Js).norm(), 1e-9 * Js.norm()) << k;
-      EXPECT_LE((Ar - Jr).norm(), 1e-9 * Jr.norm()) << k;
-    }
-  }
-}

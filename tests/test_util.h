@@ -4,6 +4,7 @@
 #include <random>
 #include <string>
 
+#include "estimation/crb.h"
 #include "physics/rotation.h"
 #include "physics/scalar.h"
 
@@ -44,6 +45,17 @@ inline Vec3d biot_savart_loop(double a, double I, const Vec3d& u, const Vec3d& d
   }
   const long double k = 1e-7L * I;  // mu0 / (4 pi)
   return Vec3d(double(k * B[0]), double(k * B[1]), double(k * B[2]));
+}
+
+/// The bound's options for white noise rho / sqrt(window) on every pair within max_distance.
+inline CrbOptions crb_options(double rho, double window, double max_distance = 0.20,
+                              CalibrationLevel calibration = CalibrationLevel::kNone) {
+  CrbOptions o;
+  o.noise_density = rho;
+  o.window = window;
+  o.max_distance = max_distance;
+  o.calibration = calibration;
+  return o;
 }
 
 inline std::string source_path(const std::string& rel) {

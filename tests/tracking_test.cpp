@@ -2,7 +2,7 @@
 
 #include "acquisition/motion.h"
 #include "acquisition/recording_simulator.h"
-#include "estimation/rigid_fit.h"
+#include "estimation/gauge.h"
 #include "io/helmet_presets.h"
 #include "physics/rotation.h"
 #include "tracking/pose_ekf.h"
@@ -51,9 +51,9 @@ Errors errors_after(const Scenario& s, const TrackResult& r, double t0, bool mov
   for (const auto& row : r.rows) {
     if (row.time < t0) continue;
     ++e.rows;
-    if (row.status != "ok") { ++e.not_ok; continue; }
+    if (row.status != Status::kOk) { ++e.not_ok; continue; }
     const Layout truth = moving ? moved_layout(s.truth, s.motion, row.time) : s.truth;
-    const Pose& t = truth.sensors[row.sensor].pose;
+    const Pose& t = truth.sensor(row.sensor).pose;
     Eigen::Matrix<double, 6, 1> err;
     err.head<3>() = row.pose.position - t.position;
     err.tail<3>() = log_so3(row.pose.R * t.R.transpose());
@@ -134,7 +134,7 @@ TEST(Tracking, OutlierBlockIsRejectedByTheGate) {
   const TrackResult r = track_recording(s.nominal, s.rec.info, s.rec.samples, o);
   int rejected_in = 0, rejected_out = 0, total_out = 0;
   for (const auto& row : r.rows) {
-    if (s.nominal.sensors[row.sensor].id != "S003") {
+    if (s.nominal.sensor(row.sensor).id != "S003") {
       rejected_out += row.rejected;
       total_out += row.accepted + row.rejected;
     } else if (row.time > 0.95 && row.time < 1.25) {
@@ -185,7 +185,7 @@ TEST(Tracking, SelfLocalizingNetworkFollowsASlowDrift) {
     std::vector<Vec3d> from, to_;
     for (int i = 0; i < 16; ++i) {
       from.push_back(r.rows[k + i].pose.position);
-      to_.push_back(tl.sensors[i].pose.position);
+      to_.push_back(tl.sensors()[i].pose.position);
     }
     const RigidTransform T = fit_rigid(from, to_);
     for (int i = 0; i < 16; ++i) {

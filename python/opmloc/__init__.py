@@ -95,17 +95,20 @@ def couplings(layout, *, model="exact", max_distance=0.20, noise_density=0.0, wi
     return _couplings_arrays(json.loads(doc))
 
 
-def localize(layout, couplings, *, method="joint", reference=None):
+def localize(layout, couplings, *, method="joint", reference=None, calibrate="none"):
     """Estimate every sensor pose. Returns id, status, position (N, 3), axes (N, 3, 3),
-    covariance (N, 6, 6), position_std, orientation_std, summary and the poses document."""
+    covariance (N, 6, 6), position_std, orientation_std, summary and the poses document.
+    calibrate: "none", "gains" or "full" (the layout's tolerances are the priors)."""
     doc = _core.localize(_document(layout, "layout"), _document(couplings, "couplings"),
-                         method, reference or "")
+                         str(method), str(reference or ""), str(calibrate))
     return _poses_arrays(json.loads(doc))
 
 
-def crb(layout, *, noise_density=200e-15, window=1.0, max_distance=0.20):
-    """Cramér-Rao bound of every sensor pose for `layout` taken as truth."""
-    doc = _core.crb(_document(layout, "layout"), float(noise_density), float(window), float(max_distance))
+def crb(layout, *, noise_density=200e-15, window=1.0, max_distance=0.20, calibrate="none"):
+    """Cramér-Rao bound of every sensor pose for `layout` taken as truth (Bayesian with
+    calibrate="gains"|"full")."""
+    doc = _core.crb(_document(layout, "layout"), float(noise_density), float(window), float(max_distance),
+                    str(calibrate))
     return _poses_arrays(json.loads(doc))
 
 

@@ -6,8 +6,8 @@ namespace opmloc {
 
 CouplingMatrix<double> element_coupling(const Element& src, const Element& rcv,
                                         FieldModel model) {
-  return coupling<double>(src.model, rcv.model, rcv.gains, src.pose.position, src.pose.R,
-                          rcv.pose.position, rcv.pose.R, model);
+  const Pose ps = src.kind == ElementKind::kHeadCoil ? Pose{src.pose.position, Mat3d::Identity()} : src.pose;
+  return model_coupling(src.model, rcv.model, rcv.gains, ps, rcv.pose, model);
 }
 
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o) {
@@ -18,19 +18,24 @@ CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o)
   std::normal_distribution<double> gauss(0.0, 1.0);
   const double sigma = o.noise_density > 0 ? o.noise_density / std::sqrt(o.window) : 0.0;
 
-  std::vector<const Element*> sources;
-  for (const auto& e : truth.sensors)
-    if (e.model.m() > 0) sources.push_back(&e);
-  for (const auto& e : truth.sources) sources.push_back(&e);
+  std::vector<EmitterRef> sources;
+  for (int i = 0; i < truth.num_sensors(); ++i)
+    if (truth.sensors()[i].model.m() > 0) sources.push_back(EmitterRef::of(SensorIndex(i)));
+  for (int k = 0; k < truth.num_sources(); ++k) sources.push_back(EmitterRef::of(SourceIndex(k)));
+  for (int h = 0; h < truth.num_head_coils(); ++h) sources.push_back(EmitterRef::of(HeadCoilIndex(h)));
 
   CouplingSet set;
-  for (const Element* s : sources) {
-    for (const auto& r : truth.sensors) {
+  for (const EmitterRef sr : sources) {
+    const Element* s = &truth.element(sr);
+    for (int ri = 0; ri < truth.num_sensors(); ++ri) {
+      const Element& r = truth.sensors()[ri];
       if (&r == s || r.model.n() == 0) continue;
       if ((r.pose.position - s->pose.position).norm() > o.max_distance) continue;
       Measurement m;
       m.source = s->id;
       m.receiver = r.id;
+      m.source_ref = sr;
+      m.receiver_ref = SensorIndex(ri);
       m.coupling = element_coupling(*s, r, o.model);
       if (sigma > 0) {
         for (int i = 0; i < m.coupling.rows(); ++i)

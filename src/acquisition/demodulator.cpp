@@ -23,18 +23,23 @@ double legendre(int k, double x) {
 
 }  // namespace
 
-double drive_regressor(const Drive& d, long n, double fs) {
-  if (n < d.start || n >= d.stop) return 0.0;
-  double code = 1.0;
-  if (!d.code.empty()) code = d.code[std::min<long>((n - d.start) / d.chip, d.code.size() - 1)];
-  return (d.amplitude / d.nominal_current) * code *
-         std::sin(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
-}
+double drive_regressor(const Drive& d, long n, double fs) { return drive_value(d, static_cast<double>(n), fs); }
 
 Demodulator::Demodulator(const RecordingInfo& info, const std::vector<double>& samples,
-                         const DemodOptions& opt)
+                         const DemodOptions& opt, const Layout* layout)
     : info_(info), y_(samples), opt_(opt) {
-  line_ = opt.line_frequency > 0 ? opt.line_frequency : info.simulation.value("line_frequency", 50.0);
+  if (layout) {
+    for (const Span& s : info.schedule) {
+      span_source_.push_back(layout->ref(s.source));
+      std::vector<SensorIndex> r;
+      for (const auto& id : s.receivers) {
+        const auto ref = layout->find(id);
+        r.push_back(ref && ref->is_sensor() ? ref->sensor() : SensorIndex());
+      }
+      span_receivers_.push_back(std::move(r));
+    }
+  }
+  line_ = opt.line_frequency > 0 ? opt.line_frequency : info.line_frequency > 0 ? info.line_frequency : 50.0;
   const int C = static_cast<int>(info.channels.size());
   for (int c = 0; c < C; ++c) chans_[info.channels[c].sensor].push_back(c);
   bad_.resize(C);
@@ -154,7 +159,8 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
     const Span& sp = info_.schedule[targets[ti]];
     int coils = 0;
     for (const auto& d : sp.drives) coils = std::max(coils, d.coil + 1);
-    for (const std::string& rid : sp.receivers) {
+    for (size_t ri = 0; ri < sp.receivers.size(); ++ri) {
+      const std::string& rid = sp.receivers[ri];
       auto it = chans_.find(rid);
       if (it == chans_.end()) continue;
       const std::vector<int>& rc = it->second;
@@ -162,6 +168,10 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
       Measurement meas;
       meas.source = sp.source;
       meas.receiver = rid;
+      if (!span_source_.empty()) {
+        meas.source_ref = span_source_[targets[ti]];
+        meas.receiver_ref = span_receivers_[targets[ti]][ri];
+      }
       meas.coupling.resize(n, coils);
       meas.covariance = Eigen::MatrixXd::Zero(n * coils, n * coils);
       bool ok = true;
@@ -191,24 +201,6 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
     }
   }
   return out;
-}
-
-std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info) {
-  std::vector<std::vector<size_t>> groups;
-  for (size_t si = 0; si < info.schedule.size(); ++si) {
-    const Span& s = info.schedule[si];
-    bool placed = false;
-    for (auto& g : groups) {
-      const Span& f = info.schedule[g.front()];
-      if (f.start == s.start && f.stop == s.stop) {
-        g.push_back(si);
-        placed = true;
-        break;
-      }
-    }
-    if (!placed) groups.push_back({si});
-  }
-  return groups;
 }
 
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y,

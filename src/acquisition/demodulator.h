@@ -18,6 +18,7 @@
 
 #include "acquisition/recording.h"
 #include "io/couplings_io.h"
+#include "io/layout.h"
 
 namespace opmloc {
 
@@ -26,6 +27,8 @@ struct DemodOptions {
   int harmonics = 5;           ///< line-frequency harmonics removed
   double line_frequency = 0;   ///< Hz; 0: from the recording (simulation) or 50
   double min_valid_fraction = 0.5;  ///< fewer valid samples in a span: channel dropped
+  double settle_ms = 0;        ///< ms left out after every switch (0: from the response)
+  bool no_response = false;    ///< skip the response estimation (in-phase only)
   std::function<void(double fraction)> progress;  ///< optional, once per span
 };
 
@@ -34,6 +37,8 @@ struct DemodReport {
   int pairs_dropped = 0;       ///< a receiver channel had too few valid samples
   long samples_excluded = 0;   ///< flagged samples left out of the regressions
   double seconds = 0;
+  std::string response = "not estimated";  ///< what the response estimation identified
+  std::vector<std::string> warnings;
 };
 
 /// The drive of coil d at sample n normalised to its nominal current (the regressor
@@ -43,8 +48,10 @@ double drive_regressor(const Drive& d, long n, double fs);
 /// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
 class Demodulator {
  public:
+  /// With a layout, every measurement comes out resolved against it (source_ref,
+  /// receiver_ref), the span's ids looked up once here.
   Demodulator(const RecordingInfo& info, const std::vector<double>& samples,
-              const DemodOptions& options = {});
+              const DemodOptions& options = {}, const Layout* layout = nullptr);
   /// Couplings of the spans `targets` (indices into info.schedule, all emitting over
   /// [a, b)) from the samples in [a, b); other drives active there are nuisance terms.
   std::vector<Measurement> interval(long a, long b, const std::vector<size_t>& targets,
@@ -57,10 +64,10 @@ class Demodulator {
   double line_ = 50;
   std::map<std::string, std::vector<int>> chans_;
   std::vector<std::vector<std::pair<long, long>>> bad_;
+  std::vector<EmitterRef> span_source_;                 // with a layout: per span
+  std::vector<std::vector<SensorIndex>> span_receivers_;  // with a layout: per span, per receiver
 };
 
-/// Groups of spans with identical [start, stop): sources that emit together.
-std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info);
 
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& samples,
                        const DemodOptions& options = {}, DemodReport* report = nullptr);

@@ -5,6 +5,7 @@
 #include <random>
 #include <sstream>
 
+#include "io/file_util.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
@@ -31,40 +32,45 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
   Layout L = start;
   std::mt19937_64 rng(m.seed);
   std::uniform_real_distribution<double> ph(0, 2 * kPi), fr(0.1, 0.35);
-  for (auto& e : L.sensors) {
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    Pose p = L.sensors()[i].pose;
     const double phase = ph(rng), freq = fr(rng);
-    const Vec3d flexed = e.pose.position + e.pose.R.col(2) * (ramp * m.flex * std::sin(2 * kPi * freq * t + phase));
-    e.pose.position = m.pivot + R * (flexed - m.pivot) + shift;
-    e.pose.R = R * e.pose.R;
+    const Vec3d flexed = p.position + p.R.col(2) * (ramp * m.flex * std::sin(2 * kPi * freq * t + phase));
+    p.position = m.pivot + R * (flexed - m.pivot) + shift;
+    p.R = R * p.R;
+    L.set_pose(EmitterRef::of(SensorIndex(i)), p);
+  }
+  // Head coils move with the head (rigidly, without the helmet's flex).
+  for (int h = 0; h < L.num_head_coils(); ++h) {
+    const Element& e = L.head_coils()[h];
+    L.set_pose(EmitterRef::of(HeadCoilIndex(h)), Pose{m.pivot + R * (e.pose.position - m.pivot) + shift, Mat3d::Identity()});
+    L.model_mut(EmitterRef::of(HeadCoilIndex(h))).coils[0].axis = R * e.model.coils[0].axis;
   }
   return L;
 }
 
 void write_truth_track(const std::string& path, const Layout& start, const MotionSpec& m,
                        double duration, double step) {
-  std::ofstream out(path);
-  if (!out) throw InputError(path + ": cannot open file for writing");
+  std::ostringstream out;
   out << "time\tid\tpx\tpy\tpz\texx\texy\texz\teyx\teyy\teyz\tezx\tezy\tezz\n";
   char buf[512];
   const long n = std::lround(duration / step);
   for (long k = 0; k <= n; ++k) {
     const double t = k * step;
     const Layout L = moved_layout(start, m, t);
-    for (const auto& e : L.sensors) {
+    for (const auto& e : L.sensors()) {
       const Mat3d& R = e.pose.R;
-      std::snprintf(buf, sizeof buf,
-                    "%.4f\t%s\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\n", t,
-                    e.id.c_str(), e.pose.position(0), e.pose.position(1), e.pose.position(2), R(0, 0),
-                    R(1, 0), R(2, 0), R(0, 1), R(1, 1), R(2, 1), R(0, 2), R(1, 2), R(2, 2));
-      out << buf;
+      std::snprintf(buf, sizeof buf, "\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\n",
+                    e.pose.position(0), e.pose.position(1), e.pose.position(2), R(0, 0), R(1, 0), R(2, 0),
+                    R(0, 1), R(1, 1), R(2, 1), R(0, 2), R(1, 2), R(2, 2));
+      out << format_number(t, "%.4f") << '\t' << e.id << buf;
     }
   }
-  if (!out) throw InputError(path + ": write failed");
+  write_text_file(path, out.str());
 }
 
 std::vector<TrackRow> read_track(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path + ": cannot open file for reading");
+  std::istringstream in(read_file(path));
   std::string line;
   std::getline(in, line);
   std::vector<std::string> head;

@@ -1,10 +1,53 @@
 #include "acquisition/recording.h"
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <set>
+
+#include "io/layout.h"
 
 #include "acquisition/npy.h"
 
 namespace opmloc {
+
+namespace {
+double drive_code(const Drive& d, double n) {
+  if (d.code.empty()) return 1.0;
+  const long k = static_cast<long>(std::floor((n - d.start) / d.chip));
+  return d.code[std::clamp<long>(k, 0, static_cast<long>(d.code.size()) - 1)];
+}
+}  // namespace
+
+double drive_value(const Drive& d, double n, double fs) {
+  if (n < d.start || n >= d.stop) return 0.0;
+  return (d.amplitude / d.nominal_current) * drive_code(d, n) *
+         std::sin(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
+}
+
+double drive_quadrature(const Drive& d, double n, double fs) {
+  if (n < d.start || n >= d.stop) return 0.0;
+  return -(d.amplitude / d.nominal_current) * drive_code(d, n) *
+         std::cos(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
+}
+
+std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info) {
+  std::vector<std::vector<size_t>> groups;
+  for (size_t si = 0; si < info.schedule.size(); ++si) {
+    const Span& s = info.schedule[si];
+    bool placed = false;
+    for (auto& g : groups) {
+      const Span& f = info.schedule[g.front()];
+      if (f.start == s.start && f.stop == s.stop) {
+        g.push_back(si);
+        placed = true;
+        break;
+      }
+    }
+    if (!placed) groups.push_back({si});
+  }
+  return groups;
+}
 
 Json recording_to_json(const RecordingInfo& r) {
   Json j;
@@ -117,8 +160,51 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
       r.flags.push_back(fl);
     }
   }
-  if (root.has("simulation")) r.simulation = root.at("simulation").json();
+  if (root.has("simulation")) {
+    const JsonCursor sim = root.at("simulation");
+    if (!sim.json().is_object()) sim.fail("expected an object");
+    r.simulation = sim.json();
+    if (sim.has("line_frequency")) r.line_frequency = sim.at("line_frequency").positive_number();
+  }
   return r;
+}
+
+void validate_recording(const RecordingInfo& info, const Layout& L, const std::string& what) {
+  std::set<std::pair<std::string, int>> seen;
+  for (size_t c = 0; c < info.channels.size(); ++c) {
+    const RecChannel& ch = info.channels[c];
+    const std::string key = what + ": channels[" + std::to_string(c) + "]";
+    const auto r = L.find(ch.sensor);
+    if (!r || !r->is_sensor()) throw InputError(key + ".sensor: \"" + ch.sensor + "\" is not a sensor of the layout");
+    if (ch.axis >= L.sensor(r->sensor()).model.n())
+      throw InputError(key + ".axis: " + std::to_string(ch.axis) + " beyond the sensor's " +
+                       std::to_string(L.sensor(r->sensor()).model.n()) + " measure axes");
+    if (!seen.insert({ch.sensor, ch.axis}).second) throw InputError(key + ": the same sensor axis twice");
+  }
+  for (size_t i = 0; i < info.schedule.size(); ++i) {
+    const Span& sp = info.schedule[i];
+    const std::string key = what + ": schedule[" + std::to_string(i) + "]";
+    const auto s = L.find(sp.source);
+    if (!s) throw InputError(key + ".source: unknown id \"" + sp.source + "\"");
+    const int m = L.element(*s).model.m();
+    if (m == 0) throw InputError(key + ".source: \"" + sp.source + "\" has no coils");
+    if (sp.drives.empty()) throw InputError(key + ".drives: no drive");
+    std::set<int> coils;
+    for (size_t k = 0; k < sp.drives.size(); ++k) {
+      const int c = sp.drives[k].coil;
+      if (c >= m) throw InputError(key + ".drives[" + std::to_string(k) + "].coil: " + std::to_string(c) +
+                                   " beyond the source's " + std::to_string(m) + " coils");
+      coils.insert(c);
+    }
+    if (static_cast<int>(coils.size()) != m)
+      throw InputError(key + ".drives: " + std::to_string(coils.size()) + " of the source's " + std::to_string(m) +
+                       " coils are driven (each coupling needs every coil)");
+    for (size_t k = 0; k < sp.receivers.size(); ++k) {
+      const auto r = L.find(sp.receivers[k]);
+      if (!r || !r->is_sensor())
+        throw InputError(key + ".receivers[" + std::to_string(k) + "]: \"" + sp.receivers[k] + "\" is not a sensor");
+    }
+  }
 }
 
 void write_recording(const std::string& dir, const RecordingInfo& info,

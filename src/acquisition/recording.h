@@ -14,6 +14,8 @@
 
 namespace opmloc {
 
+class Layout;
+
 struct RecChannel {
   std::string sensor;  ///< sensor id
   int axis = 0;        ///< index into the sensor's measure_axes
@@ -58,7 +60,23 @@ struct RecordingInfo {
   std::vector<Span> schedule;
   std::vector<SampleFlag> flags;
   Json simulation = Json::object();  ///< informational: how it was simulated
+  double line_frequency = 0;         ///< Hz, from simulation.line_frequency when given (0: unknown)
 };
+
+/// Checks a recording against a layout before any estimator sees it: every channel a
+/// sensor's measure axis (each at most once), every span's source an element with coils,
+/// drives non-empty with coils within the source's, receivers sensors. Throws InputError
+/// "what: key: reason".
+void validate_recording(const RecordingInfo& info, const Layout& layout, const std::string& what);
+
+/// The drive of coil d at (fractional) sample n normalised to its nominal current (the
+/// regressor whose coefficient is the coupling); 0 outside [start, stop).
+double drive_value(const Drive& d, double n, double fs);
+/// Its quadrature: the same drive 90 degrees behind, -cos(2 pi f n / fs + phase).
+double drive_quadrature(const Drive& d, double n, double fs);
+
+/// Groups of spans with identical [start, stop): sources that emit together.
+std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info);
 
 Json recording_to_json(const RecordingInfo& r);
 RecordingInfo recording_from_json(const Json& j, const std::string& file);

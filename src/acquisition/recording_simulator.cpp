@@ -1,10 +1,14 @@
 #include "acquisition/recording_simulator.h"
 
 #include <cmath>
+#include <limits>
+#include <memory>
 #include <random>
+#include <sstream>
 
 #include "acquisition/coupling_simulator.h"
-#include "acquisition/demodulator.h"
+#include "io/file_util.h"
+#include "physics/closed_loop.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
@@ -24,7 +28,7 @@ AmbientModel ambient_preset(const std::string& name) {
     a.line = 1.5e-12;
     a.line_gradient = 10e-12;
   } else if (name != "none") {
-    throw InputError("--ambient: expected shielded, unshielded or none, got \"" + name + "\"");
+    throw InputError("ambient: expected shielded, unshielded or none, got \"" + name + "\"");
   }
   return a;
 }
@@ -33,6 +37,252 @@ namespace {
 
 // Walsh codes of length 4 orthogonal to each other and to the constant.
 const int kWalsh[3][4] = {{1, -1, 1, -1}, {1, 1, -1, -1}, {1, -1, -1, 1}};
+// Carrier plan (Hz): spread over 10-100 Hz, clear of the 50 Hz line, alternating per source.
+const double kSpreadSets[2][3] = {{18.0, 42.0, 78.0}, {22.0, 54.0, 90.0}};
+const double kCdmCarriers[6] = {18.0, 30.0, 42.0, 54.0, 78.0, 90.0};
+constexpr double kMinSamplesPerSource = 64;
+
+// ---------------------------------------------------------------------------------------
+// Faults
+
+std::pair<std::string, int> id_and_index(const std::string& kind, const std::string& arg, const Layout& L,
+                                         bool coil) {
+  const auto slash = arg.find('/');
+  if (slash == std::string::npos) throw InputError("faults: " + kind + ":" + arg + ": expected ID/K");
+  const std::string id = arg.substr(0, slash);
+  const SensorIndex s = L.sensor_index(id, "faults: " + kind);
+  int k = -1;
+  try {
+    size_t used = 0;
+    k = std::stoi(arg.substr(slash + 1), &used);
+    if (used != arg.size() - slash - 1) k = -1;
+  } catch (const std::exception&) {
+    k = -1;
+  }
+  const int limit = coil ? L.sensor(s).model.m() : L.sensor(s).model.n();
+  if (k < 0 || k >= limit)
+    throw InputError("faults: " + kind + ":" + arg + ": " + (coil ? "coil" : "axis") + " index must be in 0.." +
+                     std::to_string(limit - 1));
+  return {id, k};
+}
+
+}  // namespace
+
+FaultSpec parse_faults(const std::vector<std::string>& items_in, const Layout& L) {
+  std::vector<std::string> items;
+  for (const auto& it : items_in) {
+    std::stringstream ss(it);
+    for (std::string w; std::getline(ss, w, ';');) {
+      std::stringstream ws(w);
+      for (std::string v; ws >> v;) items.push_back(v);
+    }
+  }
+  FaultSpec f;
+  for (const auto& item : items) {
+    const auto colon = item.find(':');
+    if (colon == std::string::npos) throw InputError("faults: \"" + item + "\": expected KIND:ARGS");
+    const std::string kind = item.substr(0, colon), arg = item.substr(colon + 1);
+    if (kind == "swap") {
+      const auto comma = arg.find(',');
+      if (comma == std::string::npos) throw InputError("faults: swap:" + arg + ": expected swap:A,B");
+      const std::string a = arg.substr(0, comma), b = arg.substr(comma + 1);
+      L.sensor_index(a, "faults: swap");
+      L.sensor_index(b, "faults: swap");
+      if (a == b) throw InputError("faults: swap:" + arg + ": the same sensor twice");
+      f.swaps.emplace_back(a, b);
+    } else if (kind == "polarity") {
+      f.polarity.push_back(id_and_index(kind, arg, L, true));
+    } else if (kind == "dead-coil") {
+      f.dead_coil.push_back(id_and_index(kind, arg, L, true));
+    } else if (kind == "dead-axis") {
+      f.dead_axis.push_back(id_and_index(kind, arg, L, false));
+    } else if (kind == "move") {
+      const auto slash = arg.find('/');
+      if (slash == std::string::npos || arg.size() < slash + 3 || arg.substr(arg.size() - 2) != "mm")
+        throw InputError("faults: move:" + arg + ": expected move:ID/Dmm");
+      FaultSpec::Move m;
+      m.id = arg.substr(0, slash);
+      L.sensor_index(m.id, "faults: move");
+      try {
+        m.distance = std::stod(arg.substr(slash + 1, arg.size() - slash - 3)) * 1e-3;
+      } catch (const std::exception&) {
+        m.distance = -1;
+      }
+      if (!(m.distance > 0) || m.distance > 0.05) throw InputError("faults: move:" + arg + ": distance must be in (0, 50] mm");
+      f.moves.push_back(m);
+    } else {
+      throw InputError("faults: unknown kind \"" + kind + "\" (expected swap, polarity, dead-axis, dead-coil, move)");
+    }
+  }
+  return f;
+}
+
+Json faults_to_json(const FaultSpec& f) {
+  Json j = Json::array();
+  for (const auto& [a, b] : f.swaps) j.push_back({{"kind", "swapped"}, {"sensors", {a, b}}});
+  for (const auto& [a, k] : f.polarity) j.push_back({{"kind", "coil_polarity"}, {"sensors", {a}}, {"coil", k}});
+  for (const auto& [a, k] : f.dead_axis) j.push_back({{"kind", "dead_axis"}, {"sensors", {a}}, {"axis", k}});
+  for (const auto& [a, k] : f.dead_coil) j.push_back({{"kind", "dead_coil"}, {"sensors", {a}}, {"coil", k}});
+  for (const auto& m : f.moves) j.push_back({{"kind", "moved"}, {"sensors", {m.id}}, {"distance", m.distance}, {"time", m.time}});
+  return j;
+}
+
+void RecordingSimOptions::validate() const {
+  if (protocol != "tdm" && protocol != "fdm" && protocol != "cdm")
+    throw InputError("protocol: expected tdm, fdm or cdm, got \"" + protocol + "\"");
+  auto positive = [](double v, const char* name, double hi) {
+    if (!(v > 0) || !(v <= hi)) throw InputError(std::string(name) + ": must be positive and at most " + format_number(hi, "%g"));
+  };
+  positive(sample_rate, "sample_rate", 1e6);
+  positive(duration_per_source, "duration_per_source", 3600);
+  if (!(noise_density >= 0) || noise_density > 1e-9) throw InputError("noise_density: must be in [0, 1e-9] T/sqrt(Hz)");
+  if (!(corner_frequency >= 0) || corner_frequency > 1e3) throw InputError("corner_frequency: must be in [0, 1000] Hz");
+  if (!(linear_range > 0) || !(saturation > linear_range) || saturation > 1e-3)
+    throw InputError("linear_range/saturation: need 0 < linear range < saturation <= 1 mT");
+  positive(zone_radius, "zone_radius", 10.0);
+  if (!(duration >= 0) || duration > 3600 * 24) throw InputError("duration: must be in [0, 86400] s");
+  for (double f : fdm_frequencies)
+    if (!(f > 0) || f >= 0.5 * sample_rate) throw InputError("fdm_frequencies: every carrier must be in (0, sample_rate / 2)");
+  if (!(carrier >= 0) || carrier >= 0.5 * sample_rate) throw InputError("carrier: must be in [0, sample_rate / 2)");
+  if (!(bandwidth_lo >= 0) || !(bandwidth_hi >= bandwidth_lo) || bandwidth_hi > 0.5 * sample_rate)
+    throw InputError("bandwidth_hz: expected 0 <= LO <= HI <= sample_rate / 2");
+  if ((bandwidth_lo > 0) != (bandwidth_hi > 0)) throw InputError("bandwidth_hz: give both LO and HI, positive");
+  if (!(delay >= 0) || delay > 1.0) throw InputError("delay: must be in [0, 1] s");
+  if (!(motion_step > 0)) throw InputError("motion_step: must be positive");
+}
+
+namespace {
+
+// ---------------------------------------------------------------------------------------
+// Schedule
+
+struct SchedulePlan {
+  std::vector<Span> spans;
+  long samples = 0;
+};
+
+std::vector<std::string> source_order(const Layout& L, const RecordingSimOptions& o) {
+  std::vector<std::string> order = o.source_order;
+  if (order.empty()) {
+    for (const auto& e : L.sensors())
+      if (e.model.m() > 0) order.push_back(e.id);
+    for (const auto& e : L.sources()) order.push_back(e.id);
+    for (const auto& e : L.head_coils()) order.push_back(e.id);
+  }
+  for (const auto& id : order) {
+    if (!L.contains(id)) throw InputError("source_order: unknown id \"" + id + "\"");
+    if (L.element(L.ref(id)).model.m() == 0) throw InputError("source_order: \"" + id + "\" has no coils");
+  }
+  return order;
+}
+
+// The carriers of the k-th span's coils.
+std::vector<double> carriers_for(const RecordingSimOptions& o, int m, size_t k) {
+  std::vector<double> c(m);
+  for (int j = 0; j < m; ++j) {
+    if (o.protocol == "cdm") {
+      c[j] = o.carrier > 0 ? o.carrier : kCdmCarriers[k % 6];
+    } else if (o.protocol == "fdm" && !o.fdm_frequencies.empty()) {
+      if (static_cast<int>(o.fdm_frequencies.size()) < m) throw InputError("fdm_frequencies: need one carrier per coil");
+      c[j] = o.fdm_frequencies[j];
+    } else if (o.protocol == "tdm" && o.carrier > 0) {
+      c[j] = o.carrier;
+    } else {
+      c[j] = kSpreadSets[k % 2][j];
+    }
+  }
+  return c;
+}
+
+Span make_span(const Layout& L, const RecordingSimOptions& o, const std::string& id, long start, long stop,
+               const std::vector<double>& carriers, bool continuous) {
+  const Element& src = L.element(L.ref(id));
+  const int m = src.model.m();
+  if (o.protocol == "cdm" && m > 3) throw InputError("protocol: cdm takes at most 3 coils per source");
+  const long Ls = stop - start;
+  Span sp;
+  sp.source = id;
+  sp.start = start;
+  sp.stop = stop;
+  // The emission zone applies to sensors as sources; a fixed source (a large coil set
+  // meant for the whole array) is received by every sensor.
+  for (const auto& r : L.sensors())
+    if (r.id != id && r.model.n() > 0 &&
+        (src.kind == ElementKind::kFixedSource || (r.pose.position - src.pose.position).norm() <= o.zone_radius))
+      sp.receivers.push_back(r.id);
+  for (int j = 0; j < m; ++j) {
+    Drive d;
+    d.coil = j;
+    d.amplitude = src.model.coils[j].current;
+    d.nominal_current = src.model.coils[j].current;
+    d.start = start;
+    d.stop = stop;
+    d.frequency = carriers[j];
+    if (!continuous && o.protocol == "cdm") {
+      d.code.assign(kWalsh[j], kWalsh[j] + 4);
+      d.chip = Ls / 4;
+    } else if (!continuous && o.protocol == "tdm") {  // slot 0 off, slot j + 1 coil j
+      const long slot = Ls / (m + 1);
+      d.start = start + (j + 1) * slot;
+      d.stop = j == m - 1 ? stop : start + (j + 2) * slot;
+    }
+    sp.drives.push_back(d);
+  }
+  if (!continuous && o.protocol == "tdm") sp.off_slots.emplace_back(start, start + Ls / (m + 1));
+  return sp;
+}
+
+// Every fixed source and head coil emits for the whole duration, each coil on its own
+// carrier (multiples of 5 Hz in 15..95 Hz, line harmonics skipped): orthogonal over any
+// window of a multiple of 0.2 s.
+SchedulePlan continuous_schedule(const Layout& L, const RecordingSimOptions& o, long total) {
+  if (total <= 0) throw InputError("duration: needed for continuous emission");
+  std::vector<double> pool;
+  for (double f = 15; f < 100; f += 5)
+    if (std::fmod(f, 50.0) != 0) pool.push_back(f);
+  SchedulePlan plan;
+  size_t next = 0;
+  std::vector<const Element*> emitters;
+  for (const auto& e : L.sources()) emitters.push_back(&e);
+  for (const auto& e : L.head_coils()) emitters.push_back(&e);
+  for (const Element* e : emitters) {
+    std::vector<double> carriers;
+    for (int j = 0; j < e->model.m(); ++j) {
+      if (next >= pool.size()) throw InputError("sources: more than 16 coils emitting at once");
+      carriers.push_back(pool[next++]);
+    }
+    plan.spans.push_back(make_span(L, o, e->id, 0, total, carriers, true));
+  }
+  plan.samples = total;
+  return plan;
+}
+
+SchedulePlan build_schedule(const Layout& L, const RecordingSimOptions& o) {
+  const double fs = o.sample_rate;
+  const long Ns = std::lround(o.duration_per_source * fs);
+  if (Ns < kMinSamplesPerSource) throw InputError("duration_per_source: fewer than 64 samples per source");
+  const long total = o.duration > 0 ? std::lround(o.duration * fs) : 0;
+  if (o.continuous_fixed_sources && (L.num_sources() > 0 || L.num_head_coils() > 0))
+    return continuous_schedule(L, o, total);
+  const std::vector<std::string> order = source_order(L, o);
+  SchedulePlan plan;
+  long cursor = 0;
+  do {
+    for (const auto& id : order) {
+      if (total > 0 && cursor + Ns > total) break;
+      const int m = L.element(L.ref(id)).model.m();
+      plan.spans.push_back(make_span(L, o, id, cursor, cursor + Ns, carriers_for(o, m, plan.spans.size()), false));
+      cursor += Ns;
+    }
+  } while (total > 0 && cursor + Ns <= total);
+  if (plan.spans.empty()) throw InputError("duration: shorter than one source span");
+  plan.samples = cursor;
+  return plan;
+}
+
+// ---------------------------------------------------------------------------------------
+// Ambient field: slow uniform drift and drifting gradient, line frequency and harmonics
+// with gradients, a static offset per channel.
 
 Mat3d random_traceless_symmetric(std::mt19937_64& rng, double scale) {
   std::normal_distribution<double> g;
@@ -44,300 +294,429 @@ Mat3d random_traceless_symmetric(std::mt19937_64& rng, double scale) {
   return G * (scale / G.norm());
 }
 
-// 1/f noise: a bank of AR(1) processes whose Lorentzians sum to rho^2 fc / f.
-struct PinkBank {
-  std::vector<double> alpha, beta;
-  void init(double rho, double fc, double fs) {
-    if (!(fc > 0)) return;
-    std::vector<double> fk;
-    for (double f = 0.01; f < std::min(200.0, fs / 4); f *= std::sqrt(10.0)) fk.push_back(f);
-    double S = 0;
-    for (double f : fk) S += 1.0 / (f * (1.0 + (fc / f) * (fc / f)));
-    const double c = rho * rho / S;  // S(fc) = rho^2
-    for (double f : fk) {
-      const double a = std::exp(-2.0 * kPi * f / fs);
-      alpha.push_back(a);
-      beta.push_back((1.0 - a) * std::sqrt((c / f) * fs / 2.0));
+class AmbientField {
+ public:
+  AmbientField(const AmbientModel& amb, const Layout& L, int channels, std::mt19937_64& rng) {
+    std::normal_distribution<double> g;
+    std::uniform_real_distribution<double> uphase(0.0, 2.0 * kPi);
+    for (double P : {17.0, 43.0, 101.0}) {
+      const Vec3d v(g(rng), g(rng), g(rng));
+      const Mat3d G = random_traceless_symmetric(rng, amb.drift_gradient / std::sqrt(3.0));
+      slow_.push_back({v.normalized() * (amb.drift / std::sqrt(3.0)), G, P, uphase(rng)});
     }
+    const double harm[5] = {1.0, 0.3, 0.45, 0.1, 0.15};
+    for (int h = 0; h < 5; ++h) {
+      const Vec3d v(g(rng), g(rng), g(rng));
+      const Mat3d G = random_traceless_symmetric(rng, amb.line_gradient * harm[h]);
+      lines_.push_back({v.normalized() * (amb.line * harm[h]), G, amb.line_frequency * (h + 1), uphase(rng)});
+    }
+    offset_.resize(channels);
+    for (auto& v : offset_) v = amb.static_offset * g(rng);
+    centre_ = Vec3d::Zero();
+    for (const auto& e : L.sensors()) centre_ += e.pose.position;
+    centre_ /= std::max(1, L.num_sensors());
+  }
+  /// Uniform field and gradient (outer frame) at time t (s).
+  void at(double t, Vec3d* B, Mat3d* G) const {
+    *B = Vec3d::Zero();
+    *G = Mat3d::Zero();
+    for (const auto& s : slow_) {
+      const double v = std::sin(2.0 * kPi * t / s.period + s.phase);
+      *B += v * s.amp;
+      *G += v * s.grad;
+    }
+    for (const auto& l : lines_) {
+      const double v = std::cos(2.0 * kPi * l.freq * t + l.phase);
+      *B += v * l.amp;
+      *G += v * l.grad;
+    }
+  }
+  double offset(int c) const { return offset_[c]; }
+  const Vec3d& centre() const { return centre_; }
+
+ private:
+  struct Slow { Vec3d amp; Mat3d grad; double period, phase; };
+  struct Line { Vec3d amp; Mat3d grad; double freq, phase; };
+  std::vector<Slow> slow_;
+  std::vector<Line> lines_;
+  std::vector<double> offset_;
+  Vec3d centre_;
+};
+
+// 1/f noise: a bank of AR(1) processes whose Lorentzians sum to rho^2 fc / f, plus white.
+class SensorNoise {
+ public:
+  SensorNoise(double rho, double fc, double fs, int channels, std::mt19937_64& rng) : white_(rho * std::sqrt(fs / 2.0)) {
+    std::normal_distribution<double> g;
+    if (fc > 0) {
+      std::vector<double> fk;
+      for (double f = 0.01; f < std::min(200.0, fs / 4); f *= std::sqrt(10.0)) fk.push_back(f);
+      double S = 0;
+      for (double f : fk) S += 1.0 / (f * (1.0 + (fc / f) * (fc / f)));
+      const double c = rho * rho / S;  // S(fc) = rho^2
+      for (double f : fk) {
+        const double a = std::exp(-2.0 * kPi * f / fs);
+        alpha_.push_back(a);
+        beta_.push_back((1.0 - a) * std::sqrt((c / f) * fs / 2.0));
+      }
+    }
+    const size_t P = alpha_.size();
+    state_.resize(static_cast<size_t>(channels) * P);
+    for (int ch = 0; ch < channels; ++ch)
+      for (size_t k = 0; k < P; ++k)
+        state_[ch * P + k] = g(rng) * beta_[k] / std::sqrt(1.0 - alpha_[k] * alpha_[k]);
+  }
+  double next(int ch, std::mt19937_64& rng) {
+    double noise = white_ * g_(rng);
+    const size_t P = alpha_.size();
+    for (size_t k = 0; k < P; ++k) {
+      double& st = state_[ch * P + k];
+      st = alpha_[k] * st + beta_[k] * g_(rng);
+      noise += st;
+    }
+    return noise;
+  }
+
+ private:
+  double white_;
+  std::vector<double> alpha_, beta_, state_;
+  std::normal_distribution<double> g_;
+};
+
+// First-order low-pass, bilinear transform prewarped at the cut-off; fc 0: flat.
+struct LowPass {
+  double k = 0;  // 1 / tan(pi fc / fs)
+  double x1 = 0, y1 = 0;
+  bool primed = false;
+  double step(double x) {
+    if (k == 0) return x;
+    if (!primed) {  // start in the steady state of the first input
+      x1 = y1 = x;
+      primed = true;
+    }
+    const double y = (x + x1 - (1.0 - k) * y1) / (1.0 + k);
+    x1 = x;
+    y1 = y;
+    return y;
   }
 };
 
-}  // namespace
+// ---------------------------------------------------------------------------------------
+// The physical array: the truth with the faults applied, at time t.
 
-SimulatedRecording simulate_recording(const Layout& truth, const RecordingSimOptions& o) {
-  if (o.protocol != "tdm" && o.protocol != "fdm" && o.protocol != "cdm")
-    throw InputError("--protocol: expected tdm, fdm or cdm, got \"" + o.protocol + "\"");
-  if (!(o.sample_rate > 0)) throw InputError("--sample-rate: must be positive");
-  if (!(o.duration_per_source > 0)) throw InputError("--duration-per-source: must be positive");
-  if (o.noise_density < 0) throw InputError("--noise-density: must be non-negative");
-  if (!(o.linear_range > 0) || !(o.saturation > o.linear_range))
-    throw InputError("--linear-range/--saturation: need 0 < linear range < saturation");
-  const AmbientModel amb = ambient_preset(o.ambient);
-  const double fs = o.sample_rate;
-  const long Ns = std::lround(o.duration_per_source * fs);
-  if (Ns < 64) throw InputError("--duration-per-source: fewer than 64 samples per source");
-  if (o.duration < 0) throw InputError("--duration: must be positive");
-
-  // Channels.
-  SimulatedRecording out;
-  RecordingInfo& info = out.info;
-  info.sample_rate = fs;
-  info.protocol = o.protocol;
-  info.frame = truth.frame;
-  const int S = static_cast<int>(truth.sensors.size());
-  std::vector<int> base(S, 0);
-  for (int i = 0; i < S; ++i) {
-    base[i] = static_cast<int>(info.channels.size());
-    for (int a = 0; a < truth.sensors[i].model.n(); ++a) info.channels.push_back({truth.sensors[i].id, a});
+Layout apply_faults(Layout L, const FaultSpec& f, double t, std::uint64_t seed) {
+  for (const auto& [a, b] : f.swaps) {  // A's cable on B's sensor and vice versa
+    const EmitterRef ra = L.ref(a), rb = L.ref(b);
+    const Element ea = L.element(ra), eb = L.element(rb);
+    L.set_pose(ra, eb.pose);
+    L.set_pose(rb, ea.pose);
+    L.model_mut(ra) = eb.model;
+    L.model_mut(rb) = ea.model;
+    L.gains_mut(ra.sensor()) = eb.gains;
+    L.gains_mut(rb.sensor()) = ea.gains;
   }
-  const int C = static_cast<int>(info.channels.size());
-
-  // Sources and schedule.
-  std::vector<std::string> order = o.source_order;
-  if (order.empty()) {
-    for (const auto& e : truth.sensors)
-      if (e.model.m() > 0) order.push_back(e.id);
-    for (const auto& e : truth.sources) order.push_back(e.id);
+  for (const auto& [a, k] : f.polarity) {
+    Coil& c = L.model_mut(L.ref(a)).coils[k];
+    c.axis = -c.axis;
   }
-  for (const auto& id : order) {
-    if (!truth.contains(id)) throw InputError("--source-order: unknown id \"" + id + "\"");
-    if (truth.element(id).model.m() == 0) throw InputError("--source-order: \"" + id + "\" has no coils");
-  }
-  auto make_span = [&](const std::string& id, long start, long stop, const std::vector<double>* carriers) {
-    const Element& src = truth.element(id);
-    const int m = src.model.m();
-    if (o.protocol == "fdm" && !carriers && static_cast<int>(o.fdm_frequencies.size()) < m)
-      throw InputError("fdm: need one carrier per coil");
-    if (o.protocol == "cdm" && m > 3) throw InputError("cdm: at most 3 coils per source");
-    const long Ls = stop - start;
-    Span sp;
-    sp.source = id;
-    sp.start = start;
-    sp.stop = stop;
-    // The emission zone applies to sensors as sources; a fixed source (a large coil set
-    // meant for the whole array) is received by every sensor.
-    for (const auto& r : truth.sensors)
-      if (r.id != id && r.model.n() > 0 &&
-          (src.fixed_source || (r.pose.position - src.pose.position).norm() <= o.zone_radius))
-        sp.receivers.push_back(r.id);
-    for (int j = 0; j < m; ++j) {
-      Drive d;
-      d.coil = j;
-      d.amplitude = src.model.coils[j].current;
-      d.nominal_current = src.model.coils[j].current;
-      d.start = start;
-      d.stop = stop;
-      if (carriers) {
-        d.frequency = (*carriers)[j];
-      } else if (o.protocol == "fdm") {
-        d.frequency = o.fdm_frequencies[j];
-      } else if (o.protocol == "cdm") {
-        d.frequency = o.carrier;
-        d.code.assign(kWalsh[j], kWalsh[j] + 4);
-        d.chip = Ls / 4;
-      } else {  // tdm: slot 0 off, slot j + 1 coil j
-        const long slot = Ls / (m + 1);
-        d.frequency = o.carrier;
-        d.start = start + (j + 1) * slot;
-        d.stop = j == m - 1 ? stop : start + (j + 2) * slot;
-      }
-      sp.drives.push_back(d);
-    }
-    if (o.protocol == "tdm" && !carriers) sp.off_slots.emplace_back(start, start + Ls / (m + 1));
-    return sp;
-  };
-  long cursor = 0;
-  const long total = o.duration > 0 ? std::lround(o.duration * fs) : 0;
-  if (o.continuous_fixed_sources && !truth.sources.empty()) {
-    // Every fixed source emits for the whole duration, each coil on its own carrier
-    // (multiples of 5 Hz in 15..95 Hz, line harmonics skipped): orthogonal over any
-    // window of a multiple of 0.2 s.
-    if (total <= 0) throw InputError("--duration: needed for continuous emission");
-    std::vector<double> pool;
-    for (double f = 15; f < 100; f += 5)
-      if (std::fmod(f, 50.0) != 0) pool.push_back(f);
-    size_t next = 0;
-    for (const auto& e : truth.sources) {
-      std::vector<double> carriers;
-      for (int j = 0; j < e.model.m(); ++j) {
-        if (next >= pool.size()) throw InputError("sources: more than 16 coils emitting at once");
-        carriers.push_back(pool[next++]);
-      }
-      info.schedule.push_back(make_span(e.id, 0, total, &carriers));
-    }
-    cursor = total;
-  } else {
-    do {
-      for (const auto& id : order) {
-        if (total > 0 && cursor + Ns > total) break;
-        info.schedule.push_back(make_span(id, cursor, cursor + Ns, nullptr));
-        cursor += Ns;
-      }
-    } while (total > 0 && cursor + Ns <= total);
-    if (info.schedule.empty()) throw InputError("--duration: shorter than one source span");
-  }
-  const long N = cursor;
-  info.samples = N;
-  out.acquisition_time = N / fs;
-
-  // Ambient field parameters.
-  std::mt19937_64 rng(o.seed);
+  for (const auto& [a, k] : f.dead_coil) L.model_mut(L.ref(a)).coils[k].turns = 0.0;
+  for (const auto& [a, k] : f.dead_axis) L.gains_mut(L.ref(a).sensor())[k] = 0.0;
+  std::mt19937_64 rng(seed ^ 0x6d6f7665ULL);
   std::normal_distribution<double> g;
-  std::uniform_real_distribution<double> uphase(0.0, 2.0 * kPi);
-  struct Slow { Vec3d amp; Mat3d grad; double period, phase; };
-  std::vector<Slow> slow;
-  const double periods[3] = {17.0, 43.0, 101.0};
-  for (double P : periods) {
-    Vec3d v(g(rng), g(rng), g(rng));
-    slow.push_back({v.normalized() * (amb.drift / std::sqrt(3.0)), random_traceless_symmetric(rng, amb.drift_gradient / std::sqrt(3.0)), P, uphase(rng)});
+  for (const auto& m : f.moves) {
+    const EmitterRef r = L.ref(m.id);
+    Pose p = L.element(r).pose;
+    const Vec3d dir = (p.R.col(0) * g(rng) + p.R.col(1) * g(rng)).normalized();  // along the scalp
+    if (t >= m.time) p.position += m.distance * dir;
+    L.set_pose(r, p);
   }
-  struct Line { Vec3d amp; Mat3d grad; double freq, phase; };
-  std::vector<Line> lines;
-  const double harm[5] = {1.0, 0.3, 0.45, 0.1, 0.15};
-  for (int h = 0; h < 5; ++h) {
-    Vec3d v(g(rng), g(rng), g(rng));
-    lines.push_back({v.normalized() * (amb.line * harm[h]), random_traceless_symmetric(rng, amb.line_gradient * harm[h]),
-                     amb.line_frequency * (h + 1), uphase(rng)});
+  return L;
+}
+
+// Couplings (per span of a group, per sensor: n x m) of the physical array, closed loop
+// included: the feedback of every closed-loop sensor, the emitter excluded.
+struct GroupCouplings {
+  std::vector<std::vector<CouplingMatrix<double>>> C;  // [span in group][sensor]
+};
+
+GroupCouplings group_couplings(const Layout& P, const std::vector<const Span*>& spans, FieldModel model) {
+  GroupCouplings out;
+  const int N = P.num_sensors();
+  bool closed = false;
+  for (const auto& e : P.sensors()) closed = closed || e.model.feedback == Feedback::kClosedLoop;
+  std::unique_ptr<ClosedLoopNetwork> net;
+  if (closed) {
+    std::vector<EmitterCoils> coils;
+    std::vector<ReceiverAxes> axes;
+    std::vector<Pose> poses;
+    std::vector<bool> fb;
+    for (const auto& e : P.sensors()) {
+      coils.push_back(EmitterCoils::of(e.model));
+      axes.push_back(ReceiverAxes::of(e.model, e.gains));
+      poses.push_back(e.pose);
+      fb.push_back(e.model.feedback == Feedback::kClosedLoop);
+    }
+    net = std::make_unique<ClosedLoopNetwork>(coils, axes, poses, fb, model);
   }
-  std::vector<double> offset(C);
-  for (auto& v : offset) v = amb.static_offset * g(rng);
-  const Vec3d centre = [&] {
-    Vec3d c = Vec3d::Zero();
-    for (const auto& e : truth.sensors) c += e.pose.position;
-    return Vec3d(c / std::max(1, S));
-  }();
+  for (const Span* sp : spans) {
+    const EmitterRef ref = P.ref(sp->source);
+    const Element& src = P.element(ref);
+    std::vector<CouplingMatrix<double>> C(N);
+    for (int r = 0; r < N; ++r)
+      if (!(ref.is_sensor() && ref.index == r) && P.sensors()[r].model.n() > 0)
+        C[r] = element_coupling(src, P.sensors()[r], model);
+    if (net) {  // the closed-loop readings g_i z_i, z from the unit-gain open-loop fields
+      Eigen::MatrixXd b = Eigen::MatrixXd::Zero(net->total_rows(), src.model.m());
+      for (int r = 0; r < N; ++r) {
+        if (C[r].size() == 0) continue;
+        Element unit = P.sensors()[r];
+        unit.gains.assign(unit.model.n(), 1.0);
+        b.middleRows(net->offset(r), net->rows(r)) = element_coupling(src, unit, model);
+      }
+      const Eigen::MatrixXd z = net->solve(b, ref.is_sensor() ? ref.index : -1);
+      for (int r = 0; r < N; ++r)
+        for (int a = 0; a < net->rows(r) && C[r].size() > 0; ++a)
+          C[r].row(a) = P.sensors()[r].gains[a] * z.row(net->offset(r) + a);
+    }
+    out.C.push_back(std::move(C));
+  }
+  return out;
+}
 
-  // Noise state.
-  const double sigma_white = o.noise_density * std::sqrt(fs / 2.0);
-  PinkBank pink;
-  pink.init(o.noise_density, o.corner_frequency, fs);
-  const size_t P = pink.alpha.size();
-  std::vector<double> pstate(static_cast<size_t>(C) * P);
-  for (int c = 0; c < C; ++c)
-    for (size_t k = 0; k < P; ++k)
-      pstate[c * P + k] = g(rng) * pink.beta[k] / std::sqrt(1.0 - pink.alpha[k] * pink.alpha[k]);
+// ---------------------------------------------------------------------------------------
+// The sample loop.
 
-  out.samples.assign(static_cast<size_t>(N) * C, 0.0);
-  std::vector<std::vector<char>> flag(C);  // 0 ok, 1 blind, 2 nonlinear, 3 saturated
-  for (auto& f : flag) f.assign(N, 0);
+struct Channels {
+  std::vector<int> base;  // first channel of each sensor
+  int count = 0;
+};
 
-  Layout current = truth;
-  std::vector<CouplingMatrix<double>> Cm(S);
-  // Spans with the same [start, stop) emit together (continuous external sources).
-  std::vector<std::vector<size_t>> groups;
-  for (size_t si = 0; si < info.schedule.size(); ++si) {
-    if (!groups.empty()) {
-      const Span& first = info.schedule[groups.back().front()];
-      if (first.start == info.schedule[si].start && first.stop == info.schedule[si].stop) {
-        groups.back().push_back(si);
+Channels make_channels(const Layout& L, RecordingInfo* info) {
+  Channels c;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    c.base.push_back(static_cast<int>(info->channels.size()));
+    for (int a = 0; a < L.sensors()[i].model.n(); ++a) info->channels.push_back({L.sensors()[i].id, a});
+  }
+  c.count = static_cast<int>(info->channels.size());
+  return c;
+}
+
+class SampleLoop {
+ public:
+  SampleLoop(const Layout& truth, const RecordingSimOptions& o, RecordingInfo* info, const Channels& ch,
+             std::vector<double>* samples)
+      : T_(truth), o_(o), info_(*info), ch_(ch), y_(*samples), rng_(o.seed), amb_(ambient_preset(o.ambient), truth, ch.count, rng_),
+        noise_(o.noise_density, o.corner_frequency, o.sample_rate, ch.count, rng_) {
+    groups_ = simultaneous_spans(info_);
+    flag_.assign(ch.count, std::vector<char>(info_.samples, 0));
+    lp_.resize(ch.count);
+    if (o.bandwidth_hi > 0) {
+      std::mt19937_64 r2(o.seed ^ 0x62616e64ULL);
+      std::uniform_real_distribution<double> u(o.bandwidth_lo, o.bandwidth_hi);
+      for (int i = 0; i < truth.num_sensors(); ++i) {
+        const double fc = u(r2);
+        bandwidth_.push_back(fc);
+        for (int a = 0; a < truth.sensors()[i].model.n(); ++a)
+          lp_[ch.base[i] + a].k = 1.0 / std::tan(kPi * fc / o.sample_rate);
+      }
+    }
+    for (auto& m : moves_ = o.faults.moves)
+      if (m.time < 0) m.time = 0.5 * info_.samples / o.sample_rate;
+  }
+
+  void run();
+  const std::vector<double>& bandwidths() const { return bandwidth_; }
+  const std::vector<FaultSpec::Move>& moves() const { return moves_; }
+  void write_flags();
+
+ private:
+  int group_at(double n) {  // the group emitting at (fractional) sample n, or -1
+    while (gcur_ + 1 < static_cast<int>(groups_.size()) && info_.schedule[groups_[gcur_ + 1].front()].start <= n) ++gcur_;
+    if (gcur_ < 0 && !groups_.empty() && info_.schedule[groups_[0].front()].start <= n) gcur_ = 0;
+    if (gcur_ < 0) return -1;
+    const Span& s = info_.schedule[groups_[gcur_].front()];
+    return (n >= s.start && n < s.stop) ? gcur_ : -1;
+  }
+  long epoch_at(double t) const {
+    if (o_.layout_at) return static_cast<long>(std::floor(t / o_.motion_step));
+    long e = 0;
+    for (const auto& m : moves_) e += t >= m.time;
+    return e;
+  }
+  Layout physical_at(double t) const {
+    FaultSpec f = o_.faults;
+    f.moves = moves_;
+    const Layout base = o_.layout_at ? o_.layout_at(t) : T_;
+    return f.empty() ? base : apply_faults(base, f, t, o_.seed);
+  }
+  void sample(long n);
+
+  const Layout& T_;
+  const RecordingSimOptions& o_;
+  RecordingInfo& info_;
+  const Channels& ch_;
+  std::vector<double>& y_;
+  std::mt19937_64 rng_;
+  AmbientField amb_;
+  SensorNoise noise_;
+  std::vector<std::vector<size_t>> groups_;
+  std::vector<std::vector<char>> flag_;  // 0 ok, 1 blind, 2 nonlinear, 3 saturated
+  std::vector<LowPass> lp_;
+  std::vector<double> bandwidth_;
+  std::vector<FaultSpec::Move> moves_;
+  int gcur_ = -1;
+  // Cache of the couplings for (group, epoch).
+  int cached_group_ = -2;
+  long cached_epoch_ = -1;
+  Layout physical_;
+  GroupCouplings couplings_;
+  std::vector<const Span*> spans_;
+};
+
+void SampleLoop::sample(long n) {
+  const double fs = o_.sample_rate;
+  const double nd = n - o_.delay * fs;  // the chain's delay: the field at t - delay
+  const double td = nd / fs;
+  const int g = group_at(nd);
+  const long epoch = epoch_at(td);
+  if (g != cached_group_ || epoch != cached_epoch_ || cached_group_ == -2) {
+    // The layout of a motion step at its middle (the track is sampled there too).
+    physical_ = physical_at(o_.layout_at ? (epoch + 0.5) * o_.motion_step : td);
+    spans_.clear();
+    if (g >= 0)
+      for (size_t si : groups_[g]) spans_.push_back(&info_.schedule[si]);
+    couplings_ = group_couplings(physical_, spans_, o_.model);
+    cached_group_ = g;
+    cached_epoch_ = epoch;
+  }
+  Vec3d Bu;
+  Mat3d Gr;
+  amb_.at(td, &Bu, &Gr);
+  constexpr size_t kMaxTogether = 16;
+  double w[kMaxTogether][3];
+  std::vector<bool> blind(T_.num_sensors(), false);
+  for (size_t ai = 0; ai < spans_.size(); ++ai) {
+    w[ai][0] = w[ai][1] = w[ai][2] = 0.0;
+    for (const auto& d : spans_[ai]->drives) w[ai][d.coil] = drive_value(d, nd, fs);
+    const EmitterRef r = physical_.ref(spans_[ai]->source);
+    if (r.is_sensor()) blind[r.index] = true;
+  }
+  double* row = &y_[static_cast<size_t>(n) * ch_.count];
+  for (int r = 0; r < physical_.num_sensors(); ++r) {
+    const Element& e = physical_.sensors()[r];
+    const int nr = e.model.n();
+    if (nr == 0) continue;
+    const Vec3d Bamb = e.pose.R.transpose() * (Bu + Gr * (e.pose.position - amb_.centre()));
+    for (int a = 0; a < nr; ++a) {
+      const int c = ch_.base[r] + a;
+      if (blind[r]) {  // the emitter is blind while it emits
+        row[c] = std::numeric_limits<double>::quiet_NaN();
+        flag_[c][n] = 1;
         continue;
       }
-    }
-    groups.push_back({si});
-  }
-  struct Active { int src; const Span* span; std::vector<CouplingMatrix<double>> C; };
-  for (size_t gi = 0; gi < groups.size(); ++gi) {
-    const Span& g0 = info.schedule[groups[gi].front()];
-    constexpr size_t kMaxTogether = 16;  // drive buffer below
-    if (groups[gi].size() > kMaxTogether)
-      throw InputError("schedule: more than 16 sources emitting at the same time");
-    std::vector<Active> act;
-    std::vector<bool> blind(S, false);
-    for (size_t si : groups[gi]) {
-      const int k = truth.find(info.schedule[si].source);
-      act.push_back({k, &info.schedule[si], std::vector<CouplingMatrix<double>>(S)});
-      if (k >= 0) blind[k] = true;
-    }
-    const long block = o.layout_at ? std::max<long>(1, std::lround(o.motion_step * fs)) : (g0.stop - g0.start);
-    for (long b0 = g0.start; b0 < g0.stop; b0 += block) {
-      const long b1 = std::min(g0.stop, b0 + block);
-      if (o.layout_at) current = o.layout_at((0.5 * (b0 + b1)) / fs);
-      for (auto& a : act) {
-        const Element& src = current.element(a.span->source);
-        for (int r = 0; r < S; ++r)
-          if (r != a.src && current.sensors[r].model.n() > 0)
-            a.C[r] = element_coupling(src, current.sensors[r], o.model);
+      double x = amb_.offset(c) + e.gains[a] * e.model.measure_axes[a].dot(Bamb);
+      for (size_t ai = 0; ai < spans_.size(); ++ai)
+        for (int j = 0; j < static_cast<int>(spans_[ai]->drives.size()); ++j) {
+          const int coil = spans_[ai]->drives[j].coil;
+          x += couplings_.C[ai][r](a, coil) * w[ai][coil];
+        }
+      x = lp_[c].step(x) + noise_.next(c, rng_);
+      const double ax = std::abs(x);
+      if (ax > o_.linear_range) {
+        const double span = o_.saturation - o_.linear_range;
+        const double y = o_.linear_range + span * std::tanh((ax - o_.linear_range) / span);
+        flag_[c][n] = ax >= o_.saturation ? 3 : 2;
+        x = x > 0 ? y : -y;
       }
-      for (long n = b0; n < b1; ++n) {
-        const double t = n / fs;
-        Vec3d Bu = Vec3d::Zero();
-        Mat3d Gr = Mat3d::Zero();
-        for (const auto& s : slow) {
-          const double v = std::sin(2.0 * kPi * t / s.period + s.phase);
-          Bu += v * s.amp;
-          Gr += v * s.grad;
-        }
-        for (const auto& l : lines) {
-          const double v = std::cos(2.0 * kPi * l.freq * t + l.phase);
-          Bu += v * l.amp;
-          Gr += v * l.grad;
-        }
-        double w[kMaxTogether][3];
-        for (size_t ai = 0; ai < act.size(); ++ai) {
-          w[ai][0] = w[ai][1] = w[ai][2] = 0.0;
-          for (const auto& d : act[ai].span->drives) w[ai][d.coil] = drive_regressor(d, n, fs);
-        }
-        double* row = &out.samples[static_cast<size_t>(n) * C];
-        for (int r = 0; r < S; ++r) {
-          const Element& e = current.sensors[r];
-          const int nr = e.model.n();
-          if (nr == 0) continue;
-          const Vec3d Bamb = e.pose.R.transpose() * (Bu + Gr * (e.pose.position - centre));
-          for (int a = 0; a < nr; ++a) {
-            const int c = base[r] + a;
-            if (blind[r]) {  // the emitter is blind while it emits
-              row[c] = std::numeric_limits<double>::quiet_NaN();
-              flag[c][n] = 1;
-              continue;
-            }
-            double x = offset[c] + e.gains[a] * e.model.measure_axes[a].dot(Bamb);
-            for (size_t ai = 0; ai < act.size(); ++ai)
-              for (int j = 0; j < static_cast<int>(act[ai].span->drives.size()); ++j)
-                x += act[ai].C[r](a, j) * w[ai][j];
-            double noise = sigma_white * g(rng);
-            for (size_t k = 0; k < P; ++k) {
-              double& st = pstate[c * P + k];
-              st = pink.alpha[k] * st + pink.beta[k] * g(rng);
-              noise += st;
-            }
-            x += noise;
-            const double ax = std::abs(x);
-            if (ax > o.linear_range) {
-              const double span = o.saturation - o.linear_range;
-              const double y = o.linear_range + span * std::tanh((ax - o.linear_range) / span);
-              flag[c][n] = ax >= o.saturation ? 3 : 2;
-              x = x > 0 ? y : -y;
-            }
-            row[c] = x;
-          }
-        }
-      }
-      if (o.progress) o.progress(static_cast<double>(b1) / N);
+      row[c] = x;
     }
   }
-  // Flags as runs.
+}
+
+void SampleLoop::run() {
+  const long N = info_.samples;
+  const long report = std::max<long>(1, N / 100);
+  for (long n = 0; n < N; ++n) {
+    sample(n);
+    if (o_.progress && (n % report == 0 || n == N - 1)) o_.progress(static_cast<double>(n + 1) / N);
+  }
+}
+
+void SampleLoop::write_flags() {
   const char* kinds[4] = {"", "blind", "nonlinear", "saturated"};
-  for (int c = 0; c < C; ++c) {
+  const long N = info_.samples;
+  for (int c = 0; c < ch_.count; ++c) {
     long n = 0;
     while (n < N) {
-      if (!flag[c][n]) { ++n; continue; }
-      const char k = flag[c][n];
+      if (!flag_[c][n]) { ++n; continue; }
+      const char k = flag_[c][n];
       long e = n;
-      while (e < N && flag[c][e] == k) ++e;
-      info.flags.push_back({c, n, e, kinds[static_cast<int>(k)]});
+      while (e < N && flag_[c][e] == k) ++e;
+      info_.flags.push_back({c, n, e, kinds[static_cast<int>(k)]});
       n = e;
     }
   }
-  info.simulation = Json{{"noise_density", o.noise_density},
-                         {"corner_frequency", o.corner_frequency},
-                         {"ambient", o.ambient},
-                         {"line_frequency", amb.line_frequency},
-                         {"linear_range", o.linear_range},
-                         {"saturation", o.saturation},
-                         {"duration_per_source", o.duration_per_source},
-                         {"zone_radius", o.zone_radius},
-                         {"seed", o.seed},
-                         {"acquisition_time", out.acquisition_time}};
+}
+
+Json simulation_json(const RecordingSimOptions& o, const AmbientModel& amb, const SampleLoop& loop,
+                     const Layout& truth, double acquisition_time) {
+  Json j{{"noise_density", o.noise_density},
+         {"corner_frequency", o.corner_frequency},
+         {"ambient", o.ambient},
+         {"line_frequency", amb.line_frequency},
+         {"linear_range", o.linear_range},
+         {"saturation", o.saturation},
+         {"duration_per_source", o.duration_per_source},
+         {"zone_radius", o.zone_radius},
+         {"seed", o.seed},
+         {"acquisition_time", acquisition_time}};
+  if (o.delay > 0 || !loop.bandwidths().empty()) {
+    Json bw = Json::object();
+    for (size_t i = 0; i < loop.bandwidths().size(); ++i) bw[truth.sensors()[i].id] = loop.bandwidths()[i];
+    j["response"] = Json{{"delay_s", o.delay}, {"bandwidth_hz", bw}};
+  }
+  if (!o.faults.empty()) {
+    FaultSpec f = o.faults;
+    f.moves = loop.moves();
+    j["faults"] = faults_to_json(f);
+  }
+  return j;
+}
+
+}  // namespace
+
+RecordingInfo plan_acquisition(const Layout& truth, const RecordingSimOptions& o) {
+  o.validate();
+  RecordingInfo info;
+  info.sample_rate = o.sample_rate;
+  info.protocol = o.protocol;
+  info.frame = truth.frame;
+  Channels ch = make_channels(truth, &info);
+  SchedulePlan plan = build_schedule(truth, o);
+  if (static_cast<double>(plan.samples) * std::max(1, ch.count) > kMaxSimulatedValues)
+    throw InputError("duration: the recording would hold more than 2e9 values; shorten it");
+  info.schedule = std::move(plan.spans);
+  info.samples = plan.samples;
+  for (const auto& g : simultaneous_spans(info))
+    if (g.size() > 16) throw InputError("schedule: more than 16 sources emitting at the same time");
+  info.line_frequency = ambient_preset(o.ambient).line_frequency;
+  return info;
+}
+
+SimulatedRecording simulate_recording(const Layout& truth, const RecordingSimOptions& o) {
+  SimulatedRecording out;
+  out.info = plan_acquisition(truth, o);
+  RecordingInfo& info = out.info;
+  info.channels.clear();
+  const Channels ch = make_channels(truth, &info);
+  out.acquisition_time = info.samples / o.sample_rate;
+  out.samples.assign(static_cast<size_t>(info.samples) * ch.count, 0.0);
+  SampleLoop loop(truth, o, &info, ch, &out.samples);
+  loop.run();
+  loop.write_flags();
+  const AmbientModel amb = ambient_preset(o.ambient);
+  info.simulation = simulation_json(o, amb, loop, truth, out.acquisition_time);
+  info.line_frequency = amb.line_frequency;
   return out;
 }
 

@@ -1,19 +1,31 @@
 // opmloc/acquisition/recording_simulator.h — time series of a whole acquisition: the
 // patent's emission protocols (claims 2–8, 10–11) played on a layout taken as truth.
 //
-// Per channel: g a.(R^T B) with B the coils' fields (exact model) driven by the schedule,
-// plus the ambient field (residual static offset after the sensor's field nulling, slow
-// drift, 50 Hz and harmonics, spatial gradients), white noise of density rho and 1/f
-// noise with a corner frequency, through a response that is linear up to
-// `linear_range`, compresses beyond it (flagged "nonlinear") and clips at `saturation`
-// (flagged "saturated"). The emitting sensor is blind while it emits (NaN, flagged).
+// Per channel: g a.(R^T B) with B the coils' fields (exact model; closed-loop feedback
+// included when the layout says closed_loop) driven by the schedule, plus the ambient
+// field (residual static offset after the sensor's field nulling, slow drift, 50 Hz and
+// harmonics, spatial gradients); the sum is seen through the sensor's response (a
+// first-order low-pass per sensor, bilinear with prewarping, and a delay of the chain:
+// the signal at t is the field at t - delay), then white noise of density rho and 1/f
+// noise with a corner frequency, through a response that is linear up to `linear_range`,
+// compresses beyond it (flagged "nonlinear") and clips at `saturation` (flagged
+// "saturated"). The emitting sensor is blind while it emits (NaN, flagged).
 //
 // Protocols (one span of `duration_per_source` per source, sources in `source_order`):
-//   tdm: one off slot (ambient reference, claim 4), then one coil per slot (claim 3),
-//        each slot a carrier burst at `carrier` Hz;
-//   fdm: the m coils at once on distinct carriers `fdm_frequencies` (claims 5–6);
+//   tdm: one off slot (ambient reference, claim 4), then one coil per slot (claim 3);
+//   fdm: the m coils at once on distinct carriers (claims 5–6);
 //   cdm: the m coils at once on one carrier, amplitudes coded by orthogonal Walsh codes
 //        of 4 chips (claim 2).
+// Carriers: fdm and tdm alternate between two spread sets, {18, 42, 78} and {22, 54, 90}
+// Hz, source by source, so that every receiver sees six frequencies across 10–100 Hz:
+// what separates a sensor's bandwidth from its delay (docs/acquisition.md). cdm cycles
+// one carrier per source through {18, 30, 42, 54, 78, 90} Hz for the same reason.
+//
+// Faults (`faults`, the `simulate --faults` syntax) are injected at the raw level, so
+// that recordings exercise the whole chain: swap:A,B (the two sensors' cables exchanged:
+// A's channels and drives are B's), polarity:A/k (coil k wired reversed), dead-axis:A/k
+// (axis k reads noise only), dead-coil:A/k (coil k never driven), move:A/Dmm (A slips by
+// D mm, along a random tangent, half-way through the acquisition).
 #pragma once
 
 #include <cstdint>
@@ -40,6 +52,27 @@ struct AmbientModel {
 /// room: ~100x less), or "none". Throws InputError for another name.
 AmbientModel ambient_preset(const std::string& name);
 
+/// Hardware faults to inject (see the header comment).
+struct FaultSpec {
+  std::vector<std::pair<std::string, std::string>> swaps;
+  std::vector<std::pair<std::string, int>> polarity, dead_axis, dead_coil;
+  struct Move {
+    std::string id;
+    double distance = 0;  ///< m
+    double time = -1;     ///< s (negative: half-way)
+  };
+  std::vector<Move> moves;
+  bool empty() const {
+    return swaps.empty() && polarity.empty() && dead_axis.empty() && dead_coil.empty() && moves.empty();
+  }
+};
+
+/// Parses "swap:S003,S017 polarity:S008/1 dead-axis:S012/2 dead-coil:S021/1 move:S030/2mm"
+/// (space- or semicolon-separated items); validates ids, coils and axes against the layout.
+FaultSpec parse_faults(const std::vector<std::string>& items, const Layout& layout);
+/// The faults as JSON (the recording's simulation.faults).
+Json faults_to_json(const FaultSpec& f);
+
 struct RecordingSimOptions {
   std::string protocol = "fdm";
   double sample_rate = 2000;             ///< Hz
@@ -50,11 +83,17 @@ struct RecordingSimOptions {
   double linear_range = 4e-9;            ///< T
   double saturation = 6e-9;              ///< T
   double zone_radius = 0.20;             ///< m: receivers demodulated for each source
-  std::vector<std::string> source_order; ///< empty: sensors then fixed sources, layout order
-  std::vector<double> fdm_frequencies = {22.0, 30.0, 38.0};  ///< Hz
-  double carrier = 30.0;                 ///< Hz (tdm, cdm)
+  std::vector<std::string> source_order; ///< empty: sensors, fixed sources, head coils (layout order)
+  /// One carrier per coil for every source (overrides the alternating spread sets).
+  std::vector<double> fdm_frequencies;
+  double carrier = 0;                    ///< Hz: one carrier for tdm/cdm (0: the spread plan)
   std::uint64_t seed = 1;
   FieldModel model = FieldModel::kExact;
+  /// Sensor response: per-sensor low-pass cut-off drawn uniformly in [lo, hi] Hz (both 0:
+  /// flat), and a delay of the acquisition chain (s).
+  double bandwidth_lo = 0, bandwidth_hi = 0;
+  double delay = 0;
+  FaultSpec faults;
   /// Optional motion: the true layout at time t (s). Couplings are re-evaluated every
   /// `motion_step` seconds. Null: static layout.
   std::function<Layout(double t)> layout_at;
@@ -62,12 +101,18 @@ struct RecordingSimOptions {
   /// > 0: total duration (s). Sequential spans repeat the source order until it is
   /// filled (motion recordings); 0: one span per source.
   double duration = 0;
-  /// With fixed sources: they all emit for the whole `duration`, each coil on its own
-  /// carrier (multiples of 5 Hz in 15..95 Hz without 50), the tracking set-up; sensors'
-  /// own coils stay off.
+  /// With fixed sources or head coils: they all emit for the whole `duration`, each coil
+  /// on its own carrier (multiples of 5 Hz in 15..95 Hz without 50), the tracking set-up;
+  /// sensors' own coils stay off.
   bool continuous_fixed_sources = false;
   std::function<void(double fraction)> progress;
+  /// Throws InputError naming the field for a bad value (recording_simulator.cpp lists
+  /// the bounds: at most kMaxSimulatedSamples samples, ...).
+  void validate() const;
 };
+
+/// The most samples x channels a simulation will allocate (an input error beyond it).
+inline constexpr double kMaxSimulatedValues = 2.0e9;
 
 struct SimulatedRecording {
   RecordingInfo info;
@@ -77,5 +122,9 @@ struct SimulatedRecording {
 
 /// Throws InputError for bad options (unknown protocol, m > 3 for cdm, ...).
 SimulatedRecording simulate_recording(const Layout& truth, const RecordingSimOptions& options);
+
+/// The acquisition's plan only (channels, schedule, sample count; no samples): what
+/// `opmloc schedule` writes.
+RecordingInfo plan_acquisition(const Layout& layout, const RecordingSimOptions& options);
 
 }  // namespace opmloc

@@ -1,25 +1,47 @@
-// opmloc/cli/commands.h — commands with more than a few lines of orchestration.
+// opmloc/cli/commands.h — the `opmloc` command: one registration function per command
+// (its options bound to a library options struct, its run function), the shared error
+// handling and progress display.
+//
+// Errors: every failure ends in one line "opmloc: <file>: <key>: <reason>" on stderr and
+// exit status 2 (bad input, an unusable result, or an internal failure, which says so).
+// Library messages name option fields ("duration_per_source: ..."); the CLI rewrites a
+// leading field name into the flag that sets it ("--duration-per-source: ...").
 #pragma once
 
+#include <CLI/CLI.hpp>
+
 #include <cstdint>
+#include <functional>
 #include <string>
+#include <vector>
 
 namespace opmloc::cli {
 
-bool progress_enabled();
-void progress(const std::string& stage, double fraction);
-
-struct DemoOptions {
-  std::string output = "out/demo";
-  std::string preset = "adult64";
-  std::string protocol = "fdm";
-  std::string ambient = "unshielded";
-  double duration_per_source = 0.5;
-  std::uint64_t seed = 1;
-  bool quiet = false;
+/// A registered command: run() is called when its subcommand was given.
+struct Command {
+  CLI::App* app = nullptr;
+  std::function<int()> run;
 };
 
-/// layout -> simulate -> demodulate -> localize (joint, patent) -> report; prints a table.
-int run_demo(const DemoOptions& options);
+bool quiet();
+bool progress_enabled();
+void progress(const std::string& stage, double fraction);
+/// Informational line on stderr (muted by --quiet).
+void info(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
+
+/// Throws InputError when the output is one of the inputs (or inside an input directory).
+void check_output(const std::string& output, const std::vector<std::string>& inputs);
+
+Command register_layout(CLI::App& app);
+Command register_couplings(CLI::App& app);
+Command register_simulate(CLI::App& app);
+Command register_demodulate(CLI::App& app);
+Command register_schedule(CLI::App& app);
+Command register_localize(CLI::App& app);
+Command register_crb(CLI::App& app);
+Command register_track(CLI::App& app);
+Command register_report(CLI::App& app);
+Command register_export(CLI::App& app);
+Command register_demo(CLI::App& app);
 
 }  // namespace opmloc::cli

@@ -5,6 +5,7 @@
 
 #include "acquisition/demodulator.h"
 #include "acquisition/recording_simulator.h"
+#include "acquisition/schedule.h"
 #include "cli/commands.h"
 #include "estimation/crb.h"
 #include "estimation/metrics.h"
@@ -15,9 +16,44 @@
 namespace opmloc::cli {
 
 namespace {
+
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-}  // namespace
+
+struct DemoOptions {
+  std::string output = "out/demo";
+  std::string preset = "adult64";
+  std::string protocol = "fdm";
+  std::string ambient = "unshielded";
+  double duration_per_source = 0.5;
+  std::uint64_t seed = 1;
+  bool miscalibrated = false;
+};
+
+/// The miscalibration of `--miscalibrated`: ordinary data-sheet tolerances.
+Tolerances demo_tolerances() {
+  Tolerances t;
+  t.gain = 0.03;
+  t.moment = 0.03;
+  t.axis = 2.0 * kPi / 180;
+  t.coil_axis = 2.0 * kPi / 180;
+  return t;
+}
+
+struct Row {
+  std::string name;
+  PosesFile poses;
+  double seconds = 0;
+};
+
+void print_row(const Row& r, const Layout& truth, double crb_p, double crb_o) {
+  const ShapeError e = shape_error(r.poses.sensors, truth);
+  double rp, ro;
+  rms_std(r.poses.sensors, &rp, &ro);
+  std::printf("%-16s %3d/%-3zu %13.2f %14.4f %8.2f %8.2f %12.2f %9s %9.2f\n", r.name.c_str(), e.sensors, r.poses.sensors.size(),
+              e.rms_position * 1e6, e.rms_orientation * 180 / kPi, e.rms_position / crb_p, e.rms_orientation / crb_o,
+              rp * 1e6, r.poses.summary.value("model_mismatch", false) ? "yes" : "no", r.seconds);
+}
 
 int run_demo(const DemoOptions& o) {
   std::error_code ec;
@@ -27,8 +63,13 @@ int run_demo(const DemoOptions& o) {
   Json timing = Json::object();
 
   auto t0 = Clock::now();
-  const Layout nominal = helmet_preset(o.preset);
-  const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180.0, o.seed);
+  Layout nominal = helmet_preset(o.preset);
+  Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180.0, o.seed);
+  if (o.miscalibrated) {
+    truth = miscalibrate(truth, demo_tolerances(), o.seed);
+    set_tolerances(&nominal, demo_tolerances());
+    set_tolerances(&truth, demo_tolerances());
+  }
   write_layout(dir + "/nominal_layout.json", nominal);
   write_layout(dir + "/true_layout.json", truth);
   timing["layout_s"] = since(t0);
@@ -42,6 +83,7 @@ int run_demo(const DemoOptions& o) {
   so.progress = [](double f) { progress("simulate", f); };
   const SimulatedRecording rec = simulate_recording(truth, so);
   write_recording(dir + "/recording", rec.info, rec.samples);
+  write_schedule(dir + "/recording/schedule.json", schedule_of(rec.info));
   timing["simulate_s"] = since(t0);
 
   t0 = Clock::now();
@@ -50,61 +92,99 @@ int run_demo(const DemoOptions& o) {
   write_couplings(dir + "/couplings.json", C);
   timing["demodulate_s"] = since(t0);
 
-  t0 = Clock::now();
   // The bound of this very acquisition: Fisher information with the demodulated sigmas
-  // at the true poses, in the rigid-fit gauge (the shape error's bound).
-  std::vector<Pose> poses;
-  for (const auto& e : truth.sensors) poses.push_back(e.pose);
-  const GaugeCovariance gc = gauge_covariances(network_fisher(truth, poses, C.measurements), poses,
-                                               Gauge{}, std::vector<bool>(poses.size(), true));
-  std::vector<PoseEstimate> bound(poses.size());
-  for (size_t i = 0; i < poses.size(); ++i) bound[i].covariance = gc.covariance[i];
-  double crb_p, crb_o;
-  rms_std(bound, &crb_p, &crb_o);
+  // at the true poses, in the rigid-fit gauge (the shape error's bound); with a
+  // miscalibrated array, also the Bayesian bound of the calibrated problem.
+  t0 = Clock::now();
+  const MeasurementGraph graph = MeasurementGraph::build(truth, C);
+  const CrbResult crb = acquisition_crb(truth, graph, CrbOptions{});
+  CrbResult crb_cal;
+  if (o.miscalibrated) {
+    CrbOptions co;
+    co.calibration = CalibrationLevel::kFull;
+    crb_cal = acquisition_crb(truth, graph, co);
+  }
   timing["crb_s"] = since(t0);
 
-  std::printf("opmloc demo: %s (%zu sensors), protocol %s, %s, %.2f s per source: %.1f s of "
-              "acquisition, %d couplings demodulated (%d dropped)\n",
-              o.preset.c_str(), nominal.sensors.size(), o.protocol.c_str(), o.ambient.c_str(),
-              o.duration_per_source, rec.acquisition_time, dr.pairs, dr.pairs_dropped);
-  std::printf("stages: layout %.2f s, simulate %.2f s, demodulate %.2f s, bound %.2f s\n",
-              timing["layout_s"].get<double>(), timing["simulate_s"].get<double>(),
-              timing["demodulate_s"].get<double>(), timing["crb_s"].get<double>());
-  std::printf("Cramer-Rao bound of this acquisition (shape): %.2f um, %.4f deg\n\n", crb_p * 1e6,
-              crb_o * 180 / kPi);
-  std::printf("%-7s %7s %13s %14s %8s %8s %9s\n", "method", "ok", "rms pos (um)", "rms ori (deg)",
-              "pos/CRB", "ori/CRB", "time (s)");
-  for (const std::string method : {"joint", "patent"}) {
+  std::printf("opmloc demo: %s (%d sensors%s), protocol %s, %s, %.2f s per source: %.1f s of "
+              "acquisition, %d couplings demodulated (%d dropped); response: %s\n",
+              o.preset.c_str(), nominal.num_sensors(), o.miscalibrated ? ", miscalibrated 3 %/3 %/2 deg/2 deg" : "",
+              o.protocol.c_str(), o.ambient.c_str(), o.duration_per_source, rec.acquisition_time, dr.pairs,
+              dr.pairs_dropped, dr.response.c_str());
+  std::printf("stages: layout %.2f s, simulate %.2f s, demodulate %.2f s, bound %.2f s\n", timing["layout_s"].get<double>(),
+              timing["simulate_s"].get<double>(), timing["demodulate_s"].get<double>(), timing["crb_s"].get<double>());
+  std::printf("Cramer-Rao bound of this acquisition (shape): %.2f um, %.4f deg", crb.rms_position * 1e6,
+              crb.rms_orientation * 180 / kPi);
+  if (o.miscalibrated)
+    std::printf("; Bayesian bound with the calibration estimated: %.2f um, %.4f deg", crb_cal.rms_position * 1e6,
+                crb_cal.rms_orientation * 180 / kPi);
+  std::printf("\n\n%-16s %7s %13s %14s %8s %8s %12s %9s %9s\n", "method", "ok", "rms pos (um)", "rms ori (deg)", "pos/CRB",
+              "ori/CRB", "std (um)", "mismatch", "time (s)");
+  std::vector<Row> rows;
+  auto run = [&](const std::string& name, const std::string& method, CalibrationLevel cal) {
     LocalizeOptions lo;
     lo.method = method;
+    lo.calibration = cal;
     lo.progress = [](const std::string& s, double f) { progress(s, f); };
-    t0 = Clock::now();
-    PosesFile P = localize(nominal, C, lo);
-    const double t = since(t0);
-    timing["localize_" + method + "_s"] = t;
-    const ShapeError e = shape_error(P.sensors, truth);
-    P.summary["demo"] = Json{{"rms_position_error", e.rms_position}, {"rms_orientation_error", e.rms_orientation},
-                             {"crb_rms_position", crb_p}, {"crb_rms_orientation", crb_o}};
-    write_poses(dir + "/poses_" + method + ".json", P);
-    std::printf("%-7s %3d/%-3zu %13.2f %14.4f %8.2f %8.2f %9.2f\n", method.c_str(), e.sensors,
-                P.sensors.size(), e.rms_position * 1e6, e.rms_orientation * 180 / kPi,
-                e.rms_position / crb_p, e.rms_orientation / crb_o, t);
-    if (method == "joint") {
-      t0 = Clock::now();
-      ReportInput in;
-      in.nominal = &nominal;
-      in.poses = &P;
-      in.truth = &truth;
-      in.title = "opmloc demo: " + o.preset + ", " + o.protocol + ", joint maximum likelihood";
-      in.extra = Json{{"CRB rms position (m)", crb_p}, {"CRB rms orientation (rad)", crb_o},
-                      {"acquisition time (s)", rec.acquisition_time}, {"stage times (s)", timing}};
-      write_report(dir + "/report.html", in);
-      timing["report_s"] = since(t0);
-    }
+    const auto t = Clock::now();
+    Row r{name, localize(nominal, C, lo), 0};
+    r.seconds = since(t);
+    timing["localize_" + name + "_s"] = r.seconds;
+    rows.push_back(std::move(r));
+  };
+  run("joint", "joint", CalibrationLevel::kNone);
+  if (o.miscalibrated) run("joint-calibrated", "joint", CalibrationLevel::kFull);
+  run("patent", "patent", CalibrationLevel::kNone);
+  for (auto& r : rows) {
+    const bool cal = r.name == "joint-calibrated";
+    const CrbResult& b = cal ? crb_cal : crb;
+    print_row(r, truth, b.rms_position, b.rms_orientation);
+    const ShapeError e = shape_error(r.poses.sensors, truth);
+    r.poses.summary["demo"] = Json{{"rms_position_error", e.rms_position}, {"rms_orientation_error", e.rms_orientation},
+                                   {"crb_rms_position", b.rms_position}, {"crb_rms_orientation", b.rms_orientation}};
+    write_poses(dir + "/poses_" + r.name + ".json", r.poses);
   }
-  std::printf("\nwrote %s/: nominal_layout.json, true_layout.json, recording/, couplings.json, "
-              "poses_joint.json, poses_patent.json, report.html\n", dir.c_str());
+  if (o.miscalibrated)
+    std::printf("(pos/CRB of joint-calibrated is against the Bayesian bound of the calibrated problem; the others against the "
+                "bound with the calibration known)\n");
+  t0 = Clock::now();
+  const Row& shown = rows[o.miscalibrated ? 1 : 0];
+  ReportInput in;
+  in.nominal = &nominal;
+  in.poses = &shown.poses;
+  in.truth = &truth;
+  in.title = "opmloc demo: " + o.preset + ", " + o.protocol + ", " + shown.name;
+  in.extra = Json{{"CRB rms position (m)", crb.rms_position}, {"CRB rms orientation (rad)", crb.rms_orientation},
+                  {"acquisition time (s)", rec.acquisition_time}, {"stage times (s)", timing}};
+  if (o.miscalibrated) {
+    in.extra["Bayesian CRB with calibration, rms position (m)"] = crb_cal.rms_position;
+    const ShapeError eu = shape_error(rows[0].poses.sensors, truth);
+    in.extra["uncalibrated joint: rms position error (m)"] = eu.rms_position;
+  }
+  write_report(dir + "/report.html", in);
+  timing["report_s"] = since(t0);
+  std::printf("\nwrote %s/: nominal_layout.json, true_layout.json, recording/, couplings.json, poses_*.json, report.html\n",
+              dir.c_str());
   return 0;
+}
+
+}  // namespace
+
+Command register_demo(CLI::App& app) {
+  auto o = std::make_shared<DemoOptions>();
+  auto* c = app.add_subcommand("demo",
+      "end-to-end example on a built-in helmet: layout -> simulate -> demodulate -> localize (joint and patent) -> report; "
+      "accuracy against the truth and the Cramer-Rao bound");
+  c->add_option("--output", o->output, "directory for the layouts, recording, couplings, poses and report")->capture_default_str();
+  c->add_option("--preset", o->preset, "helmet preset")->capture_default_str();
+  c->add_option("--protocol", o->protocol, "tdm, fdm or cdm")->capture_default_str();
+  c->add_option("--ambient", o->ambient, "unshielded, shielded or none")->capture_default_str();
+  c->add_option("--duration-per-source", o->duration_per_source, "s of emission per source")->capture_default_str();
+  c->add_option("--seed", o->seed, "random seed")->capture_default_str();
+  c->add_flag("--miscalibrated", o->miscalibrated,
+              "sensors off their model by 3 % gain, 3 % moment, 2 deg axes and coil axes: uncalibrated, calibrated "
+              "(--calibrate full) and the bounds side by side");
+  return {c, [o] { return run_demo(*o); }};
 }
 
 }  // namespace opmloc::cli

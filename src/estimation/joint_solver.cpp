@@ -1,221 +1,277 @@
 #include "estimation/joint_solver.h"
 
-#include <ceres/ceres.h>
-
-#include <array>
 #include <chrono>
-#include <memory>
 
-#include "estimation/coupling_factor.h"
+#include "physics/coupling_jacobian.h"
 
 namespace opmloc {
 
 namespace {
 
-// One measurement between two state blocks (analytic Jacobians, coupling_jacobian.h);
-// reference rotations by pointer (they are re-anchored between solves). A fixed source
-// is a constant block.
-class CouplingCost : public ceres::CostFunction {
- public:
-  CouplingCost(const CouplingFactor* f, const Mat3d* Rs, const Mat3d* Rr, bool two_blocks,
-               const double* fixed_src = nullptr)
-      : f_(f), Rs_(Rs), Rr_(Rr), fixed_src_(fixed_src) {
-    set_num_residuals(f->num_residuals());
-    if (two_blocks) mutable_parameter_block_sizes()->push_back(6);
-    mutable_parameter_block_sizes()->push_back(6);
+NetworkState initial_state(const Layout& L, const JointOptions& opt, const Gauge& gauge) {
+  NetworkState x = NetworkState::nominal(L);
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const bool use = !opt.initial.empty() && (opt.initial_valid.empty() || opt.initial_valid[i]);
+    if (use) x.pose[i] = opt.initial[i];
   }
-  bool Evaluate(double const* const* x, double* residuals, double** jac) const override {
-    const bool two = fixed_src_ == nullptr;
-    const double* xs = two ? x[0] : fixed_src_;
-    const double* xr = two ? x[1] : x[0];
-    double* Js = (jac && two) ? jac[0] : nullptr;
-    double* Jr = jac ? (two ? jac[1] : jac[0]) : nullptr;
-    factor_evaluate(*f_, xs, *Rs_, xr, *Rr_, residuals, Js, Jr);
-    return true;
+  if (gauge.kind == GaugeKind::kReference) x.pose[gauge.held.value] = L.sensor(gauge.held).pose;
+  if (!opt.initial_head.empty()) x.head = opt.initial_head;
+  return x;
+}
+
+void check_priors(const Layout& L, const JointOptions& opt) {
+  if (opt.calibration == CalibrationLevel::kNone) return;
+  for (const auto& e : L.sensors())
+    if (e.model.tolerances.any()) return;
+  throw InputError("layout: sensor_model.tolerances: --calibrate needs the tolerances of the sensors "
+                   "(the priors of the calibration); none are given");
+}
+
+ProblemOptions problem_options(const JointOptions& opt, const Gauge& gauge, std::vector<bool> active) {
+  ProblemOptions po;
+  po.calibration = opt.calibration;
+  po.model = opt.model;
+  po.active = std::move(active);
+  if (gauge.kind != GaugeKind::kFixedSources) po.held = gauge.held;
+  po.trusted = opt.trusted;
+  po.distances = opt.distances;
+  return po;
+}
+
+int prior_components(const NetworkProblem& P) {
+  const ParameterIndex& ix = P.index();
+  int n = static_cast<int>(P.options().distances.size());
+  for (int i = 0; i < P.layout().num_sensors(); ++i)
+    for (int k : ix.calib_components(SensorIndex(i))) n += k >= 0;
+  for (int h = 0; h < P.layout().num_head_coils(); ++h) n += ix.head_moment(HeadCoilIndex(h)) >= 0;
+  return n;
+}
+
+JointSummary summarize(const NetworkProblem& P, const NetworkState& x, const SolveReport& rep,
+                       const Gauge& gauge) {
+  JointSummary s;
+  s.termination = rep.termination;
+  s.usable = rep.usable;
+  s.initial_cost = rep.initial_cost;
+  s.final_cost = rep.final_cost;
+  s.iterations = rep.iterations;
+  s.chi2 = P.chi2(x, &s.residuals);
+  s.parameters = P.index().dimension();
+  // Priors add one residual per constrained component: they do not consume dof.
+  s.dof = s.residuals - s.parameters + prior_components(P);
+  s.chi2_per_dof = s.dof > 0 ? s.chi2 / s.dof : 0.0;
+  s.unit_weights = P.graph().unit_weights();
+  s.gauge = gauge.describe(P.layout());
+  return s;
+}
+
+CalibrationEstimate calibration_of(const Element& e, const Pose& pose, const Eigen::VectorXd& c,
+                                   const Eigen::MatrixXd& C) {
+  // C: covariance of (pose 6, calibration components) of this sensor.
+  const CalibrationLayout cl(e.model.n(), e.model.m());
+  const ReceiverAxes ax = sensor_axes(e, c.data());
+  const EmitterCoils co = sensor_coils(e, c.data());
+  CalibrationEstimate out;
+  for (int i = 0; i < cl.n; ++i) {
+    const int g = 6 + cl.gain(i), t = 6 + cl.axis_tilt(i);
+    out.gains.push_back(ax.gain[i]);
+    out.gain_std.push_back(e.gains[i] * std::sqrt(std::max(0.0, C(g, g))));
+    const Vec3d v = pose.R * ax.axis[i];
+    out.sensing_axes.push_back(v);
+    // dv = -[v]x dth - R [a]x J_l(E t) E dt: the direction's covariance, trace = mean square angle.
+    const Eigen::Matrix<double, 3, 2> E = tangent_basis(e.model.measure_axes[i]);
+    const Vec3d w = E * Eigen::Vector2d(c(cl.axis_tilt(i)), c(cl.axis_tilt(i) + 1));
+    Eigen::Matrix<double, 3, 5> J;
+    J.leftCols<3>() = -hat(v);
+    J.rightCols<2>() = -pose.R * hat(ax.axis[i]) * so3_left_jacobian(w) * E;
+    std::vector<int> idx = {3, 4, 5, t, t + 1};
+    const Eigen::Matrix<double, 5, 5> Cs = C(idx, idx);
+    out.sensing_axis_std.push_back(std::sqrt(std::max(0.0, (J * Cs * J.transpose()).trace())));
   }
-
- private:
-  const CouplingFactor* f_;
-  const Mat3d* Rs_;
-  const Mat3d* Rr_;
-  const double* fixed_src_;
-};
-
-class ProgressCallback : public ceres::IterationCallback {
- public:
-  explicit ProgressCallback(std::function<void(int, double)> fn) : fn_(std::move(fn)) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
-    if (fn_) fn_(s.iteration, s.cost);
-    return ceres::SOLVER_CONTINUE;
+  for (int j = 0; j < cl.m; ++j) {
+    const double M0 = e.model.coils[j].dipole_moment();
+    const Vec3d v = pose.R * co.coil[j].axis;
+    out.coil_moments.push_back(M0 * co.scale[j] * v);
+    const int k = 6 + cl.moment(j), t = 6 + cl.coil_tilt(j);
+    out.moment_std.push_back(M0 * std::sqrt(std::max(0.0, C(k, k))));
+    const Eigen::Matrix<double, 3, 2> E = tangent_basis(e.model.coils[j].axis);
+    const Vec3d w = E * Eigen::Vector2d(c(cl.coil_tilt(j)), c(cl.coil_tilt(j) + 1));
+    Eigen::Matrix<double, 3, 5> J;
+    J.leftCols<3>() = -hat(v);
+    J.rightCols<2>() = -pose.R * hat(co.coil[j].axis) * so3_left_jacobian(w) * E;
+    std::vector<int> idx = {3, 4, 5, t, t + 1};
+    const Eigen::Matrix<double, 5, 5> Cs = C(idx, idx);
+    out.coil_axis_std.push_back(std::sqrt(std::max(0.0, (J * Cs * J.transpose()).trace())));
   }
+  return out;
+}
 
- private:
-  std::function<void(int, double)> fn_;
-};
+double rms_position_std(const std::vector<PoseEstimate>& est) {
+  double s = 0;
+  int n = 0;
+  for (const auto& e : est)
+    if (e.ok()) {
+      s += e.covariance.block<3, 3>(0, 0).trace();
+      ++n;
+    }
+  return n ? std::sqrt(s / n) : 0.0;
+}
+
+// The position bound of the same problem with the calibration known (held at x).
+double known_calibration_bound(const Layout& L, const MeasurementGraph& graph, ProblemOptions po,
+                               const NetworkState& x, const Gauge& gauge) {
+  po.calibration = CalibrationLevel::kNone;
+  const NetworkCovariance cov(L, graph, po, x, gauge);
+  double s = 0;
+  int n = 0;
+  for (int i = 0; i < L.num_sensors(); ++i)
+    if (cov.active(SensorIndex(i))) {
+      s += cov.pose(SensorIndex(i)).block<3, 3>(0, 0).trace();
+      ++n;
+    }
+  return n ? std::sqrt(s / n) : 0.0;
+}
+
+// Consistency test; when the fit is inconsistent, the covariance covers the model error.
+void account_for_model_error(const Layout& L, const MeasurementGraph& graph, ProblemOptions po,
+                             const NetworkState& x, NetworkCovariance* cov, JointSummary* s) {
+  for (int i = 0; i < L.num_sensors(); ++i) po.active[i] = cov->active(SensorIndex(i));
+  const NetworkProblem P(L, graph, po);
+  if (P.index().dimension() != cov->index().dimension()) return;  // (degenerate drops changed it)
+  const Consistency c = test_consistency(P, x, s->dof);
+  s->chi2_quantile = c.quantile;
+  s->model_mismatch = c.mismatch;
+  for (const auto& [id, v] : c.worst) s->worst.emplace_back(L.sensor(id).id, v);
+  if (!c.mismatch) return;
+  s->inflation = std::max(1.0, s->chi2_per_dof);
+  s->model_error = "chi2";
+  Eigen::MatrixXd extra;
+  if (po.calibration == CalibrationLevel::kNone) {
+    extra = calibration_error_covariance(P, x, cov->unprojected());
+    if (extra.size() > 0 && extra.norm() > 0) s->model_error = "chi2+calibration_tolerances";
+  }
+  cov->inflate(s->inflation, extra);
+}
+
+void to_output_frame(const SE3& T, JointResult* r) {
+  transform_estimates(T, &r->sensors);
+  for (auto& h : r->head_coils) {
+    if (!h.ok()) continue;
+    h.position = T.apply(h.position);
+    h.axis = T.R * h.axis;
+    h.position_covariance = T.R * h.position_covariance * T.R.transpose();
+  }
+  r->to_output = T;
+}
 
 }  // namespace
 
-RigidTransform fit_to_nominal(const Layout& layout, std::vector<PoseEstimate>* est) {
-  std::vector<Vec3d> from, to;
-  for (size_t i = 0; i < est->size(); ++i) {
-    if (!(*est)[i].ok()) continue;
-    from.push_back((*est)[i].pose.position);
-    to.push_back(layout.sensors[i].pose.position);
+std::vector<PoseEstimate> estimates_of(const Layout& L, const NetworkState& x, const NetworkCovariance& cov,
+                                       CalibrationLevel level) {
+  std::vector<PoseEstimate> out;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const SensorIndex s(i);
+    PoseEstimate e;
+    e.id = L.sensor(s).id;
+    e.channels = L.sensor(s).channels;
+    e.status = cov.sensor_status(s);
+    e.pose = x.pose[i];
+    if (e.ok()) {
+      e.covariance = cov.pose(s);
+      if (level != CalibrationLevel::kNone)
+        e.calibration = calibration_of(L.sensor(s), x.pose[i], x.calib[i], cov.pose_and_calibration(s));
+    }
+    out.push_back(std::move(e));
   }
-  RigidTransform T;
-  if (from.size() < 3) return T;
-  T = fit_rigid(from, to);
-  Mat6d Rb = Mat6d::Zero();
-  Rb.block<3, 3>(0, 0) = T.R;
-  Rb.block<3, 3>(3, 3) = T.R;
-  for (auto& e : *est) {
-    if (!e.ok()) continue;
-    e.pose = T.apply(e.pose);
-    e.covariance = Rb * e.covariance * Rb.transpose();
-  }
-  return T;
+  return out;
 }
 
-JointResult solve_joint(const Layout& layout, const CouplingSet& couplings,
-                        const JointOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const int N = static_cast<int>(layout.sensors.size());
-  const Gauge gauge = choose_gauge(layout, couplings, opt.reference);
-  int anchor = -1;
-  std::vector<bool> active = reachable_sensors(layout, couplings, gauge, &anchor);
-
-  // States: sensors (free unless held) and fixed sources (constant).
-  std::vector<std::array<double, 6>> x(N);
-  std::vector<Mat3d> Rref(N);
-  for (int i = 0; i < N; ++i) {
-    const bool use_init = !opt.initial.empty() && (opt.initial_valid.empty() || opt.initial_valid[i]);
-    Pose p0 = use_init ? opt.initial[i] : layout.sensors[i].pose;
-    if (gauge.kind == GaugeKind::kReference && i == gauge.reference) p0 = layout.sensors[i].pose;
-    x[i] = {p0.position(0), p0.position(1), p0.position(2), 0, 0, 0};
-    Rref[i] = p0.R;
+std::vector<HeadCoilEstimate> head_estimates_of(const Layout& L, const NetworkState& x,
+                                                const NetworkCovariance& cov) {
+  std::vector<HeadCoilEstimate> out;
+  for (int h = 0; h < L.num_head_coils(); ++h) {
+    const HeadCoilIndex hi(h);
+    HeadCoilEstimate e;
+    e.id = L.head_coil(hi).id;
+    e.label = L.head_coil(hi).label;
+    e.status = cov.head_status(hi);
+    e.position = x.head[h].position;
+    e.axis = x.head[h].axis;
+    e.moment = L.head_coil(hi).model.coils[0].dipole_moment() * (1.0 + x.head[h].moment_error);
+    if (e.ok()) e.position_covariance = cov.head_coil(hi).topLeftCorner<3, 3>();
+    out.push_back(e);
   }
-  const int S = static_cast<int>(layout.sources.size());
-  std::vector<std::array<double, 6>> xs(S);
-  std::vector<Mat3d> Rsrc(S);
-  for (int k = 0; k < S; ++k) {
-    const Pose& p = layout.sources[k].pose;
-    xs[k] = {p.position(0), p.position(1), p.position(2), 0, 0, 0};
-    Rsrc[k] = p.R;
-  }
+  return out;
+}
 
-  bool unit_weights = false;
-  std::vector<CouplingFactor> factors;
-  std::vector<std::pair<int, int>> ends;  // (source index or -1-k, receiver index)
-  factors.reserve(couplings.measurements.size());
-  for (const auto& m : couplings.measurements) {
-    const int is = layout.find(m.source), ir = layout.find(m.receiver);
-    if (!active[ir] || (is >= 0 && !active[is])) continue;
-    if (m.covariance.size() == 0) unit_weights = true;
-    factors.push_back(factor_for(layout, m, opt.model));
-    ends.emplace_back(is, ir);
-  }
-
-  ceres::Problem::Options popt;
-  ceres::Problem problem(popt);
-  int residuals = 0;
-  for (size_t k = 0; k < factors.size(); ++k) {
-    const auto [is, ir] = ends[k];
-    const int q = factors[k].num_residuals();
-    residuals += q;
-    ceres::LossFunction* loss = opt.huber_delta > 0 ? new ceres::HuberLoss(opt.huber_delta) : nullptr;
-    if (is >= 0) {
-      auto* cf = new CouplingCost(&factors[k], &Rref[is], &Rref[ir], true);
-      problem.AddResidualBlock(cf, loss, x[is].data(), x[ir].data());
-    } else {
-      const int s = -1 - is;
-      auto* cf = new CouplingCost(&factors[k], &Rsrc[s], &Rref[ir], false, xs[s].data());
-      problem.AddResidualBlock(cf, loss, x[ir].data());
+Layout calibrated_layout_of(const Layout& L, const JointResult& r) {
+  Layout out = calibrated_layout(L, r.state);
+  auto rms = [](const std::vector<double>& v, const std::vector<double>* ref) {
+    double s = 0;
+    for (size_t k = 0; k < v.size(); ++k) s += std::pow(ref ? v[k] / (*ref)[k] : v[k], 2);
+    return v.empty() ? 0.0 : std::sqrt(s / v.size());
+  };
+  for (int i = 0; i < out.num_sensors(); ++i) {
+    const PoseEstimate& e = r.sensors[i];
+    if (!e.ok() || !e.calibration) continue;
+    const CalibrationEstimate& c = *e.calibration;
+    std::vector<double> moments;
+    for (const auto& m : c.coil_moments) moments.push_back(m.norm());
+    Tolerances t;
+    t.gain = rms(c.gain_std, &c.gains);
+    t.moment = rms(c.moment_std, &moments);
+    t.axis = rms(c.sensing_axis_std, nullptr) / std::sqrt(2.0);  // per perpendicular component
+    t.coil_axis = rms(c.coil_axis_std, nullptr) / std::sqrt(2.0);
+    const Tolerances& prior = L.sensors()[i].model.tolerances;
+    if (r.calibration != CalibrationLevel::kFull) {  // tilts not estimated: as uncertain as before
+      t.axis = prior.axis;
+      t.coil_axis = prior.coil_axis;
     }
+    if (prior.axis == 0) t.axis = 0;
+    if (prior.coil_axis == 0) t.coil_axis = 0;
+    if (prior.gain == 0) t.gain = 0;
+    if (prior.moment == 0) t.moment = 0;
+    out.model_mut(EmitterRef::of(SensorIndex(i))).tolerances = t;
   }
-  int held = -1;
-  if (gauge.kind != GaugeKind::kFixedSources && anchor >= 0 && problem.HasParameterBlock(x[anchor].data())) {
-    held = anchor;
-    problem.SetParameterBlockConstant(x[anchor].data());
-  }
+  for (int h = 0; h < out.num_head_coils(); ++h)
+    if (r.head_coils[h].ok()) out.set_pose(EmitterRef::of(HeadCoilIndex(h)), Pose{r.head_coils[h].position, Mat3d::Identity()});
+  return out;
+}
+
+JointResult solve_joint(const Layout& L, const MeasurementGraph& graph, const JointOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  check_priors(L, opt);
+  const Gauge gauge = choose_gauge(L, graph, opt.reference);
+  const ProblemOptions po = problem_options(opt, gauge, reachable_sensors(L, graph, gauge));
+  const NetworkProblem problem(L, graph, po);
 
   JointResult out;
-  ceres::Solver::Options so;
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  so.max_num_iterations = opt.max_iterations;
-  so.num_threads = std::max(1, opt.num_threads);
-  so.function_tolerance = 1e-12;
-  so.gradient_tolerance = 1e-14;
-  so.parameter_tolerance = 1e-12;
-  so.logging_type = ceres::SILENT;
-  ProgressCallback cb(opt.progress);
-  if (opt.progress) so.callbacks.push_back(&cb);
-  ceres::Solver::Summary sum;
-  int iterations = 0;
-  double initial_cost = -1;
-  for (int pass = 0; pass < 3 && residuals > 0; ++pass) {
-    ceres::Solve(so, &problem, &sum);
-    if (initial_cost < 0) initial_cost = sum.initial_cost;
-    iterations += static_cast<int>(sum.iterations.size()) - 1;
-    // Re-anchor rotations so that w = 0 at the solution (covariance coordinates).
-    double max_w = 0;
-    for (int i = 0; i < N; ++i) {
-      const Vec3d w(x[i][3], x[i][4], x[i][5]);
-      max_w = std::max(max_w, w.norm());
-      Rref[i] = project_to_so3(exp_so3(w) * Rref[i]);
-      x[i][3] = x[i][4] = x[i][5] = 0;
-    }
-    if (max_w < 1e-3) break;  // the linearisation about the new anchor is already exact
-  }
-  if (residuals > 0) ceres::Solve(so, &problem, &sum);  // polish at w ~ 0
+  out.calibration = opt.calibration;
+  out.state = initial_state(L, opt, gauge);
+  SolveOptions so;
+  so.max_iterations = opt.max_iterations;
+  so.num_threads = opt.num_threads;
+  so.huber_delta = opt.huber_delta;
+  so.progress = opt.progress;
+  const SolveReport rep = problem.solve(&out.state, so);
 
-  std::vector<Pose> poses(N);
-  for (int i = 0; i < N; ++i) {
-    poses[i].position = Vec3d(x[i][0], x[i][1], x[i][2]);
-    poses[i].R = project_to_so3(exp_so3(Vec3d(x[i][3], x[i][4], x[i][5])) * Rref[i]);
+  NetworkCovariance cov(L, graph, po, out.state, gauge);
+  out.summary = summarize(problem, out.state, rep, gauge);
+  account_for_model_error(L, graph, po, out.state, &cov, &out.summary);
+  out.sensors = estimates_of(L, out.state, cov, opt.calibration);
+  out.head_coils = head_estimates_of(L, out.state, cov);
+  if (out.summary.unit_weights) {
+    for (auto& e : out.sensors) e.covariance *= out.summary.chi2_per_dof;
+    for (auto& h : out.head_coils) h.position_covariance *= out.summary.chi2_per_dof;
   }
-  // Covariance from the Fisher information at the solution, in the gauge.
-  std::vector<Measurement> used;
-  used.reserve(factors.size());
-  for (const auto& m : couplings.measurements) {
-    const int is = layout.find(m.source), ir = layout.find(m.receiver);
-    if (!active[ir] || (is >= 0 && !active[is])) continue;
-    used.push_back(m);
-  }
-  const Eigen::MatrixXd F = network_fisher(layout, poses, used, opt.model);
-  Gauge g = gauge;
-  if (g.kind == GaugeKind::kFitToNominal) g.reference = held;
-  const GaugeCovariance gc = gauge_covariances(F, poses, g, active);
-
-  int free_params = 0;
-  for (int i = 0; i < N; ++i)
-    if (active[i] && i != held) free_params += 6;
-  const int dof = residuals - free_params;
-  out.summary.termination = std::string(ceres::TerminationTypeToString(sum.termination_type)) +
-                            ": " + sum.message;
-  out.summary.usable = sum.IsSolutionUsable();
-  out.summary.initial_cost = initial_cost;
-  out.summary.final_cost = sum.final_cost;
-  out.summary.chi2_per_dof = dof > 0 ? 2.0 * sum.final_cost / dof : 0.0;
-  out.summary.iterations = iterations;
-  out.summary.residuals = residuals;
-  out.summary.parameters = free_params;
-  out.summary.unit_weights = unit_weights;
-  out.summary.gauge = gauge.kind == GaugeKind::kFixedSources ? "fixed_sources"
-                      : gauge.kind == GaugeKind::kReference
-                          ? "reference:" + layout.sensors[gauge.reference].id
-                          : "rigid_fit_to_nominal";
-  const double scale = unit_weights ? out.summary.chi2_per_dof : 1.0;
-  for (int i = 0; i < N; ++i) {
-    PoseEstimate e;
-    e.id = layout.sensors[i].id;
-    e.status = gc.status[i];
-    e.pose = poses[i];
-    e.covariance = gc.covariance[i] * scale;
-    out.sensors.push_back(e);
-  }
-  if (gauge.kind == GaugeKind::kFitToNominal) fit_to_nominal(layout, &out.sensors);
-  out.summary.seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.summary.rms_position = rms_position_std(out.sensors);
+  if (opt.calibration != CalibrationLevel::kNone)
+    out.summary.rms_position_known_calibration = known_calibration_bound(L, graph, po, out.state, gauge);
+  SE3 T;
+  if (gauge.kind == GaugeKind::kFitToNominal)
+    T = fit_to_layout(out.sensors, L, opt.nominal_place.empty() ? nullptr : &opt.nominal_place);
+  to_output_frame(T, &out);
+  out.summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }
 

@@ -1,38 +1,49 @@
-// opmloc/estimation/joint_solver.h — one maximum-likelihood estimate of every sensor pose
-// from every measured coupling (a sparse, bundle-adjustment-like problem):
+// opmloc/estimation/joint_solver.h — one maximum-likelihood (with calibration: maximum a
+// posteriori) estimate of every sensor pose, calibration and head coil from every
+// measured coupling: the NetworkProblem solved by Levenberg–Marquardt (Ceres), the
+// covariance from its information at the solution in the gauge (gauge.h), the result in
+// the layout's frame.
 //
-//   min over {p_i, R_i} of 1/2 sum_meas |W (h(x_src, x_rcv) - c)|^2
-//
-// by Levenberg–Marquardt in Ceres (sparse normal Cholesky), the same CouplingFactor as
-// the pair estimator. The gauge (INTERFACES.md) is fixed during the solve by holding one
-// sensor (the reference, or the best-measured one) or by the fixed sources; with the
-// default gauge the result is then rigidly fitted to the nominal layout (positions,
-// equal weights), and the covariance is projected accordingly (see crb.h).
+// Steps: choose the gauge and the reachable sensors; start from the initial state (the
+// patent method's estimate, or nominal); solve; with closed-loop sensors, re-evaluate
+// the secondary (feedback) terms at the solution and solve again until they stop
+// changing (closed_loop.h); compute the covariance; express everything in the output
+// frame (rigid fit to nominal unless a reference or fixed sources anchor it).
 //
 // Options in, a result with a Summary out: termination reason, cost, chi-square per
 // degree of freedom, iterations, time, and a usable flag.
 #pragma once
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
-#include "estimation/crb.h"
-#include "estimation/rigid_fit.h"
-#include "io/couplings_io.h"
+#include "estimation/covariance.h"
+#include "estimation/measurement_graph.h"
+#include "estimation/model_error.h"
+#include "estimation/network_problem.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
 
 namespace opmloc {
 
 struct JointOptions {
-  std::string reference;             ///< sensor id anchoring the frame (empty: default)
-  std::vector<Pose> initial;         ///< per layout sensor; empty: the nominal layout
-  std::vector<bool> initial_valid;   ///< which entries of `initial` to use
+  std::optional<SensorIndex> reference;  ///< sensor anchoring the frame (default: gauge.h)
+  std::vector<Pose> initial;             ///< per layout sensor; empty: the nominal layout
+  std::vector<bool> initial_valid;       ///< which entries of `initial` to use
+  std::vector<HeadCoilState> initial_head;  ///< per head coil; empty: the layout's guesses
   FieldModel model = FieldModel::kExact;
-  double huber_delta = 0.0;          ///< > 0: Huber loss on whitened residuals
+  CalibrationLevel calibration = CalibrationLevel::kNone;
+  std::vector<SensorIndex> trusted;      ///< exact calibration (scale reference)
+  std::vector<DistancePrior> distances;  ///< known distances (scale reference)
+  /// Target of the rigid fit of the default gauge, per sensor (a repaired permutation:
+  /// the layout sensor whose nominal place it occupies). Empty: itself.
+  std::vector<int> nominal_place;
+  double huber_delta = 0.0;              ///< > 0: Huber loss on whitened residual norms
   int max_iterations = 100;
   int num_threads = 2;
+  int max_closed_loop_passes = 8;        ///< fixed-point passes of the feedback terms
   std::function<void(int iteration, double cost)> progress;  ///< optional
 };
 
@@ -40,25 +51,50 @@ struct JointSummary {
   std::string termination;  ///< Ceres' termination type and message
   bool usable = false;
   double initial_cost = 0, final_cost = 0;
-  double chi2_per_dof = 0;  ///< 2 final_cost / (residuals - parameters + gauge)
+  double chi2 = 0;          ///< sum of squared whitened residuals (measurements only)
+  double chi2_per_dof = 0;  ///< chi2 / (residuals - free parameters + prior components)
+  int dof = 0;
   int iterations = 0;
   int residuals = 0, parameters = 0;
+  int closed_loop_passes = 0;
   double seconds = 0;
   std::string gauge;
   bool unit_weights = false;  ///< no sigma given: covariance scaled by chi2_per_dof
+  // Consistency (model_error.h): chi2 against its 99.9 % quantile.
+  bool model_mismatch = false;
+  double chi2_quantile = 0;
+  double inflation = 1.0;           ///< factor on the noise covariance
+  std::string model_error;          ///< "", "chi2" or "chi2+calibration_tolerances"
+  std::vector<std::pair<std::string, double>> worst;  ///< ids, chi2 per residual
+  /// RMS position std (m) of the estimate, and of the same problem with the calibration
+  /// known (held at its estimate): the price of calibrating.
+  double rms_position = 0, rms_position_known_calibration = 0;
 };
 
 struct JointResult {
-  std::vector<PoseEstimate> sensors;  ///< layout.sensors order
+  std::vector<PoseEstimate> sensors;        ///< layout.sensors order, output frame
+  std::vector<HeadCoilEstimate> head_coils; ///< layout.head_coils order, output frame
+  NetworkState state;                       ///< the estimate in the solver's frame
+  SE3 to_output;                            ///< solver frame -> output frame
+  CalibrationLevel calibration = CalibrationLevel::kNone;
   JointSummary summary;
 };
 
-/// Throws InputError only for bad configuration (unknown reference).
-JointResult solve_joint(const Layout& layout, const CouplingSet& couplings,
+/// Bad configuration (unknown reference, calibration without tolerances) throws
+/// InputError; numerical failure is reported in the summary and the statuses.
+JointResult solve_joint(const Layout& layout, const MeasurementGraph& graph,
                         const JointOptions& options = {});
 
-/// Poses of `est` expressed by the gauge: fit to nominal (kFitToNominal) or as they are.
-/// Applies the same rigid transform to the covariances' frame.
-RigidTransform fit_to_nominal(const Layout& layout, std::vector<PoseEstimate>* est);
+/// Pose estimates of a state with the covariance of its gauge (layout sensor order, the
+/// solver's frame), calibration included when the problem estimates it.
+std::vector<PoseEstimate> estimates_of(const Layout& layout, const NetworkState& x,
+                                       const NetworkCovariance& cov, CalibrationLevel level);
+std::vector<HeadCoilEstimate> head_estimates_of(const Layout& layout, const NetworkState& x,
+                                                const NetworkCovariance& cov);
+
+/// The calibrated layout of a joint result: models and gains at the estimate (in the
+/// estimated body frames), nominal poses kept, each sensor's tolerances shrunk to its
+/// posterior standard deviations; head coils at their estimates (output frame).
+Layout calibrated_layout_of(const Layout& layout, const JointResult& result);
 
 }  // namespace opmloc

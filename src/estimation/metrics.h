@@ -5,7 +5,7 @@
 
 #include <vector>
 
-#include "estimation/rigid_fit.h"
+#include "estimation/gauge.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
 

@@ -3,8 +3,10 @@
 #include <Eigen/LU>
 #include <ceres/tiny_solver.h>
 
-#include "estimation/coupling_factor.h"
+#include "estimation/noise_model.h"
 #include "io/couplings_io.h"
+#include "physics/coupling_jacobian.h"
+#include "physics/se3.h"
 
 namespace opmloc {
 
@@ -21,27 +23,71 @@ const char* to_string(PairStatus s) {
 
 namespace {
 
-// All K factors of the pair with the source fixed at the origin, analytic Jacobians
-// (ceres::TinySolver's function concept; jacobian column-major, residuals x 6).
-// kResiduals: the total residual count when known at compile time (one 3 x 3 coupling:
-// 9, no heap allocation inside the solver), else Eigen::Dynamic.
+// One coupling of the pair: the source at the origin of its own frame, the receiver at
+// (p, Exp(w) R_ref); whitened residual and Jacobian (q x 6, row-major, exact including
+// the SO(3) left Jacobian of w).
+struct PairTerm {
+  EmitterCoils src;
+  ReceiverAxes rcv;
+  FieldModel model = FieldModel::kExact;
+  SmallVector measured;
+  NoiseModel noise;
+  int num_residuals() const { return noise.residuals(); }
+  void evaluate(const double* x, const Mat3d& R_ref, double* res, double* J) const {
+    const Vec3d w(x[3], x[4], x[5]);
+    const Pose ps;
+    const Pose pr{Vec3d(x[0], x[1], x[2]), exp_so3(w) * R_ref};
+    CouplingMatrix<double> C;
+    CouplingDerivatives D;
+    if (J) {
+      coupling_with_jacobians(src, rcv, ps, pr, model, false, &C, &D);
+    } else {
+      C = coupling<double>(src, rcv, ps.position, ps.R, pr.position, pr.R, model);
+    }
+    const int m = static_cast<int>(C.cols());
+    SmallVector h(C.size());
+    for (int i = 0; i < C.rows(); ++i)
+      for (int j = 0; j < m; ++j) h(i * m + j) = C(i, j) - measured(i * m + j);
+    SmallVector r(num_residuals());
+    noise.whiten(h, &r);
+    for (int a = 0; a < r.size(); ++a) res[a] = r(a);
+    if (!J) return;
+    if (w.squaredNorm() > 0) D.rcv_pose.rightCols<3>() = D.rcv_pose.rightCols<3>() * so3_left_jacobian(w);
+    const Eigen::Matrix<double, Eigen::Dynamic, 6, 0, 9, 6> Jw = noise.whitener() * D.rcv_pose;
+    for (int a = 0; a < Jw.rows(); ++a)
+      for (int k = 0; k < 6; ++k) J[a * 6 + k] = Jw(a, k);
+  }
+};
+
+PairTerm make_term(const SensorModel& src, const SensorModel& rcv, const std::vector<double>& gains,
+                   FieldModel model, const Eigen::MatrixXd& coupling, const Eigen::MatrixXd& cov) {
+  PairTerm t;
+  t.src = EmitterCoils::of(src);
+  t.rcv = ReceiverAxes::of(rcv, gains);
+  t.model = model;
+  t.measured = flatten_row_major(coupling);
+  t.noise = NoiseModel::from_covariance(cov, rcv.n() * src.m());
+  return t;
+}
+
+// All K terms of the pair (ceres::TinySolver's function concept; jacobian column-major,
+// residuals x 6). kResiduals: the total residual count when known at compile time (one
+// 3 x 3 coupling: 9, no heap allocation inside the solver), else Eigen::Dynamic.
 template <int kResiduals>
 struct PairCost {
   enum { NUM_RESIDUALS = kResiduals, NUM_PARAMETERS = 6 };
   using Scalar = double;
-  const std::vector<CouplingFactor>* factors = nullptr;
+  const std::vector<PairTerm>* factors = nullptr;
   int q = 0;
   double huber = 0.0;
   Mat3d R_ref = Mat3d::Identity();
   int NumResiduals() const { return q * static_cast<int>(factors->size()); }
   bool operator()(const double* x, double* res, double* jac) const {
-    static const double zero[6] = {0, 0, 0, 0, 0, 0};
     const int N = NumResiduals();
     double jr[54];
     for (size_t k = 0; k < factors->size(); ++k) {
       double* r = res + k * q;
-      factor_evaluate((*factors)[k], zero, Mat3d::Identity(), x, R_ref, r, nullptr,
-                      jac ? jr : nullptr);
+      (*factors)[k].evaluate(x, R_ref, r, jac ? jr : nullptr);
       for (int a = 0; a < q; ++a) {
         double scale = 1.0;
         if (huber > 0 && std::abs(r[a]) > huber) {
@@ -59,7 +105,7 @@ struct PairCost {
 };
 
 template <int kResiduals>
-PairSolution refine_sized(std::vector<CouplingFactor>& factors, const Pose& start, double huber,
+PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, double huber,
                           int max_iterations, bool unit_weights) {
   PairCost<kResiduals> fn{&factors, factors.front().num_residuals(), huber, start.R};
   ceres::TinySolver<PairCost<kResiduals>> solver;
@@ -75,17 +121,15 @@ PairSolution refine_sized(std::vector<CouplingFactor>& factors, const Pose& star
   s.converged = solver.summary.status != ceres::TinySolver<PairCost<kResiduals>>::HIT_MAX_ITERATIONS &&
                 std::isfinite(solver.summary.final_cost);
   s.cost = solver.summary.final_cost;
-  s.pose.position = x.head<3>();
-  s.pose.R = project_to_so3(exp_so3(Vec3d(x.tail<3>())) * start.R);
+  s.pose = pose_plus(Pose{Vec3d::Zero(), start.R}, x);
   // Fisher information at the solution, re-anchored so that w = 0.
   Mat6d F = Mat6d::Zero();
-  const double zero[6] = {0, 0, 0, 0, 0, 0};
   double xr[6] = {s.pose.position(0), s.pose.position(1), s.pose.position(2), 0, 0, 0};
   double chi2 = 0;
   for (auto& f : factors) {
     const int q = f.num_residuals();
     double r[9], jr[54];
-    factor_evaluate(f, zero, Mat3d::Identity(), xr, s.pose.R, r, nullptr, jr);
+    f.evaluate(xr, s.pose.R, r, jr);
     const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>> Jr(jr, q, 6);
     F += Jr.transpose() * Jr;
     chi2 += Eigen::Map<const Eigen::VectorXd>(r, q).squaredNorm();
@@ -97,7 +141,7 @@ PairSolution refine_sized(std::vector<CouplingFactor>& factors, const Pose& star
   return s;
 }
 
-PairSolution refine(std::vector<CouplingFactor>& factors, const Pose& start, double huber,
+PairSolution refine(std::vector<PairTerm>& factors, const Pose& start, double huber,
                     int max_iterations, bool unit_weights) {
   const int total = factors.front().num_residuals() * static_cast<int>(factors.size());
   if (total == 9) return refine_sized<9>(factors, start, huber, max_iterations, unit_weights);
@@ -149,16 +193,10 @@ PairResult estimate_pair(const PairProblem& P, const PairOptions& opt) {
     return out;
   }
   const bool unit = P.covariances.empty();
-  std::vector<CouplingFactor> factors(P.couplings.size());
-  for (size_t k = 0; k < P.couplings.size(); ++k) {
-    CouplingFactor& f = factors[k];
-    f.src = P.src;
-    f.rcv = P.rcv;
-    f.gains = &P.gains;
-    f.model = P.model;
-    f.measured = flatten_row_major(P.couplings[k]);
-    f.set_covariance(unit ? Eigen::MatrixXd() : P.covariances[k]);
-  }
+  std::vector<PairTerm> factors;
+  for (size_t k = 0; k < P.couplings.size(); ++k)
+    factors.push_back(make_term(*P.src, *P.rcv, P.gains, P.model, P.couplings[k],
+                                unit ? Eigen::MatrixXd() : P.covariances[k]));
   std::optional<Pose> start = closed_form_pair_guess(P);
   if (!start && opt.prior_position) {
     start = Pose{*opt.prior_position, opt.prior_rotation.value_or(Mat3d::Identity())};
@@ -213,19 +251,12 @@ Mat6d pair_fisher(const SensorModel& src, const SensorModel& rcv,
                   const std::vector<double>& gains, const Pose& rel,
                   const std::vector<Eigen::MatrixXd>& covs, FieldModel model) {
   Mat6d F = Mat6d::Zero();
-  const double zero[6] = {0, 0, 0, 0, 0, 0};
   const double xr[6] = {rel.position(0), rel.position(1), rel.position(2), 0, 0, 0};
   for (const auto& cov : covs) {
-    CouplingFactor f;
-    f.src = &src;
-    f.rcv = &rcv;
-    f.gains = &gains;
-    f.model = model;
-    f.measured = Eigen::VectorXd::Zero(rcv.n() * src.m());
-    f.set_covariance(cov);
+    const PairTerm f = make_term(src, rcv, gains, model, Eigen::MatrixXd::Zero(rcv.n(), src.m()), cov);
     const int q = f.num_residuals();
     double r[9], jr[54];
-    factor_evaluate(f, zero, Mat3d::Identity(), xr, rel.R, r, nullptr, jr);
+    f.evaluate(xr, rel.R, r, jr);
     const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>> Jr(jr, q, 6);
     F += Jr.transpose() * Jr;
   }

@@ -4,11 +4,51 @@
 
 namespace opmloc {
 
+namespace {
+constexpr double kSymmetryTolerance = 1e-9;  // relative, of a given covariance
+
+// Resolves one measurement's ends; returns the reason it is invalid ("" when fine).
+std::string resolve_one(Measurement* m, const Layout& layout, bool* source_bad) {
+  const auto s = layout.find(m->source);
+  const auto r = layout.find(m->receiver);
+  *source_bad = true;
+  if (!s) return "unknown id \"" + m->source + "\"";
+  *source_bad = false;
+  if (!r) return "unknown id \"" + m->receiver + "\"";
+  if (m->source == m->receiver) return "receiver equals source";
+  if (!r->is_sensor()) return "\"" + m->receiver + "\" is not a sensor";
+  if (layout.element(*s).model.m() == 0) {
+    *source_bad = true;
+    return "\"" + m->source + "\" has no coils";
+  }
+  if (layout.sensor(r->sensor()).model.n() == 0) return "\"" + m->receiver + "\" measures nothing";
+  m->source_ref = *s;
+  m->receiver_ref = r->sensor();
+  return "";
+}
+}  // namespace
+
 Eigen::VectorXd flatten_row_major(const Eigen::MatrixXd& M) {
   Eigen::VectorXd v(M.size());
   for (int r = 0; r < M.rows(); ++r)
     for (int c = 0; c < M.cols(); ++c) v(r * M.cols() + c) = M(r, c);
   return v;
+}
+
+void resolve(CouplingSet* set, const Layout& layout, const std::string& what) {
+  for (size_t i = 0; i < set->measurements.size(); ++i) {
+    Measurement& m = set->measurements[i];
+    bool source_bad = false;
+    const std::string err = resolve_one(&m, layout, &source_bad);
+    if (!err.empty())
+      throw InputError(what + ": measurements[" + std::to_string(i) + "]." +
+                       (source_bad ? "source" : "receiver") + ": " + err);
+    const int n = layout.sensor(m.receiver_ref).model.n();
+    const int mm = layout.element(m.source_ref).model.m();
+    if (m.coupling.rows() != n || m.coupling.cols() != mm)
+      throw InputError(what + ": measurements[" + std::to_string(i) + "].coupling: expected " +
+                       std::to_string(n) + " x " + std::to_string(mm) + " for this pair");
+  }
 }
 
 CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout& layout) {
@@ -21,28 +61,26 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
   CouplingSet set;
   const JsonCursor ms = root.at("measurements");
   const size_t k = ms.array_size();
+  if (k == 0) ms.fail("no measurements");
   set.measurements.reserve(k);
   for (size_t i = 0; i < k; ++i) {
     const JsonCursor mc = ms.at(i);
     Measurement m;
     m.source = mc.at("source").string();
     m.receiver = mc.at("receiver").string();
-    if (!layout.contains(m.source)) mc.at("source").fail("unknown id \"" + m.source + "\"");
-    if (!layout.contains(m.receiver))
-      mc.at("receiver").fail("unknown id \"" + m.receiver + "\"");
-    if (m.source == m.receiver) mc.at("receiver").fail("receiver equals source");
-    const Element& src = layout.element(m.source);
-    const Element& rcv = layout.element(m.receiver);
-    if (rcv.fixed_source) mc.at("receiver").fail("\"" + m.receiver + "\" is a fixed source, not a sensor");
-    const int n = rcv.model.n(), mm = src.model.m();
-    if (mm == 0) mc.at("source").fail("\"" + m.source + "\" has no coils");
+    bool source_bad = false;
+    const std::string err = resolve_one(&m, layout, &source_bad);
+    if (!err.empty()) mc.at(source_bad ? "source" : "receiver").fail(err);
+    const int n = layout.sensor(m.receiver_ref).model.n();
+    const int mm = layout.element(m.source_ref).model.m();
     m.coupling = mc.at("coupling").matrix(n, mm);
+    if (mc.has("quadrature")) m.quadrature = mc.at("quadrature").matrix(n, mm);
     const int q = n * mm;
     if (mc.has("covariance")) {
       m.covariance = mc.at("covariance").matrix(q, q);
       m.diagonal = false;
       const double asym = (m.covariance - m.covariance.transpose()).cwiseAbs().maxCoeff();
-      if (asym > 1e-9 * m.covariance.cwiseAbs().maxCoeff())
+      if (asym > kSymmetryTolerance * m.covariance.cwiseAbs().maxCoeff())
         mc.at("covariance").fail("not symmetric");
       Eigen::LLT<Eigen::MatrixXd> llt(m.covariance);
       if (llt.info() != Eigen::Success) mc.at("covariance").fail("not positive definite");
@@ -53,9 +91,12 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
         for (int c = 0; c < mm; ++c)
           if (!(s(r, c) > 0)) sc.at(r).at(c).fail("sigma must be positive");
       m.covariance = flatten_row_major(s).array().square().matrix().asDiagonal();
+      if (!m.covariance.allFinite()) sc.fail("sigma too large (its square overflows)");
     }
     set.measurements.push_back(std::move(m));
   }
+  if (root.has("receivers") && root.at("receivers").json().is_object())
+    set.receivers = root.at("receivers").json();
   return set;
 }
 
@@ -72,6 +113,7 @@ Json couplings_to_json(const CouplingSet& set) {
     e["source"] = m.source;
     e["receiver"] = m.receiver;
     e["coupling"] = to_json(m.coupling);
+    if (m.quadrature.size() > 0) e["quadrature"] = to_json(m.quadrature);
     if (m.covariance.size() > 0) {
       // sigma always (the marginal standard deviations, what most readers use); the full
       // covariance in addition when the entries are correlated (it then takes precedence).
@@ -86,6 +128,7 @@ Json couplings_to_json(const CouplingSet& set) {
     }
     j["measurements"].push_back(e);
   }
+  if (!set.receivers.empty()) j["receivers"] = set.receivers;
   return j;
 }
 

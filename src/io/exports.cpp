@@ -8,15 +8,6 @@ namespace opmloc {
 
 namespace {
 
-std::string axis_label(const Vec3d& a, int k) {
-  const char* names[3] = {"X", "Y", "Z"};
-  for (int i = 0; i < 3; ++i)
-    if ((a - Vec3d::Unit(i)).norm() < 1e-9) return names[i];
-  std::string label = "A";  // (not "A" + to_string: GCC 12 warns falsely, -Wrestrict)
-  label += std::to_string(k + 1);
-  return label;
-}
-
 std::string with_suffix(const std::string& out, const std::string& from, const std::string& to) {
   if (out.size() >= from.size() && out.compare(out.size() - from.size(), from.size(), from) == 0)
     return out.substr(0, out.size() - from.size()) + to;
@@ -153,7 +144,7 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
   for (const auto& e : poses.sensors) {
     if (!e.ok()) continue;
     std::vector<Vec3d> axes = {Vec3d::UnitX(), Vec3d::UnitY(), Vec3d::UnitZ()};
-    if (layout && layout->contains(e.id)) axes = layout->element(e.id).model.measure_axes;
+    if (layout && layout->contains(e.id)) axes = layout->element(layout->ref(e.id)).model.measure_axes;
     for (size_t k = 0; k < axes.size(); ++k)
       out.push_back({e.id + "-" + axis_label(axes[k], static_cast<int>(k)), e.pose.position,
                      (e.pose.R * axes[k]).normalized()});

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <sstream>
 
 #include "physics/rotation.h"
 
@@ -82,9 +83,8 @@ Layout helmet_preset(const std::string& name) {
     e.pose.R.col(2) = normal;
     e.model = L.default_model;
     e.gains.assign(e.model.n(), 1.0);
-    L.sensors.push_back(e);
+    L.add(std::move(e));
   }
-  L.rebuild_index();
   return L;
 }
 
@@ -93,7 +93,7 @@ void add_external_sources(Layout* L, int k) {
     Element e;
     e.id = "X";  // (not "X" + to_string: GCC 12 warns falsely, -Wrestrict)
     e.id += std::to_string(i + 1);
-    e.fixed_source = true;
+    e.kind = ElementKind::kFixedSource;
     const double phi = 2 * kPi * i / k + 0.3;
     e.pose.position = Vec3d(0.25 * std::cos(phi), 0.25 * std::sin(phi), 0.05);
     const Vec3d z = Vec3d(-e.pose.position(0), -e.pose.position(1), 0).normalized();  // facing the head
@@ -102,9 +102,107 @@ void add_external_sources(Layout* L, int k) {
     e.pose.R.col(1) = z.cross(x);
     e.pose.R.col(2) = z;
     e.model.coils = triaxial_coils(CoilType::kLoop, 0.02, 20, 0.001);
-    L->sources.push_back(e);
+    L->add(std::move(e));
   }
-  L->rebuild_index();
+}
+
+Tolerances parse_tolerances_spec(const std::string& spec, const std::string& what) {
+  Tolerances t;
+  std::stringstream ss(spec);
+  for (std::string item; std::getline(ss, item, ',');) {
+    const auto eq = item.find('=');
+    const std::string key = item.substr(0, eq);
+    double v = -1;
+    try {
+      size_t used = 0;
+      v = eq == std::string::npos ? -1 : std::stod(item.substr(eq + 1), &used);
+      if (eq != std::string::npos && used != item.size() - eq - 1) v = -1;
+    } catch (const std::exception&) {
+      v = -1;
+    }
+    if (!(v >= 0) || v > 30) throw InputError(what + ": \"" + item + "\": expected KEY=VALUE with 0 <= VALUE <= 30");
+    if (key == "gain") t.gain = v;
+    else if (key == "moment") t.moment = v;
+    else if (key == "axis_deg") t.axis = v * kPi / 180;
+    else if (key == "coil_axis_deg") t.coil_axis = v * kPi / 180;
+    else throw InputError(what + ": unknown key \"" + key + "\" (expected gain, moment, axis_deg, coil_axis_deg)");
+  }
+  if (t.gain > 0.5 || t.moment > 0.5) throw InputError(what + ": gain and moment are fractions (0.03 for 3 %)");
+  return t;
+}
+
+void set_tolerances(Layout* L, const Tolerances& t) {
+  L->default_model.tolerances = t;
+  for (int i = 0; i < L->num_sensors(); ++i) L->model_mut(EmitterRef::of(SensorIndex(i))).tolerances = t;
+}
+
+Layout miscalibrate(const Layout& truth, const Tolerances& t, std::uint64_t seed) {
+  std::mt19937_64 rng(seed ^ 0x63616c69ULL);
+  std::normal_distribution<double> g;
+  auto draw = [&](double sigma) {
+    double v;
+    do v = g(rng);
+    while (std::abs(v) > 3.0);
+    return sigma * v;
+  };
+  auto tilt = [&](const Vec3d& a, double sigma) {
+    const Vec3d e1 = a.unitOrthogonal(), e2 = a.cross(e1);
+    return (exp_so3(Vec3d(e1 * draw(sigma) + e2 * draw(sigma))) * a).normalized();
+  };
+  Layout L = truth;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const EmitterRef r = EmitterRef::of(SensorIndex(i));
+    SensorModel& m = L.model_mut(r);
+    for (auto& a : m.measure_axes) a = tilt(a, t.axis);
+    for (auto& c : m.coils) {
+      c.axis = tilt(c.axis, t.coil_axis);
+      const double s = 1.0 + draw(t.moment);
+      if (c.type == CoilType::kDipole) c.moment *= s;
+      else c.turns *= s;
+    }
+    for (auto& gain : L.gains_mut(SensorIndex(i))) gain *= 1.0 + draw(t.gain);
+  }
+  return L;
+}
+
+void add_head_coils(Layout* nominal, Layout* truth, int k, double guess_error, std::uint64_t seed) {
+  if (k < 0 || k > 8) throw InputError("head_coils: expected 0 to 8");
+  // (polar angle from the vertex, azimuth from +x) of each coil on the scalp ellipsoid.
+  const double deg = kPi / 180;
+  const struct { double polar, azimuth; Fiducial label; } places[8] = {
+      {100 * deg, 90 * deg, Fiducial::kNasion}, {100 * deg, 180 * deg, Fiducial::kLpa},
+      {100 * deg, 0 * deg, Fiducial::kRpa},     {50 * deg, 135 * deg, Fiducial::kNone},
+      {50 * deg, 45 * deg, Fiducial::kNone},    {70 * deg, 270 * deg, Fiducial::kNone},
+      {30 * deg, 270 * deg, Fiducial::kNone},   {80 * deg, 225 * deg, Fiducial::kNone}};
+  std::mt19937_64 rng(seed ^ 0x68656164ULL);
+  std::normal_distribution<double> g;
+  for (int h = 0; h < k; ++h) {
+    const Vec3d u(std::sin(places[h].polar) * std::cos(places[h].azimuth),
+                  std::sin(places[h].polar) * std::sin(places[h].azimuth), std::cos(places[h].polar));
+    const Vec3d on(kA * u(0), kB * u(1), kC * u(2));
+    const Vec3d normal = Vec3d(on(0) / (kA * kA), on(1) / (kB * kB), on(2) / (kC * kC)).normalized();
+    Element e;
+    e.id = "HPI";
+    e.id += std::to_string(h + 1);
+    e.kind = ElementKind::kHeadCoil;
+    e.label = places[h].label;
+    Coil c;
+    c.type = CoilType::kLoop;
+    c.radius = 0.002;
+    c.turns = 1;
+    c.current = 0.0005;
+    c.axis = normal;
+    e.model.coils = {c};
+    e.pose.position = on + 0.001 * normal;  // taped on the skin
+    Element guess = e;
+    const Vec3d err(g(rng), g(rng), g(rng));
+    guess.pose.position += guess_error * err.normalized();
+    // The true coil is taped a little askew (about 10 degrees).
+    const Vec3d tilt_axis = normal.cross(Vec3d(g(rng), g(rng), g(rng))).normalized();
+    e.model.coils[0].axis = (exp_so3(Vec3d(tilt_axis * (10 * deg * std::abs(g(rng))))) * normal).normalized();
+    if (truth) truth->add(e);
+    if (nominal) nominal->add(guess);
+  }
 }
 
 Layout perturb_layout(const Layout& nominal, double flex, double tilt, std::uint64_t seed) {
@@ -117,15 +215,16 @@ Layout perturb_layout(const Layout& nominal, double flex, double tilt, std::uint
     return v;
   };
   Layout L = nominal;
-  for (auto& e : L.sensors) {
-    const Mat3d& R = e.pose.R;
-    e.pose.position += R.col(2) * (flex * clipped()) + R.col(0) * (0.5 * flex * clipped()) +
-                       R.col(1) * (0.5 * flex * clipped());
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    Pose p = L.sensors()[i].pose;
+    const Mat3d R = p.R;
+    p.position += R.col(2) * (flex * clipped()) + R.col(0) * (0.5 * flex * clipped()) +
+                  R.col(1) * (0.5 * flex * clipped());
     Vec3d axis(g(rng), g(rng), g(rng));
     axis.normalize();
-    e.pose.R = project_to_so3(exp_so3(Vec3d(axis * (tilt * clipped()))) * R);
+    p.R = project_to_so3(exp_so3(Vec3d(axis * (tilt * clipped()))) * R);
+    L.set_pose(EmitterRef::of(SensorIndex(i)), p);
   }
-  L.rebuild_index();
   return L;
 }
 

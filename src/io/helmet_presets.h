@@ -24,6 +24,26 @@ std::vector<std::string> helmet_preset_examples();
 /// the helmet origin, facing the head.
 void add_external_sources(Layout* layout, int k);
 
+/// Parses "gain=0.03,moment=0.03,axis_deg=2,coil_axis_deg=2" (any subset; fractions and
+/// degrees); throws InputError naming `what` otherwise.
+Tolerances parse_tolerances_spec(const std::string& spec, const std::string& what);
+
+/// Sets the tolerances of every sensor model (the default one and the sensors' own).
+void set_tolerances(Layout* layout, const Tolerances& t);
+
+/// A real array drawn from the tolerances: every sensor gets its own model whose measure
+/// axes and coil axes are tilted (each perpendicular component ~ N(0, tol)), coil moments
+/// scaled (turns, or the dipole moment, times 1 + N(0, tol)) and gains scaled
+/// (1 + N(0, tol)); draws clipped at 3 sigma, seeded.
+Layout miscalibrate(const Layout& truth, const Tolerances& t, std::uint64_t seed);
+
+/// k (<= 8) head coils on the scalp under the preset helmet (ellipsoid of the presets):
+/// nasion, lpa, rpa (labelled), then on the crown; small loops (radius 2 mm, 1 turn,
+/// 0.5 mA: 6.3e-9 A m^2) with their axis along the scalp normal. Returns the true
+/// positions and axes; `guess_error` (m) perturbs the positions written as guesses into
+/// `nominal` (seeded), the axes there left along the normal.
+void add_head_coils(Layout* nominal, Layout* truth, int k, double guess_error, std::uint64_t seed);
+
 /// The conformable helmet as it sits on a head: every sensor displaced (normal std
 /// flex_mm, tangential std flex_mm / 2; clipped at 2.5 sigma) and tilted (random axis,
 /// angle with std tilt_deg, clipped at 2.5 sigma), seeded.

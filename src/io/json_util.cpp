@@ -1,5 +1,7 @@
 #include "io/json_util.h"
 
+#include "io/file_util.h"
+
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -7,10 +9,14 @@
 namespace opmloc {
 
 Json read_json_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path + ": cannot open file for reading");
+  const std::string text = read_file(path);
   try {
-    return Json::parse(in);
+    return Json::parse(text);
+  } catch (const Json::out_of_range& e) {  // e.g. a number that overflows a double
+    std::string what = e.what();
+    const auto pos = what.find("] ");
+    if (pos != std::string::npos) what = what.substr(pos + 2);
+    throw InputError(path + ": not valid JSON: " + what);
   } catch (const Json::parse_error& e) {
     std::string what = e.what();
     // nlohmann's message: "[json.exception.parse_error.101] parse error at line 1, ..."
@@ -21,10 +27,7 @@ Json read_json_file(const std::string& path) {
 }
 
 void write_json_file(const std::string& path, const Json& j, int indent) {
-  std::ofstream out(path);
-  if (!out) throw InputError(path + ": cannot open file for writing");
-  out << j.dump(indent) << "\n";
-  if (!out) throw InputError(path + ": write failed");
+  write_text_file(path, j.dump(indent) + "\n");
 }
 
 static std::string type_name(const Json& j) {

@@ -10,11 +10,12 @@ namespace opmloc {
 
 namespace {
 
-constexpr double kTol = 1e-6;
+constexpr double kUnitTolerance = 1e-6;  // unit vectors and orthonormal axes
+constexpr size_t kMaxIdLength = 256;      // ids and channel names (TSV, MAT and FIF writers)
 
 Vec3d unit_vec3(const JsonCursor& c) {
   const Vec3d v = c.vec3();
-  if (std::abs(v.norm() - 1.0) > kTol) {
+  if (std::abs(v.norm() - 1.0) > kUnitTolerance) {
     std::ostringstream os;
     os << "not a unit vector (norm " << v.norm() << ")";
     c.fail(os.str());
@@ -22,9 +23,20 @@ Vec3d unit_vec3(const JsonCursor& c) {
   return v;
 }
 
-Coil parse_coil(const JsonCursor& c) {
+/// Ids and channel names go into TSV, MAT and FIF files: printable, no tab or newline.
+std::string parse_name(const JsonCursor& c, const char* what) {
+  const std::string s = c.string();
+  if (s.empty()) c.fail(std::string("empty ") + what);
+  if (s.size() > kMaxIdLength)
+    c.fail(std::string(what) + " longer than " + std::to_string(kMaxIdLength) + " characters");
+  for (unsigned char ch : s)
+    if (ch < 0x20 || ch == 0x7f) c.fail(std::string(what) + " contains a control character (tab, newline, ...)");
+  return s;
+}
+
+Coil parse_coil(const JsonCursor& c, bool axis_required) {
   Coil coil;
-  coil.axis = unit_vec3(c.at("axis"));
+  if (axis_required || c.has("axis")) coil.axis = unit_vec3(c.at("axis"));
   const std::string type = c.at("type").string();
   if (type == "dipole") {
     coil.type = CoilType::kDipole;
@@ -44,8 +56,56 @@ Coil parse_coil(const JsonCursor& c) {
   return coil;
 }
 
-SensorModel parse_model(const JsonCursor& c, bool need_axes) {
+Tolerances parse_tolerances(const JsonCursor& c) {
+  Tolerances t;
+  auto get = [&](const char* key, double scale, double* out) {
+    if (!c.has(key)) return;
+    const double v = c.at(key).number();
+    if (v < 0) c.at(key).fail("must be non-negative");
+    *out = v * scale;
+  };
+  get("gain", 1.0, &t.gain);
+  get("moment", 1.0, &t.moment);
+  get("axis_deg", kPi / 180.0, &t.axis);
+  get("coil_axis_deg", kPi / 180.0, &t.coil_axis);
+  if (t.gain > 0.5 || t.moment > 0.5) c.fail("relative gain and moment tolerances above 0.5 are not a calibration");
+  if (t.axis > 0.5 || t.coil_axis > 0.5) c.fail("axis tolerances above ~30 degrees are not a calibration");
+  return t;
+}
+
+void parse_model_extras(const JsonCursor& c, SensorModel* m) {
+  if (c.has("tolerances")) m->tolerances = parse_tolerances(c.at("tolerances"));
+  if (c.has("feedback")) {
+    const std::string f = c.at("feedback").string();
+    if (f == "closed_loop") {
+      m->feedback = Feedback::kClosedLoop;
+    } else if (f != "open_loop") {
+      c.at("feedback").fail("expected \"open_loop\" or \"closed_loop\", got \"" + f + "\"");
+    }
+  }
+  if (c.has("coil_type")) {
+    const double v = c.at("coil_type").number();
+    if (v != std::floor(v) || v < 0 || v > 1e6) c.at("coil_type").fail("expected an integer");
+    m->coil_type = static_cast<int>(v);
+  }
+  if (c.has("linear_range")) m->linear_range = c.at("linear_range").positive_number();
+}
+
+void check_closed_loop(const JsonCursor& c, const SensorModel& m) {
+  if (m.feedback != Feedback::kClosedLoop) return;
+  if (m.m() == 0) c.at("feedback").fail("closed loop needs coils to null the field with");
+  for (const auto& coil : m.coils)
+    if (!coil.finite()) c.at("feedback").fail("closed loop needs coils of finite size (loop, helmholtz)");
+}
+
+SensorModel parse_model(const JsonCursor& c, bool need_axes, const SensorModel* inherit) {
   SensorModel m;
+  if (inherit) {  // a sensor's own model inherits what it does not say (tolerances, feedback)
+    m.tolerances = inherit->tolerances;
+    m.feedback = inherit->feedback;
+    m.coil_type = inherit->coil_type;
+    m.linear_range = inherit->linear_range;
+  }
   if (need_axes || c.has("measure_axes")) {
     const JsonCursor axes = c.at("measure_axes");
     const size_t n = axes.array_size(1, 3);
@@ -53,7 +113,9 @@ SensorModel parse_model(const JsonCursor& c, bool need_axes) {
   }
   const JsonCursor coils = c.at("coils");
   const size_t k = coils.array_size(0, 3);
-  for (size_t i = 0; i < k; ++i) m.coils.push_back(parse_coil(coils.at(i)));
+  for (size_t i = 0; i < k; ++i) m.coils.push_back(parse_coil(coils.at(i), true));
+  parse_model_extras(c, &m);
+  check_closed_loop(c, m);
   return m;
 }
 
@@ -64,7 +126,7 @@ Pose parse_pose(const JsonCursor& c) {
   axes.array_size(3, 3);
   for (int i = 0; i < 3; ++i) p.R.col(i) = axes.at(i).vec3();
   const double err = (p.R.transpose() * p.R - Mat3d::Identity()).cwiseAbs().maxCoeff();
-  if (err > kTol) {
+  if (err > kUnitTolerance) {
     std::ostringstream os;
     os << "axes are not orthonormal (max |R^T R - I| = " << err << ", tolerance 1e-6)";
     axes.fail(os.str());
@@ -75,29 +137,152 @@ Pose parse_pose(const JsonCursor& c) {
 
 std::string parse_id(const JsonCursor& c, std::set<std::string>* seen) {
   const JsonCursor idc = c.at("id");
-  const std::string id = idc.string();
-  if (id.empty()) idc.fail("empty id");
+  const std::string id = parse_name(idc, "id");
   if (!seen->insert(id).second) idc.fail("duplicate id \"" + id + "\"");
   return id;
 }
 
+Element parse_sensor(const JsonCursor& s, const SensorModel& def, std::set<std::string>* seen,
+                     std::set<std::string>* channel_names) {
+  Element e;
+  e.kind = ElementKind::kSensor;
+  e.id = parse_id(s, seen);
+  e.pose = parse_pose(s);
+  e.has_own_model = s.has("model");
+  e.model = e.has_own_model ? parse_model(s.at("model"), true, &def) : def;
+  e.gains.assign(e.model.n(), 1.0);
+  if (s.has("gains")) {
+    const JsonCursor g = s.at("gains");
+    g.array_size(e.model.n(), e.model.n());
+    for (int a = 0; a < e.model.n(); ++a) e.gains[a] = g.at(a).positive_number();
+  }
+  if (s.has("channels")) {
+    const JsonCursor ch = s.at("channels");
+    ch.array_size(e.model.n(), e.model.n());
+    for (int a = 0; a < e.model.n(); ++a) {
+      e.channels.push_back(parse_name(ch.at(a), "channel name"));
+      if (!channel_names->insert(e.channels.back()).second)
+        ch.at(a).fail("duplicate channel name \"" + e.channels.back() + "\"");
+    }
+  }
+  return e;
+}
+
+Element parse_source(const JsonCursor& s, std::set<std::string>* seen) {
+  Element e;
+  e.kind = ElementKind::kFixedSource;
+  e.id = parse_id(s, seen);
+  e.pose = parse_pose(s);
+  e.model = parse_model(s, false, nullptr);
+  if (e.model.m() == 0) s.at("coils").fail("a fixed source needs at least one coil");
+  return e;
+}
+
+Element parse_head_coil(const JsonCursor& s, std::set<std::string>* seen) {
+  Element e;
+  e.kind = ElementKind::kHeadCoil;
+  e.id = parse_id(s, seen);
+  e.pose.position = s.at("position").vec3();
+  const JsonCursor coils = s.at("coils");
+  coils.array_size(1, 1);
+  e.model.coils.push_back(parse_coil(coils.at(0), false));
+  if (s.has("tolerances")) e.model.tolerances = parse_tolerances(s.at("tolerances"));
+  if (s.has("label")) {
+    const std::string l = s.at("label").string();
+    if (l == "nasion") e.label = Fiducial::kNasion;
+    else if (l == "lpa") e.label = Fiducial::kLpa;
+    else if (l == "rpa") e.label = Fiducial::kRpa;
+    else s.at("label").fail("expected \"nasion\", \"lpa\" or \"rpa\", got \"" + l + "\"");
+  }
+  return e;
+}
+
 }  // namespace
 
-int Layout::find(const std::string& id) const {
+const char* to_string(Fiducial f) {
+  switch (f) {
+    case Fiducial::kNasion: return "nasion";
+    case Fiducial::kLpa: return "lpa";
+    case Fiducial::kRpa: return "rpa";
+    case Fiducial::kNone: return "";
+  }
+  return "";
+}
+
+std::string axis_label(const Vec3d& a, int k) {
+  const char* names[3] = {"X", "Y", "Z"};
+  for (int i = 0; i < 3; ++i)
+    if ((a - Vec3d::Unit(i)).norm() < 1e-9) return names[i];
+  std::string label = "A";  // (not "A" + to_string: GCC 12 warns falsely, -Wrestrict)
+  label += std::to_string(k + 1);
+  return label;
+}
+
+const Element& Layout::element(EmitterRef r) const {
+  switch (r.kind) {
+    case ElementKind::kSensor: return sensors_[r.index];
+    case ElementKind::kFixedSource: return sources_[r.index];
+    case ElementKind::kHeadCoil: return head_coils_[r.index];
+  }
+  return sensors_[r.index];
+}
+
+Element& Layout::mutable_element(EmitterRef r) {
+  return const_cast<Element&>(static_cast<const Layout*>(this)->element(r));
+}
+
+std::optional<EmitterRef> Layout::find(const std::string& id) const {
+  auto it = index_.find(id);
+  if (it == index_.end()) return std::nullopt;
+  return it->second;
+}
+
+EmitterRef Layout::ref(const std::string& id) const {
   auto it = index_.find(id);
   if (it == index_.end()) throw InputError("unknown id \"" + id + "\"");
   return it->second;
 }
 
-const Element& Layout::element(const std::string& id) const {
-  const int k = find(id);
-  return k >= 0 ? sensors[k] : sources[-1 - k];
+SensorIndex Layout::sensor_index(const std::string& id, const std::string& what) const {
+  const auto r = find(id);
+  if (!r) throw InputError(what + ": unknown sensor id \"" + id + "\"");
+  if (!r->is_sensor()) throw InputError(what + ": \"" + id + "\" is not a sensor");
+  return r->sensor();
 }
 
-void Layout::rebuild_index() {
+EmitterRef Layout::add(Element e) {
+  if (e.id.empty()) throw InputError("layout: empty id");
+  if (index_.count(e.id)) throw InputError("layout: duplicate id \"" + e.id + "\"");
+  std::vector<Element>* list = e.kind == ElementKind::kSensor        ? &sensors_
+                               : e.kind == ElementKind::kFixedSource ? &sources_
+                                                                     : &head_coils_;
+  const EmitterRef r{e.kind, static_cast<int>(list->size())};
+  index_[e.id] = r;
+  list->push_back(std::move(e));
+  return r;
+}
+
+void Layout::clear_sources() {
+  sources_.clear();
+  reindex();
+}
+
+void Layout::clear_head_coils() {
+  head_coils_.clear();
+  reindex();
+}
+
+void Layout::reindex() {
   index_.clear();
-  for (size_t i = 0; i < sensors.size(); ++i) index_[sensors[i].id] = static_cast<int>(i);
-  for (size_t i = 0; i < sources.size(); ++i) index_[sources[i].id] = -1 - static_cast<int>(i);
+  for (const auto* list : {&sensors_, &sources_, &head_coils_})
+    for (size_t i = 0; i < list->size(); ++i)
+      index_[(*list)[i].id] = EmitterRef{(*list)[i].kind, static_cast<int>(i)};
+}
+
+std::string Layout::channel_name(SensorIndex s, int axis) const {
+  const Element& e = sensors_[s.value];
+  if (axis < static_cast<int>(e.channels.size())) return e.channels[axis];
+  return e.id + "-" + axis_label(e.model.measure_axes[axis], axis);
 }
 
 Layout parse_layout(const Json& j, const std::string& file) {
@@ -109,40 +294,26 @@ Layout parse_layout(const Json& j, const std::string& file) {
   }
   Layout L;
   if (root.has("frame")) L.frame = root.at("frame").string();
-  L.default_model = parse_model(root.at("sensor_model"), true);
-  std::set<std::string> seen;
+  L.default_model = parse_model(root.at("sensor_model"), true, nullptr);
+  std::set<std::string> seen, channel_names;
   const JsonCursor sensors = root.at("sensors");
   const size_t ns = sensors.array_size();
   if (ns == 0) sensors.fail("no sensors");
-  for (size_t i = 0; i < ns; ++i) {
-    const JsonCursor s = sensors.at(i);
-    Element e;
-    e.id = parse_id(s, &seen);
-    e.pose = parse_pose(s);
-    e.model = s.has("model") ? parse_model(s.at("model"), true) : L.default_model;
-    e.gains.assign(e.model.n(), 1.0);
-    if (s.has("gains")) {
-      const JsonCursor g = s.at("gains");
-      g.array_size(e.model.n(), e.model.n());
-      for (int a = 0; a < e.model.n(); ++a) e.gains[a] = g.at(a).positive_number();
-    }
-    L.sensors.push_back(std::move(e));
-  }
+  for (size_t i = 0; i < ns; ++i) L.add(parse_sensor(sensors.at(i), L.default_model, &seen, &channel_names));
   if (root.has("sources")) {
     const JsonCursor src = root.at("sources");
-    const size_t k = src.array_size();
-    for (size_t i = 0; i < k; ++i) {
-      const JsonCursor s = src.at(i);
-      Element e;
-      e.id = parse_id(s, &seen);
-      e.pose = parse_pose(s);
-      e.model = parse_model(s, false);
-      if (e.model.m() == 0) s.at("coils").fail("a fixed source needs at least one coil");
-      e.fixed_source = true;
-      L.sources.push_back(std::move(e));
+    for (size_t i = 0; i < src.array_size(); ++i) L.add(parse_source(src.at(i), &seen));
+  }
+  if (root.has("head_coils")) {
+    const JsonCursor hc = root.at("head_coils");
+    std::set<Fiducial> labels;
+    for (size_t i = 0; i < hc.array_size(); ++i) {
+      Element e = parse_head_coil(hc.at(i), &seen);
+      if (e.label != Fiducial::kNone && !labels.insert(e.label).second)
+        hc.at(i).at("label").fail(std::string("two head coils labelled \"") + to_string(e.label) + "\"");
+      L.add(std::move(e));
     }
   }
-  L.rebuild_index();
   return L;
 }
 
@@ -162,6 +333,10 @@ Json coil_to_json(const Coil& c) {
   if (!c.offset.isZero(0.0)) j["offset"] = to_json(c.offset);
   return j;
 }
+Json tolerances_to_json(const Tolerances& t) {
+  return Json{{"gain", t.gain}, {"moment", t.moment}, {"axis_deg", t.axis * 180.0 / kPi},
+              {"coil_axis_deg", t.coil_axis * 180.0 / kPi}};
+}
 Json model_to_json(const SensorModel& m) {
   Json j;
   if (m.n() > 0) {
@@ -170,6 +345,10 @@ Json model_to_json(const SensorModel& m) {
   }
   j["coils"] = Json::array();
   for (const auto& c : m.coils) j["coils"].push_back(coil_to_json(c));
+  if (m.tolerances.any()) j["tolerances"] = tolerances_to_json(m.tolerances);
+  if (m.feedback == Feedback::kClosedLoop) j["feedback"] = "closed_loop";
+  if (m.coil_type) j["coil_type"] = *m.coil_type;
+  if (m.linear_range) j["linear_range"] = *m.linear_range;
   return j;
 }
 bool same_model(const SensorModel& a, const SensorModel& b) {
@@ -190,20 +369,31 @@ Json layout_to_json(const Layout& L) {
   j["frame"] = L.frame;
   j["sensor_model"] = model_to_json(L.default_model);
   j["sensors"] = Json::array();
-  for (const auto& e : L.sensors) {
+  for (const auto& e : L.sensors()) {
     Json s = pose_fields(e, Json::object());
     if (!same_model(e.model, L.default_model)) s["model"] = model_to_json(e.model);
     bool unit = true;
     for (double g : e.gains) unit = unit && g == 1.0;
     if (!unit) s["gains"] = e.gains;
+    if (!e.channels.empty()) s["channels"] = e.channels;
     j["sensors"].push_back(s);
   }
-  if (!L.sources.empty()) {
+  if (!L.sources().empty()) {
     j["sources"] = Json::array();
-    for (const auto& e : L.sources) {
+    for (const auto& e : L.sources()) {
       Json s = pose_fields(e, Json::object());
       s["coils"] = model_to_json(e.model)["coils"];
       j["sources"].push_back(s);
+    }
+  }
+  if (!L.head_coils().empty()) {
+    j["head_coils"] = Json::array();
+    for (const auto& e : L.head_coils()) {
+      Json h{{"id", e.id}, {"position", to_json(e.pose.position)},
+             {"coils", model_to_json(e.model)["coils"]}};
+      if (e.model.tolerances.any()) h["tolerances"] = tolerances_to_json(e.model.tolerances);
+      if (e.label != Fiducial::kNone) h["label"] = to_string(e.label);
+      j["head_coils"].push_back(h);
     }
   }
   return j;

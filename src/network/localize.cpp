@@ -2,10 +2,12 @@
 
 #include <algorithm>
 #include <chrono>
+#include <sstream>
 
 namespace opmloc {
 
 namespace {
+
 Json patent_summary(const PatentSummary& s) {
   return Json{{"pairs_ok", s.pairs_ok},
               {"pairs_hemisphere_ambiguous", s.pairs_ambiguous},
@@ -16,65 +18,153 @@ Json patent_summary(const PatentSummary& s) {
               {"reference_frame", s.reference},
               {"time_s", s.seconds}};
 }
+
+Json joint_summary(const JointSummary& s, const PatentSummary& init) {
+  Json worst = Json::array();
+  for (const auto& [id, v] : s.worst) worst.push_back(Json{{"id", id}, {"chi2_per_residual", v}});
+  return Json{{"method", "joint"},
+              {"termination", s.termination},
+              {"usable", s.usable},
+              {"initial_cost", s.initial_cost},
+              {"final_cost", s.final_cost},
+              {"chi2", s.chi2},
+              {"chi2_per_dof", s.chi2_per_dof},
+              {"dof", s.dof},
+              {"chi2_quantile_999", s.chi2_quantile},
+              {"model_mismatch", s.model_mismatch},
+              {"covariance_inflation", s.inflation},
+              {"model_error", s.model_error},
+              {"worst_sensors", worst},
+              {"iterations", s.iterations},
+              {"residuals", s.residuals},
+              {"parameters", s.parameters},
+              {"gauge", s.gauge},
+              {"unit_weights", s.unit_weights},
+              {"time_s", s.seconds + init.seconds},
+              {"initialisation", patent_summary(init)}};
+}
+
 }  // namespace
 
-PosesFile localize(const Layout& layout, const CouplingSet& couplings,
-                   const LocalizeOptions& opt) {
-  if (opt.method != "joint" && opt.method != "patent")
-    throw InputError("--method: unknown method \"" + opt.method + "\" (expected joint or patent)");
-  if (!opt.reference.empty()) {
-    if (!layout.contains(opt.reference))
-      throw InputError("--reference: unknown sensor id \"" + opt.reference + "\"");
-    if (layout.find(opt.reference) < 0)
-      throw InputError("--reference: \"" + opt.reference + "\" is a fixed source, not a sensor");
+void apply_scale_references(const Layout& L, const std::vector<std::string>& refs, std::vector<SensorIndex>* trusted,
+                            std::vector<DistancePrior>* distances) {
+  for (const std::string& r : refs) {
+    const auto eq = r.find('=');
+    if (eq == std::string::npos) {
+      trusted->push_back(L.sensor_index(r, "scale_reference"));
+      continue;
+    }
+    const std::string ids = r.substr(0, eq), dist = r.substr(eq + 1);
+    const auto comma = ids.find(',');
+    if (comma == std::string::npos) throw InputError("scale_reference: expected ID or ID1,ID2=DIST, got \"" + r + "\"");
+    DistancePrior d;
+    d.a = L.sensor_index(ids.substr(0, comma), "scale_reference");
+    d.b = L.sensor_index(ids.substr(comma + 1), "scale_reference");
+    try {
+      size_t used = 0;
+      d.distance = std::stod(dist, &used);
+      if (used != dist.size()) throw std::invalid_argument(dist);
+    } catch (const std::exception&) {
+      throw InputError("scale_reference: \"" + dist + "\" is not a distance in metres");
+    }
+    if (!(d.distance > 0) || d.distance > 1.0 || d.a == d.b)
+      throw InputError("scale_reference: the distance must be in (0, 1] m between two different sensors");
+    d.sigma = 1e-6;  // a known distance: 1 um
+    distances->push_back(d);
   }
-  if (couplings.measurements.empty()) throw InputError("couplings: no measurements");
+}
+
+namespace {
+
+JointOptions joint_options(const Layout& L, const LocalizeOptions& opt, const PatentResult& init) {
+  JointOptions jo;
+  if (!opt.reference.empty()) jo.reference = L.sensor_index(opt.reference, "reference");
+  jo.model = opt.model;
+  jo.huber_delta = opt.huber_delta;
+  jo.max_iterations = opt.max_iterations;
+  jo.calibration = opt.calibration;
+  apply_scale_references(L, opt.scale_references, &jo.trusted, &jo.distances);
+  for (const auto& e : init.sensors) {
+    jo.initial.push_back(e.pose);
+    jo.initial_valid.push_back(e.ok());
+  }
+  if (opt.progress) {
+    jo.progress = [&](int it, double) { opt.progress("joint", std::min(1.0, it / 20.0)); };
+  }
+  return jo;
+}
+
+// A sensor estimated far from its nominal place (after the fit) is not believable.
+void flag_implausible(const Layout& L, std::vector<PoseEstimate>* est) {
+  for (size_t i = 0; i < est->size(); ++i) {
+    PoseEstimate& e = (*est)[i];
+    if (!e.ok()) continue;
+    const double d = (e.pose.position - L.sensors()[i].pose.position).norm();
+    if (!std::isfinite(d) || !e.covariance.allFinite()) {
+      e.status = Status::kNonFinite;
+    } else if (d > kImplausibleDistance) {
+      e.status = Status::kImplausible;
+    }
+  }
+}
+
+}  // namespace
+
+void LocalizeOptions::validate() const {
+  if (method != "joint" && method != "patent")
+    throw InputError("method: unknown method \"" + method + "\" (expected joint or patent)");
+  if (!(huber_delta >= 0) || !std::isfinite(huber_delta)) throw InputError("huber: must be non-negative");
+  if (max_iterations < 0 || max_iterations > 10000) throw InputError("max_iterations: expected 0 to 10000");
+  if (!(patent.zone_radius > 0) || !std::isfinite(patent.zone_radius)) throw InputError("zone_radius: must be positive");
+  if (patent.zone_hops < 0 || patent.zone_hops > 1000) throw InputError("zone_hops: expected 0 to 1000");
+  if (method == "patent" && calibration != CalibrationLevel::kNone)
+    throw InputError("calibrate: the patent method is uncalibrated; use --method joint");
+}
+
+PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const LocalizeOptions& opt,
+                   Layout* calibrated) {
+  opt.validate();
+  if (!opt.reference.empty()) layout.sensor_index(opt.reference, "reference");
+  if (couplings_in.measurements.empty()) throw InputError("couplings: measurements: no measurements");
+  CouplingSet couplings = couplings_in;
+  resolve(&couplings, layout, "couplings");
   PosesFile out;
   out.frame = layout.frame;
   out.method = opt.method;
-  int n_ok = 0;
   PatentOptions po = opt.patent;
   po.model = opt.model;
   po.reference = opt.reference;
-  if (opt.method == "joint" && po.zone_hops <= 0)
-    po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
+  if (opt.method == "joint" && po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   if (opt.progress) opt.progress("patent", 0.0);
-  PatentResult patent = localize_patent(layout, couplings, po);
+  const PatentResult patent = localize_patent(layout, couplings, po);
   if (opt.method == "patent") {
     out.sensors = patent.sensors;
     out.summary = patent_summary(patent.summary);
     out.summary["method"] = "patent";
     out.summary["time_s"] = patent.summary.seconds;
+    out.summary["model_mismatch"] = false;  // (not tested: the patent estimate is not a fit)
+    out.summary["model_mismatch_tested"] = false;
   } else {
-    JointOptions jo;
-    jo.reference = opt.reference;
-    jo.model = opt.model;
-    jo.huber_delta = opt.huber_delta;
-    jo.max_iterations = opt.max_iterations;
-    for (const auto& e : patent.sensors) {
-      jo.initial.push_back(e.pose);
-      jo.initial_valid.push_back(e.ok());
-    }
-    if (opt.progress) {
-      jo.progress = [&](int it, double) { opt.progress("joint", std::min(1.0, it / 20.0)); };
-    }
-    JointResult j = solve_joint(layout, couplings, jo);
+    const MeasurementGraph graph = MeasurementGraph::build(layout, couplings);
+    const JointResult j = solve_joint(layout, graph, joint_options(layout, opt, patent));
     out.sensors = j.sensors;
-    const JointSummary& s = j.summary;
-    out.summary = Json{{"method", "joint"},
-                       {"termination", s.termination},
-                       {"usable", s.usable},
-                       {"initial_cost", s.initial_cost},
-                       {"final_cost", s.final_cost},
-                       {"chi2_per_dof", s.chi2_per_dof},
-                       {"iterations", s.iterations},
-                       {"residuals", s.residuals},
-                       {"parameters", s.parameters},
-                       {"gauge", s.gauge},
-                       {"unit_weights", s.unit_weights},
-                       {"time_s", s.seconds + patent.summary.seconds},
-                       {"initialisation", patent_summary(patent.summary)}};
+    out.head_coils = j.head_coils;
+    out.summary = joint_summary(j.summary, patent.summary);
+    out.summary["calibration"] = to_string(opt.calibration);
+    if (opt.calibration != CalibrationLevel::kNone) {
+      out.summary["bound_rms_position"] = j.summary.rms_position;
+      out.summary["bound_rms_position_known_calibration"] = j.summary.rms_position_known_calibration;
+      out.summary["weak_modes"] =
+          "a common scale of all gains and moments against all distances is fixed only by the priors "
+          "(or by a fixed source with a calibrated moment, or --scale-reference)";
+      if (calibrated) *calibrated = calibrated_layout_of(layout, j);
+    }
+    if (!j.summary.usable)
+      for (auto& e : out.sensors)
+        if (e.ok()) e.status = Status::kSolverFailed;
   }
+  flag_implausible(layout, &out.sensors);
+  int n_ok = 0;
   for (const auto& e : out.sensors) n_ok += e.ok();
   out.summary["sensors_ok"] = n_ok;
   out.summary["sensors_total"] = static_cast<int>(out.sensors.size());

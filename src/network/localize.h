@@ -1,9 +1,17 @@
 // opmloc/network/localize.h — `opmloc localize` as a library call: joint (default) or
 // patent method, output as an opmloc.poses/1 document with a method summary.
+//
+// Joint method, in named steps: resolve the couplings against the layout; initialise
+// with the patent method restricted to the nearest receivers; solve the NetworkProblem
+// (with calibration when asked); test the fit's consistency (chi^2 against its 99.9 %
+// quantile): when it is inconsistent, `summary.model_mismatch` is set and the reported
+// covariances are inflated to cover the model error (see model_error.h); the summary
+// names the worst sensors. Estimates far from any plausible place are flagged.
 #pragma once
 
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "estimation/joint_solver.h"
 #include "io/couplings_io.h"
@@ -13,21 +21,38 @@
 
 namespace opmloc {
 
+/// A sensor whose estimate lies farther than this from its nominal place (after the
+/// rigid fit) is reported "implausible": the helmet flexes by millimetres, not this.
+inline constexpr double kImplausibleDistance = 0.05;  // m
+
 struct LocalizeOptions {
   std::string method = "joint";  ///< "joint" or "patent"
   std::string reference;         ///< sensor id anchoring the frame (empty: default gauge)
   FieldModel model = FieldModel::kExact;
   double huber_delta = 0.0;
   int max_iterations = 100;
+  CalibrationLevel calibration = CalibrationLevel::kNone;
+  /// Scale references (--scale-reference): "ID" (a trusted sensor, its calibration exact)
+  /// or "ID1,ID2=DIST" (a known distance in m between two sensors).
+  std::vector<std::string> scale_references;
   PatentOptions patent;          ///< zone settings of --method patent
+  bool repair = true;            ///< repair swaps and polarities (false: report only)
   /// The joint method is initialised by the patent method restricted to the nearest
   /// receivers (they carry most of the information and make the start cheap).
   double init_zone_radius = 0.08;
   std::function<void(const std::string& stage, double fraction)> progress;
+  /// Throws InputError naming the option field for a bad value.
+  void validate() const;
 };
 
-/// Throws InputError for bad configuration (unknown method or reference).
+/// Throws InputError for bad configuration (unknown method or reference). With
+/// calibration, `calibrated` (optional) receives the calibrated layout: the estimated
+/// models and gains, tolerances shrunk to the posterior standard deviations.
 PosesFile localize(const Layout& layout, const CouplingSet& couplings,
-                   const LocalizeOptions& options = {});
+                   const LocalizeOptions& options = {}, Layout* calibrated = nullptr);
+
+/// Resolves --scale-reference items: "ID" (a trusted sensor) or "ID1,ID2=DIST" (m).
+void apply_scale_references(const Layout& layout, const std::vector<std::string>& refs,
+                            std::vector<SensorIndex>* trusted, std::vector<DistancePrior>* distances);
 
 }  // namespace opmloc

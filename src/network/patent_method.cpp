@@ -7,14 +7,17 @@
 
 #include <Eigen/LU>
 
-#include "estimation/joint_solver.h"
+#include "estimation/gauge.h"
 #include "estimation/pair_estimator.h"
-#include "estimation/rigid_fit.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
 
 namespace {
+
+// Hop graph: sensors closer than kHopLinkFactor x the median nearest-neighbour distance
+// are neighbours.
+constexpr double kHopLinkFactor = 1.5;
 
 struct Obs {
   int sensor;
@@ -22,29 +25,24 @@ struct Obs {
   Mat6d cov;
 };
 
-Mat6d rotate_cov(const Mat3d& R, const Mat6d& C) {
-  Mat6d B = Mat6d::Zero();
-  B.block<3, 3>(0, 0) = R;
-  B.block<3, 3>(3, 3) = R;
-  return B * C * B.transpose();
-}
+using Frames = std::map<EmitterRef, std::vector<Obs>>;
 
-// Receivers within k hops of each sensor in the nominal nearest-neighbour graph.
+}  // namespace
+
 std::vector<std::vector<bool>> hop_zones(const Layout& L, int hops) {
-  const int N = static_cast<int>(L.sensors.size());
+  const int N = L.num_sensors();
+  auto pos = [&](int i) { return L.sensors()[i].pose.position; };
   std::vector<double> nn(N, 1e300);
   for (int i = 0; i < N; ++i)
     for (int j = 0; j < N; ++j)
-      if (i != j)
-        nn[i] = std::min(nn[i], (L.sensors[i].pose.position - L.sensors[j].pose.position).norm());
+      if (i != j) nn[i] = std::min(nn[i], (pos(i) - pos(j)).norm());
   std::vector<double> sorted = nn;
   std::sort(sorted.begin(), sorted.end());
-  const double link = 1.5 * sorted[N / 2];
+  const double link = kHopLinkFactor * sorted[N / 2];
   std::vector<std::vector<int>> adj(N);
   for (int i = 0; i < N; ++i)
     for (int j = 0; j < N; ++j)
-      if (i != j && (L.sensors[i].pose.position - L.sensors[j].pose.position).norm() <= link)
-        adj[i].push_back(j);
+      if (i != j && (pos(i) - pos(j)).norm() <= link) adj[i].push_back(j);
   std::vector<std::vector<bool>> zone(N, std::vector<bool>(N, false));
   for (int s = 0; s < N; ++s) {
     std::vector<int> depth(N, -1);
@@ -66,28 +64,26 @@ std::vector<std::vector<bool>> hop_zones(const Layout& L, int hops) {
   return zone;
 }
 
-}  // namespace
+namespace {
 
-PatentResult localize_patent(const Layout& L, const CouplingSet& couplings,
-                             const PatentOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const int N = static_cast<int>(L.sensors.size());
-  PatentResult out;
+bool in_zone(const Layout& L, const PatentOptions& opt, const std::vector<std::vector<bool>>& zone,
+             const Measurement& m) {
+  if (!m.source_ref.is_sensor()) return true;  // a fixed source is received by all
+  if (opt.zone_hops > 0) return zone[m.source_ref.index][m.receiver_ref.value];
+  const Vec3d d = L.sensor(m.receiver_ref).pose.position - L.element(m.source_ref).pose.position;
+  return d.norm() <= opt.zone_radius;
+}
+
+// Step 1: every receiver in the source's zone localized in the source's frame.
+Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt,
+                      PatentSummary* sum) {
   std::vector<std::vector<bool>> zone;
   if (opt.zone_hops > 0) zone = hop_zones(L, opt.zone_hops);
-
-  // 1. Pair estimates, grouped by source frame (key: sensor index, or -1-k fixed source).
-  std::map<int, std::vector<Obs>> frames;
+  Frames frames;
   for (const auto& m : couplings.measurements) {
-    const int is = L.find(m.source), ir = L.find(m.receiver);
-    const Element& src = L.element(m.source);
-    const Element& rcv = L.sensors[ir];
-    if (is >= 0) {
-      if (opt.zone_hops > 0 && !zone[is][ir]) continue;
-      if (opt.zone_hops <= 0 &&
-          (rcv.pose.position - src.pose.position).norm() > opt.zone_radius)
-        continue;
-    }
+    if (m.source_ref.is_head_coil() || !in_zone(L, opt, zone, m)) continue;
+    const Element& src = L.element(m.source_ref);
+    const Element& rcv = L.sensor(m.receiver_ref);
     PairProblem P;
     P.src = &src.model;
     P.rcv = &rcv.model;
@@ -100,162 +96,182 @@ PatentResult localize_patent(const Layout& L, const CouplingSet& couplings,
     po.prior_rotation = src.pose.R.transpose() * rcv.pose.R;
     const PairResult r = estimate_pair(P, po);
     switch (r.status) {
-      case PairStatus::kOk: ++out.summary.pairs_ok; break;
-      case PairStatus::kAmbiguous: ++out.summary.pairs_ambiguous; break;
-      case PairStatus::kUnderdetermined: ++out.summary.pairs_underdetermined; break;
-      default: ++out.summary.pairs_failed; break;
+      case PairStatus::kOk: ++sum->pairs_ok; break;
+      case PairStatus::kAmbiguous: ++sum->pairs_ambiguous; break;
+      case PairStatus::kUnderdetermined: ++sum->pairs_underdetermined; break;
+      default: ++sum->pairs_failed; break;
     }
     if (r.status != PairStatus::kOk) continue;
-    frames[is].push_back(Obs{ir, r.chosen.pose, r.chosen.covariance});
+    frames[m.source_ref].push_back(Obs{m.receiver_ref.value, r.chosen.pose, r.chosen.covariance});
   }
   // A sensor frame sees its own sensor exactly at the origin; weight it like its best
   // neighbour (the frame's pose is known no better than its best-measured point).
   for (auto& [fi, obs] : frames) {
-    if (fi < 0 || obs.empty()) continue;
+    if (!fi.is_sensor() || obs.empty()) continue;
     Mat6d best = obs.front().cov;
     for (const auto& o : obs)
       if (o.cov.trace() < best.trace()) best = o.cov;
-    obs.push_back(Obs{fi, Pose{}, best});
+    obs.push_back(Obs{fi.index, Pose{}, best});
   }
-  out.summary.frames_total = static_cast<int>(frames.size());
+  sum->frames_total = static_cast<int>(frames.size());
+  return frames;
+}
 
-  // 2. Frame b and the placement of every frame in it, chained through overlaps.
-  std::map<int, RigidTransform> T_b;  // frame -> pose of the frame in b
-  const bool fixed = std::any_of(frames.begin(), frames.end(), [](auto& f) { return f.first < 0; });
-  int ref = -1;
-  if (fixed) {
-    for (const auto& [fi, obs] : frames)
-      if (fi < 0) {
-        const Pose& p = L.sources[-1 - fi].pose;
-        T_b[fi] = RigidTransform{p.R, p.position};
-      }
-  } else {
-    if (!opt.reference.empty()) {
-      ref = L.find(opt.reference);
-    } else {
-      size_t best = 0;
-      for (const auto& [fi, obs] : frames)
-        if (obs.size() > best) {
-          best = obs.size();
-          ref = fi;
-        }
-    }
-    if (ref >= 0 && frames.count(ref)) T_b[ref] = RigidTransform{};
-  }
-  out.summary.reference = fixed ? "fixed_sources" : (ref >= 0 ? L.sensors[ref].id : "");
+// The state of the chaining: frames placed in b, and the averaged estimates.
+struct Chain {
+  const Frames& frames;
+  std::map<EmitterRef, SE3> T_b;  // frame -> its pose in b
+  std::vector<PoseEstimate> est;
+  std::vector<bool> have;
 
-  std::vector<PoseEstimate> est(N);
-  std::vector<bool> have(N, false);
-  auto average = [&](int s) {
-    std::vector<Vec3d> ps;
+  // Claim 9: the information-weighted average of every estimate of sensor s in b.
+  void average(int s) {
+    Mat6d info = Mat6d::Zero();
+    Mat3d Ipp = Mat3d::Zero();
+    Vec3d acc = Vec3d::Zero();
     std::vector<Mat3d> Rs;
-    std::vector<Mat6d> covs;
+    std::vector<double> wr;
     for (const auto& [fi, T] : T_b)
-      for (const auto& o : frames[fi])
+      for (const auto& o : frames.at(fi))
         if (o.sensor == s) {
           const Pose q = T.apply(o.pose);
-          ps.push_back(q.position);
+          const Mat6d cov = T.transform_covariance(o.cov);
+          info += cov.inverse();
+          const Mat3d Ipk = cov.block<3, 3>(0, 0).inverse();
+          Ipp += Ipk;
+          acc += Ipk * q.position;
           Rs.push_back(q.R);
-          covs.push_back(rotate_cov(T.R, o.cov));
+          wr.push_back(1.0 / std::max(cov.block<3, 3>(3, 3).trace(), 1e-30));
         }
-    if (ps.empty()) return;
-    Mat6d info = Mat6d::Zero();
-    Eigen::Matrix3d Ipp = Eigen::Matrix3d::Zero();
-    Vec3d acc = Vec3d::Zero();
-    std::vector<double> wr;
-    for (size_t k = 0; k < ps.size(); ++k) {
-      const Mat6d Ik = covs[k].inverse();
-      info += Ik;
-      const Mat3d Ipk = covs[k].block<3, 3>(0, 0).inverse();
-      Ipp += Ipk;
-      acc += Ipk * ps[k];
-      wr.push_back(1.0 / std::max(covs[k].block<3, 3>(3, 3).trace(), 1e-30));
-    }
+    if (Rs.empty()) return;
     est[s].pose.position = Ipp.inverse() * acc;
     est[s].pose.R = average_rotations(Rs, wr);
     est[s].covariance = info.inverse();
     have[s] = true;
-  };
-  auto fit_frame = [&](int fi, RigidTransform* T) {
+  }
+
+  // The rigid transform of frame fi into b from the sensors it shares with the estimate
+  // (weighted Kabsch), or from its own sensor's pose; returns how many points it used.
+  int fit_frame(EmitterRef fi, SE3* T) const {
     std::vector<Vec3d> from, to;
     std::vector<double> w;
     const Obs* self = nullptr;
-    for (const auto& o : frames[fi]) {
-      if (o.sensor == fi) self = &o;
+    for (const auto& o : frames.at(fi)) {
+      if (fi.is_sensor() && o.sensor == fi.index) self = &o;
       if (!have[o.sensor]) continue;
       from.push_back(o.pose.position);
       to.push_back(est[o.sensor].pose.position);
-      w.push_back(1.0 / (o.cov.block<3, 3>(0, 0).trace() +
-                         est[o.sensor].covariance.block<3, 3>(0, 0).trace()));
+      w.push_back(1.0 / (o.cov.block<3, 3>(0, 0).trace() + est[o.sensor].covariance.block<3, 3>(0, 0).trace()));
     }
     if (from.size() >= 3) {
       *T = fit_rigid(from, to, w);
       return static_cast<int>(from.size());
     }
-    if (self && have[fi]) {  // one full pose in common: the frame's own sensor
-      *T = RigidTransform{est[fi].pose.R, est[fi].pose.position};
+    if (self && have[fi.index]) {  // one full pose in common: the frame's own sensor
+      *T = SE3::from_pose(est[fi.index].pose);
       return 1;
     }
     return 0;
-  };
-  for (int s = 0; s < N; ++s) average(s);
+  }
+};
+
+// Step 2: frame b (fixed sources, the reference, or the anchor sensor).
+EmitterRef choose_frame_b(const Layout& L, const CouplingSet& couplings, const Frames& frames,
+                          const PatentOptions& opt, Chain* c) {
+  for (const auto& [fi, obs] : frames)
+    if (fi.is_fixed()) c->T_b[fi] = SE3::from_pose(L.source(SourceIndex(fi.index)).pose);
+  if (!c->T_b.empty()) return EmitterRef{ElementKind::kFixedSource, -1};
+  SensorIndex ref;
+  if (!opt.reference.empty()) {
+    ref = L.sensor_index(opt.reference, "reference");
+  } else {
+    ref = anchor_sensor(L, MeasurementGraph::build(L, couplings));
+    if (!ref.valid() || !frames.count(EmitterRef::of(ref))) {  // no usable frame there
+      size_t best = 0;
+      for (const auto& [fi, obs] : frames)
+        if (fi.is_sensor() && obs.size() > best) {
+          best = obs.size();
+          ref = fi.sensor();
+        }
+    }
+  }
+  if (ref.valid() && frames.count(EmitterRef::of(ref))) c->T_b[EmitterRef::of(ref)] = SE3{};
+  return EmitterRef::of(ref);
+}
+
+// Step 3: chain the frames through their overlaps, greedily (most shared sensors first),
+// then refine (claim 9): re-fit each frame to the averaged constellation, re-average.
+void chain_frames(Chain* c, EmitterRef b, int refine_passes) {
+  const int N = static_cast<int>(c->est.size());
+  for (int s = 0; s < N; ++s) c->average(s);
   while (true) {
-    int best = 0, best_fi = 0;
-    RigidTransform bestT;
-    for (const auto& [fi, obs] : frames) {
-      if (T_b.count(fi)) continue;
-      RigidTransform T;
-      const int c = fit_frame(fi, &T);
-      if (c > best) {
-        best = c;
+    int best = 0;
+    EmitterRef best_fi;
+    SE3 bestT;
+    for (const auto& [fi, obs] : c->frames) {
+      if (c->T_b.count(fi)) continue;
+      SE3 T;
+      const int k = c->fit_frame(fi, &T);
+      if (k > best) {
+        best = k;
         best_fi = fi;
         bestT = T;
       }
     }
     if (best == 0) break;
-    T_b[best_fi] = bestT;
-    for (const auto& o : frames[best_fi]) average(o.sensor);
+    c->T_b[best_fi] = bestT;
+    for (const auto& o : c->frames.at(best_fi)) c->average(o.sensor);
   }
-  // 3. Refinement (claim 9): re-fit each frame to the averaged constellation, re-average.
-  for (int pass = 0; pass < opt.refine_passes; ++pass) {
-    for (auto& [fi, T] : T_b) {
-      if (fi < 0 || (!fixed && fi == ref)) continue;
-      RigidTransform Tn;
-      if (fit_frame(fi, &Tn) > 0) T = Tn;
+  for (int pass = 0; pass < refine_passes; ++pass) {
+    for (auto& [fi, T] : c->T_b) {
+      if (fi.is_fixed() || fi == b) continue;
+      SE3 Tn;
+      if (c->fit_frame(fi, &Tn) > 0) T = Tn;
     }
-    for (int s = 0; s < N; ++s) average(s);
+    for (int s = 0; s < N; ++s) c->average(s);
   }
-  out.summary.frames_placed = static_cast<int>(T_b.size());
+}
 
-  for (int s = 0; s < N; ++s) {
-    est[s].id = L.sensors[s].id;
-    est[s].status = have[s] ? "ok" : "unreachable";
-  }
-  // 4. Into the layout frame.
-  if (!fixed) {
-    int n_ok = 0;
-    for (const auto& e : est) n_ok += e.ok();
-    // A rigid fit needs three sensors; with fewer (a single pair), frame b is placed by
-    // its sensor's nominal pose, as with --reference.
-    if (!opt.reference.empty() || (n_ok < 3 && ref >= 0)) {
-      const Pose& p = L.sensors[ref].pose;
-      const RigidTransform T{p.R, p.position};
-      for (auto& e : est)
-        if (e.ok()) {
-          e.pose = T.apply(e.pose);
-          e.covariance = rotate_cov(T.R, e.covariance);
-        }
-      if (est[ref].ok()) {  // the reference's layout pose is taken as exact
-        est[ref].pose = p;
-        est[ref].covariance.setZero();
-      }
-    } else {
-      fit_to_nominal(L, &est);
+// Step 4: into the layout frame: by the fixed sources (already), the reference's layout
+// pose (also when a single pair leaves fewer than 3 sensors to fit), or a rigid fit to
+// the nominal layout.
+void to_layout_frame(const Layout& L, const PatentOptions& opt, EmitterRef b, std::vector<PoseEstimate>* est) {
+  if (b.is_fixed()) return;
+  int n_ok = 0;
+  for (const auto& e : *est) n_ok += e.ok();
+  if (b.index >= 0 && (!opt.reference.empty() || n_ok < 3)) {
+    const Pose& p = L.sensor(b.sensor()).pose;
+    transform_estimates(SE3::from_pose(p), est);
+    PoseEstimate& r = (*est)[b.index];
+    if (r.ok()) {  // the reference's layout pose is taken as exact
+      r.pose = p;
+      r.covariance.setZero();
     }
+    return;
   }
-  out.sensors = std::move(est);
-  out.summary.seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  transform_estimates(fit_to_layout(*est, L), est);
+}
+
+}  // namespace
+
+PatentResult localize_patent(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int N = L.num_sensors();
+  PatentResult out;
+  const Frames frames = pair_estimates(L, couplings, opt, &out.summary);
+  Chain c{frames, {}, std::vector<PoseEstimate>(N), std::vector<bool>(N, false)};
+  const EmitterRef b = choose_frame_b(L, couplings, frames, opt, &c);
+  out.summary.reference = b.is_fixed() ? "fixed_sources" : (b.index >= 0 ? L.sensor(b.sensor()).id : "");
+  chain_frames(&c, b, opt.refine_passes);
+  out.summary.frames_placed = static_cast<int>(c.T_b.size());
+  for (int s = 0; s < N; ++s) {
+    c.est[s].id = L.sensors()[s].id;
+    c.est[s].channels = L.sensors()[s].channels;
+    c.est[s].status = c.have[s] ? Status::kOk : Status::kUnreachable;
+  }
+  to_layout_frame(L, opt, b, &c.est);
+  out.sensors = std::move(c.est);
+  out.summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }
 

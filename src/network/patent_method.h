@@ -41,7 +41,12 @@ struct PatentResult {
   PatentSummary summary;
 };
 
+/// `couplings` must be resolved against `layout` (parse_couplings or resolve()).
 PatentResult localize_patent(const Layout& layout, const CouplingSet& couplings,
                              const PatentOptions& options = {});
+
+/// Emission zones by hops: zone[s][r] is true when sensor r is within k hops of sensor s
+/// in the nominal nearest-neighbour graph.
+std::vector<std::vector<bool>> hop_zones(const Layout& layout, int hops);
 
 }  // namespace opmloc

@@ -1,7 +1,10 @@
-// opmloc/physics/sensor_model.h — what a sensor (or a fixed source) is made of: the coils
-// it can drive and the axes it measures, in its own frame. Plain data, in SI units.
+// opmloc/physics/sensor_model.h — what a sensor (or a fixed source, or a head coil) is made
+// of: the coils it can drive and the axes it measures, in its own frame, how far the real
+// device may be from that description (tolerances), and whether it runs in closed loop.
+// Plain data, in SI units.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,12 +33,31 @@ struct Coil {
     }
     return 0.0;
   }
+  /// Finite coils have a field at their own centre (closed-loop self coupling).
+  bool finite() const { return type != CoilType::kDipole; }
 };
+
+/// Gaussian standard deviations of the real device around its model (INTERFACES.md,
+/// "Additions"): relative gain of each measure axis, relative moment of each coil, and the
+/// tilt of each measure axis and each coil axis (per perpendicular component, rad).
+struct Tolerances {
+  double gain = 0.0;
+  double moment = 0.0;
+  double axis = 0.0;       ///< rad
+  double coil_axis = 0.0;  ///< rad
+  bool any() const { return gain > 0 || moment > 0 || axis > 0 || coil_axis > 0; }
+};
+
+enum class Feedback { kOpenLoop, kClosedLoop };
 
 /// A sensor's measuring axes (rows of its coupling matrices) and coils (columns).
 struct SensorModel {
   std::vector<Vec3d> measure_axes;  ///< n in {1, 2, 3} unit vectors, sensor frame
   std::vector<Coil> coils;          ///< m coils (may be empty for a receive-only sensor)
+  Tolerances tolerances;            ///< all zero: the model is taken as exact
+  Feedback feedback = Feedback::kOpenLoop;
+  std::optional<int> coil_type;     ///< MNE coil type (extension key, passed through)
+  std::optional<double> linear_range;  ///< T, |reading| beyond it is not linear (optional)
   int n() const { return static_cast<int>(measure_axes.size()); }
   int m() const { return static_cast<int>(coils.size()); }
 };

@@ -42,24 +42,29 @@ std::string couplings(const std::string& layout, const std::string& model, doubl
 }
 
 std::string localize_(const std::string& layout, const std::string& couplings_json,
-                      const std::string& method, const std::string& reference) {
+                      const std::string& method, const std::string& reference, const std::string& calibrate) {
   const Layout L = layout_of(layout);
   const CouplingSet C = parse_couplings(parse(couplings_json, "couplings"), "couplings", L);
   LocalizeOptions o;
   o.method = method;
   o.reference = reference;
+  o.calibration = calibration_level(calibrate, "calibrate");
   return poses_to_json(localize(L, C, o)).dump();
 }
 
-std::string crb_(const std::string& layout, double rho, double window, double max_distance) {
+std::string crb_(const std::string& layout, double rho, double window, double max_distance, const std::string& calibrate) {
   const Layout L = layout_of(layout);
-  Gauge g;
-  if (!L.sources.empty()) g.kind = GaugeKind::kFixedSources;
-  const CrbResult r = layout_crb(L, rho, window, max_distance, g);
+  CrbOptions o;
+  o.noise_density = rho;
+  o.window = window;
+  o.max_distance = max_distance;
+  o.calibration = calibration_level(calibrate, "calibrate");
+  const CrbResult r = layout_crb(L, o);
   PosesFile P;
   P.frame = L.frame;
   P.method = "crb";
   P.sensors = r.sensors;
+  P.head_coils = r.head_coils;
   return poses_to_json(P).dump();
 }
 

@@ -25,9 +25,16 @@ td:first-child,th:first-child{text-align:left}
 .tablewrap{max-height:420px;overflow:auto}
 .bad{color:#b3261e;font-weight:600}
 .kv td{text-align:left}
+#diag{margin:16px 16px 0;background:#fff4f2;border-left:5px solid #b3261e;padding:10px 14px;border-radius:6px;font-size:13px}
+#diag.clean{background:#f1f8f2;border-left-color:#2e7d32}
+#diag h2{margin-bottom:6px}
+#diag li{margin:2px 0}
+#mismatch{display:none;margin:12px 16px 0;background:#fff8e1;border-left:5px solid #f9a825;padding:10px 14px;border-radius:6px;font-size:13px}
 </style></head>
 <body>
 <header><h1>{{TITLE}}</h1><p id="subtitle"></p></header>
+<div id="diag"><h2>Diagnostics</h2><ul id="diaglist"></ul></div>
+<div id="mismatch"><b>Model mismatch:</b> the fit is statistically inconsistent with the model (chi&sup2; beyond its 99.9&nbsp;% quantile); the reported uncertainties are inflated to cover it. Consider <code>--calibrate gains</code> or <code>--calibrate full</code>.</div>
 <main>
 <section><h2>Helmet (drag to rotate, wheel to zoom)</h2>
 <canvas id="view"></canvas>
@@ -58,6 +65,12 @@ var D=JSON.parse(document.getElementById('opmloc-data').textContent);
 var S=D.sensors, hasTruth=D.has_truth;
 function fmt(x,d){return (x===null||x===undefined||!isFinite(x))?'–':x.toFixed(d);}
 document.getElementById('subtitle').textContent=D.subtitle;
+// Diagnostics (faults) first
+var dl=document.getElementById('diaglist');
+if(!D.diagnostics.length){document.getElementById('diag').className='clean';var li0=document.createElement('li');li0.textContent='No fault detected.';dl.appendChild(li0);}
+D.diagnostics.forEach(function(d){var li=document.createElement('li');
+ li.textContent=d.kind+': '+d.sensors.join(', ')+(d.coil!==undefined?' coil '+d.coil:'')+(d.axis!==undefined?' axis '+d.axis:'')+(d.repaired?' (repaired)':'')+' \u2014 '+d.evidence;dl.appendChild(li);});
+if(D.mismatch)document.getElementById('mismatch').style.display='block';
 // Summary table
 var st=document.getElementById('summary');
 D.summary.forEach(function(kv){var tr=document.createElement('tr');
@@ -114,7 +127,14 @@ function draw(){
    if(on('showErr')){var q2=proj([s.est[0]+M*d[0],s.est[1]+M*d[1],s.est[2]+M*d[2]]);ctx.strokeStyle='#ffd166';ctx.lineWidth=1.5;ctx.beginPath();ctx.moveTo(p[0],p[1]);ctx.lineTo(q2[0],q2[1]);ctx.stroke();}
    if(on('showTruth')){var q3=proj(t);ctx.strokeStyle='#ffffff';ctx.lineWidth=1;ctx.beginPath();ctx.arc(q3[0],q3[1],5,0,6.2832);ctx.stroke();}}
   if(on('showEst')){ctx.fillStyle=cmap((s[colourKey]||0)/cmax);ctx.beginPath();ctx.arc(p[0],p[1],4.5,0,6.2832);ctx.fill();}
+  if(s.faults&&s.faults.length){ctx.strokeStyle='#ff4fd8';ctx.lineWidth=2;ctx.beginPath();ctx.arc(p[0],p[1],8,0,6.2832);ctx.stroke();}
  });
+ (D.head_coils||[]).forEach(function(h){var q=proj(h.p);ctx.fillStyle='#ff9f1c';ctx.beginPath();
+  ctx.moveTo(q[0],q[1]-6);ctx.lineTo(q[0]+6,q[1]);ctx.lineTo(q[0],q[1]+6);ctx.lineTo(q[0]-6,q[1]);ctx.closePath();ctx.fill();
+  ctx.fillStyle='#ffd8a8';ctx.font='11px sans-serif';ctx.fillText(h.label||h.id,q[0]+8,q[1]-6);});
+ if(D.head_frame){var o=proj(D.head_frame.origin),hc=['#ff6b6b','#69db7c','#74c0fc'];
+  for(var a=0;a<3;a++){var e=D.head_frame.axes[a],L2=0.35*extent,q=proj([D.head_frame.origin[0]+L2*e[0],D.head_frame.origin[1]+L2*e[1],D.head_frame.origin[2]+L2*e[2]]);
+   ctx.strokeStyle=hc[a];ctx.lineWidth=2.5;ctx.beginPath();ctx.moveTo(o[0],o[1]);ctx.lineTo(q[0],q[1]);ctx.stroke();ctx.fillStyle=hc[a];ctx.fillText(['x','y','z'][a]+' (head)',q[0]+3,q[1]);}}
  ctx.fillStyle='#cfd6de';ctx.font='12px sans-serif';ctx.fillText('error vectors and ellipsoids (3\u03c3) magnified \u00d7'+fmt(M,0),10,H-10);
 }
 var drag=null;
@@ -141,13 +161,17 @@ if(hasTruth){hist('hist1',ok.map(function(s){return s.err_p*1e6;}),'\u00b5m','Po
 else{hist('hist1',ok.map(function(s){return s.std_p*1e6;}),'\u00b5m','Reported position std (root of the covariance trace)');
  hist('hist2',ok.map(function(s){return s.std_o*180/Math.PI;}),'deg','Reported orientation std');}
 // Sensor table
-var tb=document.getElementById('sensors'),head=['id','status','x (mm)','y (mm)','z (mm)','pos std (\u00b5m)','ori std (deg)'];
+var tb=document.getElementById('sensors'),head=['id','status','fault','x (mm)','y (mm)','z (mm)','pos std (\u00b5m)','ori std (deg)'];
+var hasCal=S.some(function(s){return !!s.calibration;});
 if(hasTruth)head=head.concat(['pos err (\u00b5m)','ori err (deg)','err / std']);
+if(hasCal)head=head.concat(['gains','gain std (%)','axis tilt (deg)','axis std (deg)']);
 var tr0=document.createElement('tr');head.forEach(function(h){var th=document.createElement('th');th.textContent=h;tr0.appendChild(th);});tb.appendChild(tr0);
 S.forEach(function(s){var tr=document.createElement('tr');var okk=s.status==='ok';
- var cells=[s.id,s.status,okk?fmt(s.est[0]*1e3,2):'–',okk?fmt(s.est[1]*1e3,2):'–',okk?fmt(s.est[2]*1e3,2):'–',fmt(s.std_p*1e6,1),fmt(s.std_o*180/Math.PI,4)];
+ var cells=[s.id,s.status,(s.faults||[]).join(' '),okk?fmt(s.est[0]*1e3,2):'–',okk?fmt(s.est[1]*1e3,2):'–',okk?fmt(s.est[2]*1e3,2):'–',fmt(s.std_p*1e6,1),fmt(s.std_o*180/Math.PI,4)];
  if(hasTruth)cells=cells.concat([fmt(s.err_p*1e6,1),fmt(s.err_o*180/Math.PI,4),fmt(s.err_p/s.std_p,2)]);
- cells.forEach(function(v,i){var td=document.createElement('td');td.textContent=v;if(i===1&&!okk)td.className='bad';tr.appendChild(td);});tb.appendChild(tr);});
+ if(hasCal){var c=s.calibration;var j=function(a,f,d){return c?a.map(function(v){return fmt(v*f,d);}).join(' '):'–';};
+  cells=cells.concat([c?j(c.gains,1,4):'–',c?j(c.gain_std,100,2):'–',c?j(c.axis_tilt,180/Math.PI,3):'–',c?j(c.axis_std,180/Math.PI,3):'–']);}
+ cells.forEach(function(v,i){var td=document.createElement('td');td.textContent=v;if((i===1&&!okk)||(i===2&&v))td.className='bad';tr.appendChild(td);});tb.appendChild(tr);});
 draw();
 document.body.dataset.errors=errors;
 document.body.dataset.status='rendered';

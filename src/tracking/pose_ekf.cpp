@@ -4,47 +4,24 @@
 
 #include <Eigen/Dense>
 
-#include "estimation/coupling_factor.h"
-
 #include <Eigen/LU>
+
+#include "estimation/edge_model.h"
+#include "estimation/statistics.h"
 #include "physics/rotation.h"
+#include "physics/se3.h"
 
 namespace opmloc {
 
-double chi2_quantile(double p, int k) {
-  if (p >= 1.0) return std::numeric_limits<double>::infinity();
-  // Normal quantile (Acklam's rational approximation), then Wilson–Hilferty.
-  const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
-                      1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00};
-  const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
-                      6.680131188771972e+01, -1.328068155288572e+01};
-  const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
-                      -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00};
-  const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
-                      3.754408661907416e+00};
-  double z;
-  if (p > 0.97575) {
-    const double q = std::sqrt(-2 * std::log(1 - p));
-    z = -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
-        ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
-  } else {
-    const double q = p - 0.5, r = q * q;
-    z = (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
-        (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
-  }
-  const double h = 2.0 / (9.0 * k);
-  return k * std::pow(1 - h + z * std::sqrt(h), 3);
-}
-
-PoseEkf::PoseEkf(const Layout& layout, std::vector<int> sensors, const std::vector<Pose>& initial,
+PoseEkf::PoseEkf(const Layout& layout, std::vector<SensorIndex> sensors, const std::vector<Pose>& initial,
                  const EkfOptions& options)
-    : L_(layout), sensors_(std::move(sensors)), block_of_(layout.sensors.size(), -1), opt_(options) {
+    : L_(layout), sensors_(std::move(sensors)), block_of_(layout.num_sensors(), -1), opt_(options) {
   const int B = block_size();
   const int n = static_cast<int>(sensors_.size());
   P_ = Eigen::MatrixXd::Zero(B * n, B * n);
   for (int k = 0; k < n; ++k) {
-    block_of_[sensors_[k]] = k;
-    x_.pose.push_back(initial[sensors_[k]]);
+    block_of_[sensors_[k].value] = k;
+    x_.pose.push_back(initial[sensors_[k].value]);
     x_.v.push_back(Vec3d::Zero());
     x_.w.push_back(Vec3d::Zero());
     for (int i = 0; i < 3; ++i) {
@@ -58,8 +35,8 @@ PoseEkf::PoseEkf(const Layout& layout, std::vector<int> sensors, const std::vect
   }
 }
 
-void PoseEkf::set_prior(int sensor, const Mat6d& C) {
-  const int b = block_of_[sensor] * block_size();
+void PoseEkf::set_prior(SensorIndex sensor, const Mat6d& C) {
+  const int b = block_of_[sensor.value] * block_size();
   P_.block(b, 0, 6, P_.cols()).setZero();
   P_.block(0, b, P_.rows(), 6).setZero();
   if (opt_.constant_velocity) {
@@ -121,8 +98,7 @@ Eigen::VectorXd PoseEkf::difference(const State& a, const State& b) const {
   const int B = block_size();
   Eigen::VectorXd d = Eigen::VectorXd::Zero(dimension());
   for (size_t k = 0; k < sensors_.size(); ++k) {
-    d.segment<3>(B * k + kP) = a.pose[k].position - b.pose[k].position;
-    d.segment<3>(B * k + kTh) = log_so3(a.pose[k].R * b.pose[k].R.transpose());
+    d.segment<6>(B * k + kP) = pose_minus(a.pose[k], b.pose[k]);
     if (opt_.constant_velocity) {
       d.segment<3>(B * k + kV) = a.v[k] - b.v[k];
       d.segment<3>(B * k + kW) = a.w[k] - b.w[k];
@@ -135,8 +111,7 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   const int B = block_size();
   State o = s;
   for (size_t k = 0; k < sensors_.size(); ++k) {
-    o.pose[k].position += dx.segment<3>(B * k + kP);
-    o.pose[k].R = project_to_so3(exp_so3(Vec3d(dx.segment<3>(B * k + kTh))) * s.pose[k].R);
+    o.pose[k] = pose_plus(s.pose[k], dx.segment<6>(B * k + kP));
     if (opt_.constant_velocity) {
       o.v[k] += dx.segment<3>(B * k + kV);
       o.w[k] += dx.segment<3>(B * k + kW);
@@ -145,15 +120,15 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   return o;
 }
 
-UpdateLog PoseEkf::update(const Measurement& m, const std::vector<Pose>& poses) {
+UpdateLog PoseEkf::update(const Edge& e, const std::vector<Pose>& poses) {
   // Fixed-size matrices for the common one-sensor filters (no heap in the algebra).
-  if (dimension() == 12) return update_sized<12>(m, poses);
-  if (dimension() == 6) return update_sized<6>(m, poses);
-  return update_sized<Eigen::Dynamic>(m, poses);
+  if (dimension() == 12) return update_sized<12>(e, poses);
+  if (dimension() == 6) return update_sized<6>(e, poses);
+  return update_sized<Eigen::Dynamic>(e, poses);
 }
 
 template <int kD>
-UpdateLog PoseEkf::update_sized(const Measurement& m, const std::vector<Pose>& poses) {
+UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses) {
   using MatD = Eigen::Matrix<double, kD, kD>;
   using MatQD = Eigen::Matrix<double, Eigen::Dynamic, kD, 0, 9, kD>;
   using MatDQ = Eigen::Matrix<double, kD, Eigen::Dynamic, 0, kD, 9>;
@@ -161,16 +136,21 @@ UpdateLog PoseEkf::update_sized(const Measurement& m, const std::vector<Pose>& p
   using VecQ = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 9, 1>;
   using VecD = Eigen::Matrix<double, kD, 1>;
   UpdateLog log;
-  log.source = m.source;
-  log.receiver = m.receiver;
-  const int is = L_.find(m.source), ir = L_.find(m.receiver);
-  const int bs = is >= 0 ? block_of_[is] : -1, br = block_of_[ir];
+  log.source = edge.source;
+  log.receiver = edge.receiver;
+  const bool src_sensor = edge.source.is_sensor();
+  const int bs = src_sensor ? block_of_[edge.source.index] : -1, br = block_of_[edge.receiver.value];
   if (bs < 0 && br < 0) return log;
-  const Element& src = L_.element(m.source);
-  const CouplingFactor f = factor_for(L_, m, opt_.model);
-  const int q = f.num_residuals(), B = block_size(), D = dimension();
+  const Element& src = L_.element(edge.source);
+  const Element& rcv = L_.sensor(edge.receiver);
+  EdgeEnds ends;
+  ends.coils = EmitterCoils::of(src.model);
+  ends.axes = ReceiverAxes::of(rcv.model, rcv.gains);
+  const Pose fixed_src = src_sensor ? Pose{} : (edge.source.is_head_coil() ? Pose{src.pose.position, Mat3d::Identity()} : src.pose);
+  const int q = edge.residuals(), B = block_size(), D = dimension();
   log.dof = q;
   const MatD P = P_;
+  EdgeLinearization lin;
 
   // Iterated EKF: x_{i+1} = x_prior (+) K_i (nu_i + H_i (x_i (-) x_prior)). The first
   // iteration linearises at the prior itself (no state copies on that common path).
@@ -181,17 +161,13 @@ UpdateLog PoseEkf::update_sized(const Measurement& m, const std::vector<Pose>& p
   MatDQ K(D, q);
   MatQ S(q, q);
   for (int it = 0; it < std::max(1, opt_.max_iterations); ++it) {
-    const Pose ps = bs >= 0 ? xi->pose[bs] : (is >= 0 ? poses[is] : src.pose);
-    const Pose pr = br >= 0 ? xi->pose[br] : poses[ir];
-    const double xs[6] = {ps.position(0), ps.position(1), ps.position(2), 0, 0, 0};
-    const double xr[6] = {pr.position(0), pr.position(1), pr.position(2), 0, 0, 0};
-    double r[9], js[54], jr[54];
-    factor_evaluate(f, xs, ps.R, xr, pr.R, r, js, jr);
+    ends.src = bs >= 0 ? xi->pose[bs] : (src_sensor ? poses[edge.source.index] : fixed_src);
+    ends.rcv = br >= 0 ? xi->pose[br] : poses[edge.receiver.value];
+    linearize_edge(L_, edge, ends, opt_.model, EdgeJacobians::kPoses, &lin);
     H.setZero();
-    const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>> Js(js, q, 6), Jr(jr, q, 6);
-    if (br >= 0) H.middleCols(B * br, 6) = Jr;
-    if (bs >= 0) H.middleCols(B * bs, 6) = Js;
-    VecQ nu = -Eigen::Map<const Eigen::VectorXd>(r, q);
+    if (br >= 0) H.middleCols(B * br, 6) = lin.J_rcv_pose;
+    if (bs >= 0) H.middleCols(B * bs, 6) = lin.J_src_geom;
+    VecQ nu = -lin.residual;
     const MatDQ PHt = P * H.transpose();
     S = H * PHt;
     S.diagonal().array() += 1.0;
@@ -230,7 +206,7 @@ void PoseEkf::anchor_rigid_motion(double sigma) {
   Eigen::MatrixXd GtW = Eigen::MatrixXd::Zero(6, 6 * n);
   Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
   for (int k = 0; k < n; ++k) {
-    const Eigen::Matrix<double, 6, 6> G = rigid_motion_basis(x_.pose[k].position);
+    const Mat6d G = rigid_motion_basis(x_.pose[k].position);
     GtW.block(0, 6 * k, 6, 3) = G.topRows<3>().transpose();
     H += G.topRows<3>().transpose() * G.topRows<3>();
   }
@@ -250,14 +226,14 @@ void PoseEkf::anchor_rigid_motion(double sigma) {
   P_ = 0.5 * (Pn + Pn.transpose());
 }
 
-Pose PoseEkf::pose(int sensor) const { return x_.pose[block_of_[sensor]]; }
+Pose PoseEkf::pose(SensorIndex sensor) const { return x_.pose[block_of_[sensor.value]]; }
 
-Mat6d PoseEkf::covariance(int sensor) const {
-  const int b = block_of_[sensor] * block_size();
+Mat6d PoseEkf::covariance(SensorIndex sensor) const {
+  const int b = block_of_[sensor.value] * block_size();
   return P_.block<6, 6>(b, b);
 }
 
-Vec3d PoseEkf::velocity(int sensor) const { return x_.v[block_of_[sensor]]; }
+Vec3d PoseEkf::velocity(SensorIndex sensor) const { return x_.v[block_of_[sensor.value]]; }
 
 void rts_smooth(const PoseEkf& filter, const std::vector<PoseEkf::State>& xf,
                 const std::vector<Eigen::MatrixXd>& Pf, const std::vector<PoseEkf::State>& xp,

@@ -24,7 +24,8 @@
 
 #include <Eigen/Core>
 
-#include "io/couplings_io.h"
+#include "estimation/measurement_graph.h"
+#include "estimation/statistics.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
 #include "physics/coupling.h"
@@ -45,11 +46,10 @@ struct EkfOptions {
   FieldModel model = FieldModel::kExact;
 };
 
-/// Chi-square quantile (Wilson–Hilferty), for the gate.
-double chi2_quantile(double p, int dof);
 
 struct UpdateLog {
-  std::string source, receiver;
+  EmitterRef source;
+  SensorIndex receiver;
   double nis = 0;
   int dof = 0;
   bool accepted = false;
@@ -59,21 +59,21 @@ class PoseEkf {
  public:
   enum Offset { kP = 0, kTh = 3, kV = 6, kW = 9 };
 
-  /// Tracks `sensors` (indices into layout.sensors) from `initial` poses (layout order).
-  PoseEkf(const Layout& layout, std::vector<int> sensors, const std::vector<Pose>& initial,
+  /// Tracks `sensors` from `initial` poses (layout order).
+  PoseEkf(const Layout& layout, std::vector<SensorIndex> sensors, const std::vector<Pose>& initial,
           const EkfOptions& options);
 
   int block_size() const { return opt_.constant_velocity ? 12 : 6; }
   int dimension() const { return static_cast<int>(P_.rows()); }
-  bool tracks(int sensor) const { return block_of_[sensor] >= 0; }
+  bool tracks(SensorIndex sensor) const { return block_of_[sensor.value] >= 0; }
 
   /// Replaces the prior covariance of one sensor's (p, th) block (e.g. from a batch solve).
-  void set_prior(int sensor, const Mat6d& covariance);
+  void set_prior(SensorIndex sensor, const Mat6d& covariance);
 
   void predict(double dt);
-  /// Fuses one measured coupling (source -> receiver) if it passes the gate. `poses`
-  /// gives the pose of any element not tracked here (layout sensor order).
-  UpdateLog update(const Measurement& m, const std::vector<Pose>& poses);
+  /// Fuses one measured coupling (an edge: source -> receiver) if it passes the gate.
+  /// `poses` gives the pose of any sensor not tracked here (layout sensor order).
+  UpdateLog update(const Edge& edge, const std::vector<Pose>& poses);
 
   /// Gauge of a self-localizing network (no external reference): a pseudo-measurement
   /// that the constellation's global rigid motion (and, with constant velocity, its global
@@ -81,9 +81,9 @@ class PoseEkf {
   /// that unobservable mode's covariance grows without bound.
   void anchor_rigid_motion(double sigma = 1e-7);
 
-  Pose pose(int sensor) const;
-  Mat6d covariance(int sensor) const;  ///< (p, th) block
-  Vec3d velocity(int sensor) const;
+  Pose pose(SensorIndex sensor) const;
+  Mat6d covariance(SensorIndex sensor) const;  ///< (p, th) block
+  Vec3d velocity(SensorIndex sensor) const;
   const Eigen::MatrixXd& P() const { return P_; }
 
   /// Raw state access for the smoother: nominal poses and velocities in block order.
@@ -102,10 +102,10 @@ class PoseEkf {
 
  private:
   template <int kD>
-  UpdateLog update_sized(const Measurement& m, const std::vector<Pose>& poses);
+  UpdateLog update_sized(const Edge& edge, const std::vector<Pose>& poses);
 
   const Layout& L_;
-  std::vector<int> sensors_;
+  std::vector<SensorIndex> sensors_;
   std::vector<int> block_of_;  // per layout sensor: block index or -1
   EkfOptions opt_;
   State x_;

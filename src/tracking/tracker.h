@@ -42,15 +42,29 @@ struct TrackerOptions {
   std::function<void(double)> progress;
 };
 
+/// Reporting limit of `opmloc track`: a window whose position std exceeds it says
+/// "uncertain" instead of "ok" (m).
+inline constexpr double kTrackUncertainStd = 5e-3;
+
 struct TrackRowOut {
   double time = 0;
-  int sensor = 0;
+  SensorIndex sensor;
   Pose pose;
   Mat6d covariance = Mat6d::Zero();
-  std::string status = "ok";
+  Status status = Status::kOk;
   double nis = 0;  ///< sum over this window's measurements of the sensor
   int nis_dof = 0;
   int accepted = 0, rejected = 0;
+};
+
+/// The head relative to the helmet at one time (head coils tracked): MNE's head position
+/// (device -> head transform as a quaternion and translation), goodness of fit, error.
+struct HeadPositionRow {
+  double time = 0;
+  SE3 device_to_head;
+  double goodness = 0;  ///< in [0, 1]: 1 - residual variance / signal variance of the coils' couplings
+  double error = 0;     ///< m, RMS position std of the head coils
+  double velocity = 0;  ///< m/s
 };
 
 struct TrackResult {
@@ -61,6 +75,7 @@ struct TrackResult {
   double demod_seconds = 0;  ///< of which demodulating the windows
   double duration = 0;  ///< s of recording
   std::string mode;     ///< "independent" (fixed sources) or "joint"
+  std::vector<HeadPositionRow> head;  ///< with nasion, lpa and rpa head coils
 };
 
 TrackResult track_recording(const Layout& layout, const RecordingInfo& info,
@@ -69,5 +84,10 @@ TrackResult track_recording(const Layout& layout, const RecordingInfo& info,
 /// TSV: time id px py pz exx exy exz eyx eyy eyz ezx ezy ezz status pos_std ori_std nis
 /// nis_dof accepted rejected (exx exy exz: the sensor's x axis in the layout frame).
 void write_track(const std::string& path, const Layout& layout, const TrackResult& result);
+
+/// MNE's head position file (mne.chpi.read_head_pos): "Time q1 q2 q3 q4 q5 q6 g-value
+/// error velocity", q1..q3 the rotation's quaternion vector part (scalar part >= 0),
+/// q4..q6 the translation (m). Throws InputError when no head position was tracked.
+void write_head_pos(const std::string& path, const TrackResult& result);
 
 }  // namespace opmloc

@@ -1,0 +1,39 @@
+// opmloc/acquisition/raw_input.h — any recording the demodulator can read, as a
+// RecordingInfo and its samples (T): opmloc's own recording directory (docs/recording.md),
+// a FIF raw file (MNE, FieldLine; io/fif_reader.h), or a FIL/BIDS `_meg.bin` with its
+// `_channels.tsv` and `_meg.json` (io/fil_reader.h).
+//
+// For vendor files the layout names each sensor's channels (`channels`, INTERFACES.md),
+// the schedule gives the drive program in seconds from time 0, and time 0 is the first
+// rising edge of the trigger channel (or `t0`). What a real file does not carry is
+// derived, never assumed from NaNs or flags: a source's own channels are left out during
+// its spans, samples at or beyond the linear range are left out (flagged "nonlinear"),
+// unknown channels are ignored and missing ones reported.
+#pragma once
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "acquisition/recording.h"
+
+namespace opmloc {
+
+/// Linear range assumed for vendor files when neither the layout nor the option gives
+/// one (T): opmloc simulate's default.
+inline constexpr double kDefaultLinearRange = 4e-9;
+
+struct RawInputOptions {
+  std::string layout;    ///< layout file (vendor files)
+  std::string schedule;  ///< schedule file (vendor files)
+  std::string trigger;   ///< trigger channel name
+  double t0 = std::nan("");  ///< s from the first sample to time 0 (instead of the trigger)
+  double linear_range = 0;   ///< T (0: the layout's sensor_model.linear_range, else the default)
+  std::vector<std::string>* warnings = nullptr;  ///< missing channels etc. (optional)
+};
+
+/// Reads a recording directory, a .fif or a _meg.bin. Throws InputError "file: key: reason".
+RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& options,
+                                 std::vector<double>* samples);
+
+}  // namespace opmloc

@@ -1,0 +1,175 @@
+// `opmloc simulate`, `opmloc demodulate` and `opmloc schedule`: recordings in, couplings out.
+#include <sstream>
+
+#include "acquisition/demodulator.h"
+#include "acquisition/motion.h"
+#include "acquisition/raw_input.h"
+#include "acquisition/recording_simulator.h"
+#include "acquisition/schedule.h"
+#include "cli/commands.h"
+
+namespace opmloc::cli {
+
+namespace {
+
+void add_protocol_options(CLI::App* c, RecordingSimOptions* s, std::string* protocol, std::string* ambient) {
+  c->add_option("--protocol", *protocol, "tdm (one coil per slot + off slot), fdm (carriers), cdm (amplitude codes)")->capture_default_str();
+  c->add_option("--ambient", *ambient, "unshielded, shielded or none")->capture_default_str();
+  c->add_option("--duration-per-source", s->duration_per_source, "s of emission per source")->capture_default_str();
+  c->add_option("--zone", s->zone_radius, "m, emission zone: receivers demodulated for each source")->capture_default_str();
+  c->add_option("--sample-rate", s->sample_rate, "Hz")->capture_default_str();
+  c->add_option("--carrier", s->carrier, "Hz, one carrier for every tdm slot / cdm source (default: the spread plan, see docs/acquisition.md)");
+  c->add_option("--fdm-frequencies", s->fdm_frequencies, "Hz, one carrier per coil for every source (default: two spread sets, alternating)")->delimiter(',');
+}
+
+std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string id; std::getline(ss, id, ',');) out.push_back(id);
+  return out;
+}
+
+}  // namespace
+
+Command register_simulate(CLI::App& app) {
+  struct Opt {
+    std::string layout, output, protocol = "fdm", ambient = "unshielded", order, motion, bandwidth;
+    double delay_ms = 0;
+    std::vector<std::string> faults;
+    RecordingSimOptions sim;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("simulate", "simulate a recording (time series) of the emission protocol on a layout taken as truth");
+  c->add_option("--layout", o->layout, "true layout (opmloc.layout/1)")->required();
+  c->add_option("--output", o->output, "recording directory to write (samples.npy, recording.json, schedule.json)")->required();
+  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient);
+  c->add_option("--seed", o->sim.seed, "random seed")->capture_default_str();
+  c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
+  c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz), white noise per axis")->capture_default_str();
+  c->add_option("--corner-frequency", o->sim.corner_frequency, "Hz, 1/f noise corner (0: none)")->capture_default_str();
+  c->add_option("--linear-range", o->sim.linear_range, "T, linear response range")->capture_default_str();
+  c->add_option("--saturation", o->sim.saturation, "T, saturation")->capture_default_str();
+  c->add_option("--bandwidth-hz", o->bandwidth, "LO,HI: a first-order low-pass per sensor, cut-off drawn in [LO, HI] Hz (default: flat)");
+  c->add_option("--delay-ms", o->delay_ms, "ms, delay of the acquisition chain (default 0)");
+  c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k move:A/Dmm");
+  c->add_option("--motion", o->motion, "move the sensors: nod, shake or drift (rigid head motion + small flex); "
+                "writes DIR/truth_track.tsv. With fixed sources or head coils in the layout, they emit continuously");
+  c->add_option("--duration", o->sim.duration, "s, total duration (default with --motion: 10)");
+  return {c, [o] {
+            check_output(o->output, {o->layout});
+            const Layout L = read_layout(o->layout);
+            RecordingSimOptions s = o->sim;
+            s.protocol = o->protocol;
+            s.ambient = o->ambient;
+            s.delay = o->delay_ms * 1e-3;
+            if (!o->order.empty()) s.source_order = split_commas(o->order);
+            if (!o->bandwidth.empty()) {
+              const auto v = split_commas(o->bandwidth);
+              try {
+                if (v.size() != 2) throw std::invalid_argument(o->bandwidth);
+                s.bandwidth_lo = std::stod(v[0]);
+                s.bandwidth_hi = std::stod(v[1]);
+              } catch (const std::exception&) {
+                throw InputError("--bandwidth-hz: expected LO,HI in Hz, got \"" + o->bandwidth + "\"");
+              }
+            }
+            s.faults = parse_faults(o->faults, L);
+            s.progress = [](double f) { progress("simulate", f); };
+            MotionSpec motion;
+            if (!o->motion.empty()) {
+              motion.kind = o->motion;
+              motion.seed = s.seed;
+              validate_motion(motion);
+              if (!(s.duration > 0)) s.duration = 10.0;
+              s.layout_at = [&](double t) { return moved_layout(L, motion, t); };
+              s.continuous_fixed_sources = L.num_sources() > 0 || L.num_head_coils() > 0;
+            }
+            const SimulatedRecording R = simulate_recording(L, s);
+            write_recording(o->output, R.info, R.samples);
+            write_schedule(o->output + "/schedule.json", schedule_of(R.info));
+            if (!o->motion.empty()) write_truth_track(o->output + "/truth_track.tsv", L, motion, R.acquisition_time, 0.01);
+            info("%s: %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
+                 s.protocol.c_str(), R.info.schedule.size(), R.info.channels.size(), R.info.samples,
+                 R.info.sample_rate, R.acquisition_time, o->output.c_str());
+            return 0;
+          }};
+}
+
+Command register_demodulate(CLI::App& app) {
+  struct Opt {
+    std::string input, output, layout, schedule, trigger;
+    double t0 = std::numeric_limits<double>::quiet_NaN();
+    double linear_range = 0;
+    DemodOptions demod;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("demodulate",
+      "recording -> couplings (opmloc.couplings/1): phase and quadrature of every drive, the receivers' response "
+      "(bandwidth, delay) estimated and corrected, sigma from the residuals");
+  c->add_option("recording", o->input, "recording directory, a .fif raw file, or a FIL/BIDS _meg.bin")->required();
+  c->add_option("--output", o->output, "couplings file to write")->required();
+  c->add_option("--layout", o->layout, "layout with each sensor's channel names (needed for .fif and .bin)");
+  c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1; needed for .fif and .bin)");
+  c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
+  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)");
+  c->add_option("--linear-range", o->linear_range, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
+  c->add_option("--poly-degree", o->demod.poly_degree, "drift polynomial degree per span")->capture_default_str();
+  c->add_option("--harmonics", o->demod.harmonics, "line-frequency harmonics rejected")->capture_default_str();
+  c->add_option("--line-frequency", o->demod.line_frequency, "Hz (default: from the recording, else 50)");
+  c->add_option("--settle-ms", o->demod.settle_ms, "ms left out after every switch of the drives (default: from the estimated response)");
+  c->add_flag("--no-response", o->demod.no_response, "do not estimate or correct the receivers' response (in-phase only)");
+  return {c, [o] {
+            check_output(o->output, {o->input, o->layout, o->schedule});
+            RawInputOptions ri;
+            ri.layout = o->layout;
+            ri.schedule = o->schedule;
+            ri.trigger = o->trigger;
+            ri.t0 = o->t0;
+            ri.linear_range = o->linear_range;
+            std::vector<double> samples;
+            const RecordingInfo rec = read_any_recording(o->input, ri, &samples);
+            DemodReport rep;
+            DemodOptions d = o->demod;
+            d.progress = [](double f) { progress("demodulate", f); };
+            const CouplingSet set = demodulate(rec, samples, d, &rep);
+            write_couplings(o->output, set);
+            info("demodulated %d pairs (%d dropped: too few valid samples), %ld samples excluded; response: %s; "
+                 "%.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded, rep.response.c_str(), rep.seconds,
+                 o->output.c_str());
+            for (const auto& w : rep.warnings) info("warning: %s\n", w.c_str());
+            return 0;
+          }};
+}
+
+Command register_schedule(CLI::App& app) {
+  struct Opt {
+    std::string layout, output, waveforms, protocol = "fdm", ambient = "none", order;
+    double waveform_rate = 10000;
+    RecordingSimOptions sim;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("schedule", "write the drive program of an acquisition (opmloc.schedule/1) and, "
+                                           "optionally, every coil's drive as samples for a DAQ");
+  c->add_option("--layout", o->layout, "layout (opmloc.layout/1)")->required();
+  c->add_option("--output", o->output, "schedule file to write")->required();
+  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient);
+  c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
+  c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
+  c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
+  return {c, [o] {
+            check_output(o->output, {o->layout});
+            const Layout L = read_layout(o->layout);
+            RecordingSimOptions s = o->sim;
+            s.protocol = o->protocol;
+            s.ambient = o->ambient;
+            if (!o->order.empty()) s.source_order = split_commas(o->order);
+            const ScheduleFile sch = schedule_of(plan_acquisition(L, s));
+            write_schedule(o->output, sch);
+            if (!o->waveforms.empty()) write_waveforms(o->waveforms, sch, o->waveform_rate);
+            info("wrote %zu spans (%.2f s) to %s\n", sch.timed.size(), sch.timed.empty() ? 0.0 : sch.timed.back().t_stop,
+                 o->output.c_str());
+            return 0;
+          }};
+}
+
+}  // namespace opmloc::cli

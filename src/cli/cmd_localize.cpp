@@ -1,0 +1,157 @@
+// `opmloc localize` and `opmloc crb`.
+#include <cmath>
+
+#include "cli/commands.h"
+#include "estimation/crb.h"
+#include "network/localize.h"
+
+namespace opmloc::cli {
+
+namespace {
+
+FieldModel field_model(const std::string& s) {
+  if (s == "exact") return FieldModel::kExact;
+  if (s == "dipole") return FieldModel::kDipole;
+  throw InputError("--model: expected exact or dipole, got \"" + s + "\"");
+}
+
+// What the user reads after a localization: one line of figures, one per fault, and the
+// consistency verdict with what to do about it.
+void print_summary(const std::string& method, const PosesFile& P, const std::string& output) {
+  info("%s: %d/%d sensors ok, %.3f s -> %s\n", method.c_str(), P.summary["sensors_ok"].get<int>(),
+       P.summary["sensors_total"].get<int>(), P.summary["time_s"].get<double>(), output.c_str());
+  for (const auto& d : P.diagnostics) {
+    std::string who;
+    for (const auto& s : d.sensors) who += (who.empty() ? "" : ",") + s;
+    info("fault: %s %s%s%s%s: %s\n", d.kind.c_str(), who.c_str(), d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "",
+         d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "", d.repaired ? " (repaired)" : "", d.evidence.c_str());
+  }
+  if (P.summary.value("model_mismatch", false)) {
+    std::string worst;
+    for (const auto& w : P.summary["worst_sensors"]) worst += (worst.empty() ? "" : ", ") + w["id"].get<std::string>();
+    info("model mismatch: chi2/dof %.3g is beyond its 99.9 %% quantile; the reported uncertainties are inflated "
+         "(x%.3g, %s). Worst sensors: %s.%s\n",
+         P.summary["chi2_per_dof"].get<double>(), std::sqrt(P.summary["covariance_inflation"].get<double>()),
+         P.summary["model_error"].get<std::string>().c_str(), worst.c_str(),
+         P.summary.value("calibration", std::string("none")) == "none"
+             ? " The sensors may not match their model: try --calibrate gains or --calibrate full."
+             : "");
+  }
+  if (P.summary.contains("bound_rms_position"))
+    info("bound: %.3g um rms position with this calibration; %.3g um if the calibration were known\n",
+         P.summary["bound_rms_position"].get<double>() * 1e6, P.summary["bound_rms_position_known_calibration"].get<double>() * 1e6);
+}
+
+}  // namespace
+
+Command register_localize(CLI::App& app) {
+  struct Opt {
+    std::string layout, couplings, output, model = "exact", calibrate = "none", write_layout;
+    bool no_repair = false;
+    LocalizeOptions lo;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("localize", "estimate every sensor pose (and, with --calibrate, its calibration) from measured couplings");
+  c->add_option("--layout", o->layout, "nominal layout (opmloc.layout/1): models, tolerances and prior")->required();
+  c->add_option("--couplings", o->couplings, "measured couplings (opmloc.couplings/1)")->required();
+  c->add_option("--output", o->output, "poses file to write (opmloc.poses/1)")->required();
+  c->add_option("--method", o->lo.method, "joint (one ML estimate of all poses) or patent (pairwise, averaged, chained)")->capture_default_str();
+  c->add_option("--reference", o->lo.reference, "sensor id whose layout pose anchors the frame (default: rigid fit to the nominal layout, or the fixed sources)");
+  c->add_option("--model", o->model, "field model of the estimator: exact or dipole")->capture_default_str();
+  c->add_option("--calibrate", o->calibrate, "none, gains (each axis gain and coil moment) or full (also every axis tilt), "
+                "with the layout's tolerances as priors (joint method)")->capture_default_str();
+  c->add_option("--scale-reference", o->lo.scale_references, "anchor the global scale of a calibration: ID (a sensor whose model is exact) "
+                "or ID1,ID2=DIST (a known distance in m)");
+  c->add_option("--write-layout", o->write_layout, "with --calibrate: write the calibrated layout (estimated models and gains, tolerances shrunk to the posterior std)");
+  c->add_flag("--no-repair", o->no_repair, "report faults (diagnostics) without repairing swaps and polarities");
+  c->add_option("--zone-radius", o->lo.patent.zone_radius, "m, patent emission zone: receivers within this nominal distance")->capture_default_str();
+  c->add_option("--zone-hops", o->lo.patent.zone_hops, "patent emission zone as k hops of the nearest-neighbour graph (overrides --zone-radius)");
+  c->add_option("--huber", o->lo.huber_delta, "robust Huber loss on whitened residuals (0: none)");
+  c->add_option("--max-iterations", o->lo.max_iterations, "Levenberg-Marquardt iterations")->capture_default_str();
+  return {c, [o] {
+            check_output(o->output, {o->layout, o->couplings});
+            if (!o->write_layout.empty()) check_output(o->write_layout, {o->layout, o->couplings, o->output});
+            const Layout L = read_layout(o->layout);
+            const CouplingSet C = read_couplings(o->couplings, L);
+            LocalizeOptions lo = o->lo;
+            lo.model = field_model(o->model);
+            lo.calibration = calibration_level(o->calibrate, "--calibrate");
+            lo.repair = !o->no_repair;
+            if (!o->write_layout.empty() && lo.calibration == CalibrationLevel::kNone)
+              throw InputError("--write-layout: needs --calibrate gains or full");
+            lo.progress = progress;
+            Layout calibrated;
+            const PosesFile P = localize(L, C, lo, o->write_layout.empty() ? nullptr : &calibrated);
+            write_poses(o->output, P);
+            if (!o->write_layout.empty()) write_layout(o->write_layout, calibrated);
+            print_summary(lo.method, P, o->output);
+            int ok = 0;
+            for (const auto& e : P.sensors) ok += e.ok();
+            if (ok == 0) throw InputError(o->couplings + ": no sensor could be localized (see the statuses in " + o->output + ")");
+            return 0;
+          }};
+}
+
+Command register_crb(CLI::App& app) {
+  struct Opt {
+    std::string layout, output, reference, calibrate = "none";
+    std::vector<std::string> scale;
+    CrbOptions crb;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("crb", "Cramér-Rao bound of every sensor pose (Bayesian with --calibrate) for a layout taken as truth");
+  c->add_option("--layout", o->layout, "layout (poses taken as true; tolerances are the priors of --calibrate)")->required();
+  c->add_option("--noise-density", o->crb.noise_density, "T/sqrt(Hz)")->capture_default_str();
+  c->add_option("--window", o->crb.window, "s per coupling")->capture_default_str();
+  c->add_option("--max-distance", o->crb.max_distance, "m")->capture_default_str();
+  c->add_option("--reference", o->reference, "sensor id anchoring the frame (default: rigid fit, or the fixed sources)");
+  c->add_option("--calibrate", o->calibrate, "none, gains or full: the bound of the calibrated problem")->capture_default_str();
+  c->add_option("--scale-reference", o->scale, "ID (a sensor whose model is exact) or ID1,ID2=DIST (m)");
+  c->add_option("--output", o->output, "also write the bound as an opmloc.poses/1 file");
+  return {c, [o] {
+            if (!o->output.empty()) check_output(o->output, {o->layout});
+            const Layout L = read_layout(o->layout);
+            CrbOptions co = o->crb;
+            co.calibration = calibration_level(o->calibrate, "--calibrate");
+            if (!o->reference.empty()) co.reference = L.sensor_index(o->reference, "--reference");
+            apply_scale_references(L, o->scale, &co.trusted, &co.distances);
+            const CrbResult r = layout_crb(L, co);
+            std::printf("# Cramer-Rao bound: %d couplings, noise %.3g T/sqrt(Hz), window %.3g s, calibration %s, gauge %s\n",
+                        r.measurements, co.noise_density, co.window, o->calibrate.c_str(), r.gauge.c_str());
+            std::printf("id\tstatus\tpos_std_m\tori_std_rad%s\n", co.calibration != CalibrationLevel::kNone ? "\tgain_std\taxis_std_rad" : "");
+            for (const auto& e : r.sensors) {
+              std::printf("%s\t%s\t%.4g\t%.4g", e.id.c_str(), e.status_string().c_str(),
+                          std::sqrt(e.covariance.block<3, 3>(0, 0).trace()), std::sqrt(e.covariance.block<3, 3>(3, 3).trace()));
+              if (e.calibration) {
+                double g = 0, a = 0;
+                for (size_t k = 0; k < e.calibration->gains.size(); ++k) {
+                  g += std::pow(e.calibration->gain_std[k] / e.calibration->gains[k], 2);
+                  a += std::pow(e.calibration->sensing_axis_std[k], 2);
+                }
+                const double n = std::max<size_t>(1, e.calibration->gains.size());
+                std::printf("\t%.4g\t%.4g", std::sqrt(g / n), std::sqrt(a / n));
+              }
+              std::printf("\n");
+            }
+            std::printf("# rms position %.4g m, rms orientation %.4g rad (%.4g deg)\n", r.rms_position, r.rms_orientation,
+                        r.rms_orientation * 180.0 / kPi);
+            if (co.calibration != CalibrationLevel::kNone)
+              std::printf("# rms sensing axis %.4g rad, rms relative gain %.4g\n", r.rms_sensing_axis, r.rms_gain);
+            if (L.num_head_coils() > 0) std::printf("# rms head coil position %.4g m\n", r.rms_head_coil);
+            if (!o->output.empty()) {
+              PosesFile P;
+              P.frame = L.frame;
+              P.method = "crb";
+              P.sensors = r.sensors;
+              P.head_coils = r.head_coils;
+              P.summary = Json{{"noise_density", co.noise_density}, {"window", co.window}, {"max_distance", co.max_distance},
+                               {"calibration", o->calibrate}, {"rms_position", r.rms_position},
+                               {"rms_orientation", r.rms_orientation}, {"rms_sensing_axis", r.rms_sensing_axis},
+                               {"rms_gain", r.rms_gain}, {"gauge", r.gauge}};
+              write_poses(o->output, P);
+            }
+            return 0;
+          }};
+}
+
+}  // namespace opmloc::cli

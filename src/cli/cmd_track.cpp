@@ -1,0 +1,59 @@
+// `opmloc track`.
+#include "acquisition/raw_input.h"
+#include "cli/commands.h"
+#include "tracking/tracker.h"
+
+namespace opmloc::cli {
+
+Command register_track(CLI::App& app) {
+  struct Opt {
+    std::string layout, recording, output, head_pos;
+    double gate = 0.9999, qp = -1, qr = -1;
+    TrackerOptions t;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand("track", "track moving sensors (and the head, with head coils) through a recording (extended Kalman filter)");
+  c->add_option("--layout", o->layout, "layout (nominal poses: the prior; fixed sources anchor the frame)")->required();
+  c->add_option("--recording", o->recording, "recording directory")->required();
+  c->add_option("--output", o->output, "track file to write (TSV)")->required();
+  c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion relative to the helmet in MNE's .pos format");
+  c->add_option("--window", o->t.window, "s, sliding demodulation window")->capture_default_str();
+  c->add_option("--hop", o->t.hop, "s between windows")->capture_default_str();
+  c->add_option("--evolution", o->t.evolution, "cv (constant velocity), identity (the patent's random walk) or auto "
+                "(cv with fixed sources, identity for a self-localizing network)")->capture_default_str();
+  c->add_option("--gate", o->gate, "chi-square gate probability of the innovation (1: no gate)")->capture_default_str();
+  c->add_option("--init", o->t.init, "nominal, batch (joint solve of the first window) or auto")->capture_default_str();
+  c->add_flag("--smooth", o->t.smooth, "Rauch-Tung-Striebel smoother (offline)");
+  c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
+  c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
+  return {c, [o] {
+            check_output(o->output, {o->layout, o->recording});
+            if (!o->head_pos.empty()) check_output(o->head_pos, {o->layout, o->recording, o->output});
+            const Layout L = read_layout(o->layout);
+            std::vector<double> samples;
+            const RecordingInfo rec = read_any_recording(o->recording, RawInputOptions{}, &samples);
+            TrackerOptions t = o->t;
+            if (o->qp >= 0 || o->qr >= 0) {
+              if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)
+                throw InputError("--q-position/--q-rotation: give both, in [0, 1000]");
+              t.custom_noise = true;
+              t.ekf.q_position = o->qp;
+              t.ekf.q_rotation = o->qr;
+            }
+            if (!(o->gate > 0 && o->gate <= 1)) throw InputError("--gate: must be in (0, 1]");
+            t.ekf.gate_probability = o->gate;
+            t.progress = [](double f) { progress("track", f); };
+            const TrackResult R = track_recording(L, rec, samples, t);
+            write_track(o->output, L, R);
+            if (!o->head_pos.empty()) write_head_pos(o->head_pos, R);
+            int rejected = 0;
+            for (const auto& u : R.updates) rejected += !u.accepted;
+            info("tracked %d sensors (%s filters) over %d windows, %zu updates (%d rejected by the gate), "
+                 "%.2f s (demodulation %.2f s) for %.1f s of recording (%.0fx real time) -> %s\n",
+                 L.num_sensors(), R.mode.c_str(), R.windows, R.updates.size(), rejected, R.seconds, R.demod_seconds,
+                 R.duration, R.duration / std::max(R.seconds, 1e-9), o->output.c_str());
+            return 0;
+          }};
+}
+
+}  // namespace opmloc::cli

@@ -1,0 +1,77 @@
+// opmloc/estimation/covariance.h — the covariance of a network estimate in its gauge,
+// from the information matrix of the NetworkProblem at the estimate (the Cramér–Rao
+// bound when evaluated at the truth with the expected noise).
+//
+// S = F^-1 over the free components (the held sensor, if any, has zero covariance); in
+// the fit-to-nominal gauge every block is then projected as gauge.h describes,
+// P S P^T with P = I - G A, A = (G^T W G)^-1 G^T W, evaluated block by block as
+// S - G_r (A S)_c - (A S)_r^T G_c^T + G_r (A S A^T) G_c^T without forming P.
+//
+// Degeneracy: F is inverted after scaling to unit diagonal; when its reciprocal condition
+// number is below kSingularRcond, the eigenvectors of the near-null space name the
+// sensors (or head coils) that carry them (weight > kNullWeight); they are reported
+// "underdetermined", dropped, and the inversion is repeated.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimation/gauge.h"
+#include "estimation/network_problem.h"
+
+namespace opmloc {
+
+inline constexpr double kSingularRcond = 1e-13;
+inline constexpr double kNullWeight = 0.05;
+
+class NetworkCovariance {
+ public:
+  /// Inverts the information of `problem` at x (dropping degenerate sensors, which get
+  /// Status::kUnderdetermined) and prepares the gauge projection.
+  NetworkCovariance(const Layout& layout, const MeasurementGraph& graph, ProblemOptions options,
+                    const NetworkState& x, const Gauge& gauge);
+
+  const ParameterIndex& index() const { return index_; }
+  Status sensor_status(SensorIndex s) const { return sensor_status_[s.value]; }
+  Status head_status(HeadCoilIndex h) const { return head_status_[h.value]; }
+  bool active(SensorIndex s) const { return sensor_status_[s.value] == Status::kOk; }
+
+  /// 6x6 covariance of a sensor's pose (zero for the held one in kReference).
+  Mat6d pose(SensorIndex s) const;
+  /// Covariance of a sensor's pose (6) followed by its free calibration components (in
+  /// CalibrationLayout order, held ones with zero rows): (6 + size) square.
+  Eigen::MatrixXd pose_and_calibration(SensorIndex s) const;
+  /// Head coil position (3) and axis tilt (2, tangent_basis of its axis at x), moment error (1).
+  Eigen::MatrixXd head_coil(HeadCoilIndex h) const;
+
+  /// F^-1 over the free components, before the gauge projection.
+  const Eigen::MatrixXd& unprojected() const { return S_; }
+  /// Replaces S by k S + extra (a model-error term over the same components) and
+  /// re-prepares the projection.
+  void inflate(double k, const Eigen::MatrixXd& extra);
+
+ private:
+  Eigen::MatrixXd block(const std::vector<int>& rows, const std::vector<int>& cols) const;
+  std::vector<int> pose_rows(SensorIndex s) const;
+  Eigen::MatrixXd gauge_rows(const std::vector<int>& rows) const;  // G restricted (rows x 6)
+  bool invert(const Eigen::MatrixXd& F, std::vector<int>* degenerate_sensors,
+              std::vector<int>* degenerate_heads);
+  void prepare_projection();
+
+  const Layout& L_;
+  NetworkState x_;
+  Gauge gauge_;
+  ProblemOptions opt_;
+  ParameterIndex index_;
+  std::vector<Status> sensor_status_, head_status_;
+  Eigen::MatrixXd S_;   // D x D
+  bool project_ = false;
+  Eigen::MatrixXd G_;   // D x 6 (free components)
+  Mat6d G_held_ = Mat6d::Zero();
+  bool has_held_ = false;
+  Eigen::MatrixXd AS_;  // 6 x D
+  Mat6d ASA_ = Mat6d::Zero();
+};
+
+}  // namespace opmloc

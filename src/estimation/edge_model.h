@@ -1,0 +1,48 @@
+// opmloc/estimation/edge_model.h — the measurement function of one edge at a state: the
+// whitened residual r = W (h(x) + offset - c) and its whitened Jacobians with respect to
+// the blocks it touches, in tangent coordinates at the state:
+//   source geometry: a sensor pose (dp, dth: 6), a head coil (dp, axis tilt in
+//                    tangent_basis(axis): 5), nothing for a fixed source;
+//   receiver pose (6);
+//   source / receiver calibration: the sensor's CalibrationLayout vector (only the coil,
+//                    resp. axis, components are non-zero); a head coil's moment error (1).
+// The one evaluation every estimator shares: the joint solver (through its Ceres cost),
+// the Fisher information and the bound, the Kalman filter and the diagnostics.
+#pragma once
+
+#include "estimation/measurement_graph.h"
+#include "estimation/network_state.h"
+#include "physics/coupling.h"
+
+namespace opmloc {
+
+using BlockJacobian = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 9, 18>;
+
+struct EdgeLinearization {
+  SmallVector residual;   ///< whitened, edge.residuals()
+  SmallVector predicted;  ///< h(x) + offset, entries (T)
+  BlockJacobian J_src_geom, J_rcv_pose, J_src_calib, J_rcv_calib;
+  int src_geom_size = 0;  ///< 6 (sensor), 5 (head coil) or 0 (fixed source)
+};
+
+enum class EdgeJacobians { kNone, kPoses, kAll };
+
+/// The current values of one edge's two ends.
+struct EdgeEnds {
+  Pose src, rcv;
+  EmitterCoils coils;
+  ReceiverAxes axes;
+  const double* src_calib = nullptr;  ///< a sensor source's CalibrationLayout vector (null: zero)
+  const double* rcv_calib = nullptr;  ///< the receiver's (null: zero)
+};
+EdgeEnds edge_ends(const Layout& layout, const NetworkState& x, const Edge& edge);
+
+void linearize_edge(const Layout& layout, const Edge& edge, const EdgeEnds& ends, FieldModel model,
+                    EdgeJacobians which, EdgeLinearization* out);
+void linearize_edge(const Layout& layout, const NetworkState& x, const Edge& edge, FieldModel model,
+                    EdgeJacobians which, EdgeLinearization* out);
+
+/// Unwhitened prediction h(x) (entries, row-major; no offset).
+SmallVector predict_edge(const Layout& layout, const NetworkState& x, const Edge& edge, FieldModel model);
+
+}  // namespace opmloc

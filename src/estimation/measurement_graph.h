@@ -1,0 +1,67 @@
+// opmloc/estimation/measurement_graph.h — the measurements of one acquisition as the
+// estimators see them, built once from a CouplingSet: every edge names its ends by
+// resolved index (an emitter and a receiving sensor), carries the measured entries and
+// a precomputed noise model (square-root information, possibly with masked entries), and
+// an additive offset of the prediction (the closed-loop secondary terms, zero otherwise).
+#pragma once
+
+#include <vector>
+
+#include "estimation/noise_model.h"
+#include "io/couplings_io.h"
+#include "io/layout.h"
+
+namespace opmloc {
+
+struct Edge {
+  EmitterRef source;
+  SensorIndex receiver;
+  int n = 0, m = 0;       ///< receiver axes (rows), source coils (columns)
+  SmallVector measured;   ///< n m entries, row-major (T)
+  SmallVector offset;     ///< n m entries added to the prediction (T); zero by default
+  NoiseModel noise;
+  int measurement = -1;   ///< index in the CouplingSet it came from
+  int entries() const { return n * m; }
+  int residuals() const { return noise.residuals(); }
+};
+
+/// Entries left out of every edge: dead measure axes (per sensor) and undriven coils
+/// (per emitter). Empty vectors: nothing left out.
+struct EntryMask {
+  std::vector<std::vector<bool>> dead_axis;  ///< [sensor][axis]
+  std::vector<std::vector<bool>> dead_coil;  ///< [sensor][coil] (sensors as emitters)
+  bool axis_dead(SensorIndex s, int a) const {
+    return s.value < static_cast<int>(dead_axis.size()) && a < static_cast<int>(dead_axis[s.value].size()) &&
+           dead_axis[s.value][a];
+  }
+  bool coil_dead(EmitterRef e, int c) const {
+    return e.is_sensor() && e.index < static_cast<int>(dead_coil.size()) &&
+           c < static_cast<int>(dead_coil[e.index].size()) && dead_coil[e.index][c];
+  }
+};
+
+class MeasurementGraph {
+ public:
+  /// Resolves ids (measurements not yet resolved are resolved through the layout; an
+  /// unknown id throws InputError) and builds every edge's noise model. `keep[k]` false
+  /// leaves measurement k out.
+  static MeasurementGraph build(const Layout& layout, const CouplingSet& couplings,
+                                const EntryMask& mask = {}, const std::vector<bool>& keep = {});
+  /// One edge from one resolved measurement.
+  static Edge make_edge(const Layout& layout, const Measurement& m, const EntryMask& mask = {});
+
+  const std::vector<Edge>& edges() const { return edges_; }
+  std::vector<Edge>& mutable_edges() { return edges_; }
+  int size() const { return static_cast<int>(edges_.size()); }
+  bool empty() const { return edges_.empty(); }
+  /// True when some measurement carried no covariance (unit weights).
+  bool unit_weights() const { return unit_weights_; }
+  int total_residuals() const;
+  void add(Edge e);
+
+ private:
+  std::vector<Edge> edges_;
+  bool unit_weights_ = false;
+};
+
+}  // namespace opmloc

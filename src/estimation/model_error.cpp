@@ -1,0 +1,79 @@
+#include "estimation/model_error.h"
+
+#include <algorithm>
+
+#include "estimation/statistics.h"
+
+namespace opmloc {
+
+Consistency test_consistency(const NetworkProblem& P, const NetworkState& x, int dof, int max_worst) {
+  Consistency c;
+  c.dof = dof;
+  c.testable = !P.graph().unit_weights() && dof > 0;
+  const Layout& L = P.layout();
+  std::vector<double> chi(L.num_sensors(), 0.0);
+  std::vector<int> cnt(L.num_sensors(), 0);
+  EdgeLinearization lin;
+  for (const Edge& e : P.graph().edges()) {
+    if (!P.uses(e)) continue;
+    linearize_edge(L, x, e, P.options().model, EdgeJacobians::kNone, &lin);
+    const double r2 = lin.residual.squaredNorm();
+    c.chi2 += r2;
+    chi[e.receiver.value] += r2;
+    cnt[e.receiver.value] += e.residuals();
+    if (e.source.is_sensor()) {
+      chi[e.source.index] += r2;
+      cnt[e.source.index] += e.residuals();
+    }
+  }
+  if (!c.testable) return c;
+  c.quantile = chi2_quantile(kMismatchProbability, dof);
+  c.mismatch = c.chi2 > c.quantile;
+  std::vector<std::pair<SensorIndex, double>> all;
+  for (int i = 0; i < L.num_sensors(); ++i)
+    if (cnt[i] > 0) all.emplace_back(SensorIndex(i), chi[i] / cnt[i]);
+  std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  for (int k = 0; k < std::min<int>(max_worst, static_cast<int>(all.size())); ++k) c.worst.push_back(all[k]);
+  return c;
+}
+
+Eigen::MatrixXd calibration_error_covariance(const NetworkProblem& P, const NetworkState& x,
+                                             const Eigen::MatrixXd& S_xx) {
+  const int D = P.index().dimension();
+  ProblemOptions po = P.options();
+  po.calibration = CalibrationLevel::kFull;
+  const NetworkProblem Pc(P.layout(), P.graph(), po);
+  const ParameterIndex& ic = Pc.index();
+  // Map the uncalibrated components into the calibrated index (poses and head coils).
+  std::vector<int> x_idx(D, -1);
+  const Layout& L = P.layout();
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const int a = P.index().pose(SensorIndex(i)), b = ic.pose(SensorIndex(i));
+    if (a >= 0 && b >= 0)
+      for (int k = 0; k < 6; ++k) x_idx[a + k] = b + k;
+  }
+  for (int h = 0; h < L.num_head_coils(); ++h) {
+    const int a = P.index().head(HeadCoilIndex(h)), b = ic.head(HeadCoilIndex(h));
+    if (a >= 0 && b >= 0)
+      for (int k = 0; k < 5; ++k) x_idx[a + k] = b + k;
+  }
+  std::vector<int> c_idx;
+  std::vector<double> c_var;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const auto& comp = ic.calib_components(SensorIndex(i));
+    for (size_t k = 0; k < comp.size(); ++k)
+      if (comp[k] >= 0) {
+        c_idx.push_back(comp[k]);
+        const double s = Pc.prior_sigma(SensorIndex(i), static_cast<int>(k));
+        c_var.push_back(s * s);
+      }
+  }
+  if (c_idx.empty() || std::find(x_idx.begin(), x_idx.end(), -1) != x_idx.end())
+    return Eigen::MatrixXd::Zero(D, D);
+  const Eigen::MatrixXd F = Pc.information(x);
+  const Eigen::MatrixXd Fxc = F(x_idx, c_idx);  // the prior adds nothing off-diagonal
+  const Eigen::MatrixXd B = S_xx * Fxc;          // D x C: the sensitivity of x to c
+  return B * Eigen::Map<const Eigen::VectorXd>(c_var.data(), c_var.size()).asDiagonal() * B.transpose();
+}
+
+}  // namespace opmloc

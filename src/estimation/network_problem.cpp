@@ -1,0 +1,506 @@
+#include "estimation/network_problem.h"
+
+#include <ceres/ceres.h>
+#include <Eigen/Geometry>
+
+#include <array>
+
+#include "physics/rotation.h"
+
+namespace opmloc {
+
+namespace {
+
+constexpr int kPoseAmbient = 7;  // p (3), unit quaternion (x, y, z, w: Eigen's storage)
+constexpr int kHeadAmbient = 6;  // p (3), unit axis (3)
+constexpr int kHeadTangent = 5;
+
+Eigen::Quaterniond quaternion_exp(const Vec3d& w) {
+  const double a = w.norm();
+  if (a < 1e-12) return Eigen::Quaterniond(1.0, 0.5 * w(0), 0.5 * w(1), 0.5 * w(2)).normalized();
+  return Eigen::Quaterniond(Eigen::AngleAxisd(a, w / a));
+}
+
+Pose pose_of(const double* x) {
+  Pose p;
+  p.position = Vec3d(x[0], x[1], x[2]);
+  p.R = Eigen::Map<const Eigen::Quaterniond>(x + 3).toRotationMatrix();
+  return p;
+}
+
+std::array<double, kPoseAmbient> pose_params(const Pose& p) {
+  const Eigen::Quaterniond q(p.R);
+  return {p.position(0), p.position(1), p.position(2), q.x(), q.y(), q.z(), q.w()};
+}
+
+// The "lifting" manifolds: the cost functions return Jacobians with respect to the
+// tangent (left perturbation at the current value) in the first tangent-size columns of
+// their ambient Jacobian and zeros in the rest, so the plus Jacobian is [I; 0].
+void identity_lift(int ambient, int tangent, double* J) {
+  for (int r = 0; r < ambient; ++r)
+    for (int c = 0; c < tangent; ++c) J[r * tangent + c] = r == c ? 1.0 : 0.0;
+}
+
+class PoseManifold : public ceres::Manifold {
+ public:
+  int AmbientSize() const override { return kPoseAmbient; }
+  int TangentSize() const override { return 6; }
+  bool Plus(const double* x, const double* d, double* out) const override {
+    for (int k = 0; k < 3; ++k) out[k] = x[k] + d[k];
+    const Eigen::Quaterniond q = quaternion_exp(Vec3d(d[3], d[4], d[5])) * Eigen::Map<const Eigen::Quaterniond>(x + 3);
+    Eigen::Map<Eigen::Quaterniond>(out + 3) = q.normalized();
+    return true;
+  }
+  bool PlusJacobian(const double*, double* J) const override {
+    identity_lift(kPoseAmbient, 6, J);
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* d) const override {
+    for (int k = 0; k < 3; ++k) d[k] = y[k] - x[k];
+    const Mat3d Ry = Eigen::Map<const Eigen::Quaterniond>(y + 3).toRotationMatrix();
+    const Mat3d Rx = Eigen::Map<const Eigen::Quaterniond>(x + 3).toRotationMatrix();
+    const Vec3d w = log_so3(Ry * Rx.transpose());
+    for (int k = 0; k < 3; ++k) d[3 + k] = w(k);
+    return true;
+  }
+  bool MinusJacobian(const double*, double* J) const override {
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < kPoseAmbient; ++c) J[r * kPoseAmbient + c] = r == c ? 1.0 : 0.0;
+    return true;
+  }
+};
+
+class HeadCoilManifold : public ceres::Manifold {
+ public:
+  int AmbientSize() const override { return kHeadAmbient; }
+  int TangentSize() const override { return kHeadTangent; }
+  bool Plus(const double* x, const double* d, double* out) const override {
+    for (int k = 0; k < 3; ++k) out[k] = x[k] + d[k];
+    const Vec3d a(x[3], x[4], x[5]);
+    const Vec3d w = tangent_basis(a) * Eigen::Vector2d(d[3], d[4]);
+    const Vec3d b = (exp_so3(w) * a).normalized();
+    for (int k = 0; k < 3; ++k) out[3 + k] = b(k);
+    return true;
+  }
+  bool PlusJacobian(const double*, double* J) const override {
+    identity_lift(kHeadAmbient, kHeadTangent, J);
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* d) const override {
+    for (int k = 0; k < 3; ++k) d[k] = y[k] - x[k];
+    const Vec3d a(x[3], x[4], x[5]), b(y[3], y[4], y[5]);
+    const Vec3d c = a.cross(b);
+    const double s = c.norm(), co = a.dot(b);
+    const Vec3d w = s > 0 ? Vec3d(c / s * std::atan2(s, co)) : Vec3d::Zero();
+    const Eigen::Vector2d t = tangent_basis(a).transpose() * w;
+    d[3] = t(0);
+    d[4] = t(1);
+    return true;
+  }
+  bool MinusJacobian(const double*, double* J) const override {
+    for (int r = 0; r < kHeadTangent; ++r)
+      for (int c = 0; c < kHeadAmbient; ++c) J[r * kHeadAmbient + c] = r == c ? 1.0 : 0.0;
+    return true;
+  }
+};
+
+// Parameter storage of one solve.
+struct Params {
+  std::vector<std::array<double, kPoseAmbient>> pose;
+  std::vector<Eigen::VectorXd> calib;
+  std::vector<std::array<double, kHeadAmbient>> head;
+  std::vector<double> head_moment;
+};
+
+// One edge: blocks [source geometry?] [receiver pose] [source calibration?] [receiver calibration?].
+class EdgeCost : public ceres::CostFunction {
+ public:
+  EdgeCost(const Layout& L, const Edge& e, FieldModel model, bool src_geom, bool src_calib,
+           bool rcv_calib, const NetworkState& x)
+      : L_(L), e_(e), model_(model), src_geom_(src_geom), src_calib_(src_calib), rcv_calib_(rcv_calib) {
+    set_num_residuals(e.residuals());
+    auto* sizes = mutable_parameter_block_sizes();
+    if (src_geom) sizes->push_back(e.source.is_head_coil() ? kHeadAmbient : kPoseAmbient);
+    sizes->push_back(kPoseAmbient);
+    if (src_calib) sizes->push_back(e.source.is_head_coil() ? 1 : static_cast<int>(x.calib[e.source.index].size()));
+    if (rcv_calib) sizes->push_back(static_cast<int>(x.calib[e.receiver.value].size()));
+    // Values of the ends that are not parameters here (held or fixed).
+    const_ = edge_ends(L, x, e);
+    if (e.source.is_sensor()) const_src_calib_ = x.calib[e.source.index];
+    const_rcv_calib_ = x.calib[e.receiver.value];
+    if (e.source.is_head_coil()) {
+      const_head_axis_ = x.head[e.source.index].axis;
+      const_head_moment_ = x.head[e.source.index].moment_error;
+    }
+  }
+
+  bool Evaluate(double const* const* x, double* residuals, double** jac) const override {
+    int k = 0;
+    EdgeEnds ends = const_;
+    Vec3d head_axis = const_head_axis_;
+    double head_moment = const_head_moment_;
+    const int geom_block = src_geom_ ? k : -1;
+    if (src_geom_) {
+      if (e_.source.is_head_coil()) {
+        ends.src = Pose{Vec3d(x[k][0], x[k][1], x[k][2]), Mat3d::Identity()};
+        head_axis = Vec3d(x[k][3], x[k][4], x[k][5]);
+      } else {
+        ends.src = pose_of(x[k]);
+      }
+      ++k;
+    }
+    const int rcv_block = k++;
+    ends.rcv = pose_of(x[rcv_block]);
+    const int src_calib_block = src_calib_ ? k++ : -1;
+    const int rcv_calib_block = rcv_calib_ ? k++ : -1;
+    const Element& src = L_.element(e_.source);
+    if (e_.source.is_sensor()) {
+      ends.src_calib = src_calib_ ? x[src_calib_block] : const_src_calib_.data();
+      ends.coils = sensor_coils(src, ends.src_calib);
+    } else if (e_.source.is_head_coil()) {
+      if (src_calib_) head_moment = x[src_calib_block][0];
+      ends.coils = head_coil_view(src, head_axis, head_moment);
+    }
+    ends.rcv_calib = rcv_calib_ ? x[rcv_calib_block] : const_rcv_calib_.data();
+    ends.axes = sensor_axes(L_.sensor(e_.receiver), ends.rcv_calib);
+    const EdgeJacobians which = !jac ? EdgeJacobians::kNone
+                                : (src_calib_ || rcv_calib_) ? EdgeJacobians::kAll
+                                                             : EdgeJacobians::kPoses;
+    linearize_edge(L_, e_, ends, model_, which, &lin_);
+    const int R = e_.residuals();
+    for (int a = 0; a < R; ++a) residuals[a] = lin_.residual(a);
+    if (!jac) return true;
+    if (geom_block >= 0) write(jac[geom_block], lin_.J_src_geom, parameter_block_sizes()[geom_block]);
+    write(jac[rcv_block], lin_.J_rcv_pose, kPoseAmbient);
+    if (src_calib_block >= 0) write(jac[src_calib_block], lin_.J_src_calib, parameter_block_sizes()[src_calib_block]);
+    if (rcv_calib_block >= 0) write(jac[rcv_calib_block], lin_.J_rcv_calib, parameter_block_sizes()[rcv_calib_block]);
+    return true;
+  }
+
+ private:
+  // Row-major residuals x ambient; columns beyond the tangent are zero (lifting).
+  static void write(double* dst, const BlockJacobian& J, int ambient) {
+    if (!dst) return;
+    const int R = static_cast<int>(J.rows()), T = static_cast<int>(J.cols());
+    for (int a = 0; a < R; ++a)
+      for (int c = 0; c < ambient; ++c) dst[a * ambient + c] = c < T ? J(a, c) : 0.0;
+  }
+  const Layout& L_;
+  const Edge& e_;
+  FieldModel model_;
+  bool src_geom_, src_calib_, rcv_calib_;
+  EdgeEnds const_;
+  Eigen::VectorXd const_src_calib_, const_rcv_calib_;
+  Vec3d const_head_axis_ = Vec3d::UnitZ();
+  double const_head_moment_ = 0.0;
+  mutable EdgeLinearization lin_;
+};
+
+// Independent Gaussian priors at zero: r_k = x_k / sigma_k (sigma 0: held, no residual weight).
+class ZeroPriorCost : public ceres::CostFunction {
+ public:
+  explicit ZeroPriorCost(std::vector<double> sigma) : w_(sigma.size()) {
+    for (size_t k = 0; k < sigma.size(); ++k) w_[k] = sigma[k] > 0 ? 1.0 / sigma[k] : 0.0;
+    set_num_residuals(static_cast<int>(w_.size()));
+    mutable_parameter_block_sizes()->push_back(static_cast<int>(w_.size()));
+  }
+  bool Evaluate(double const* const* x, double* r, double** jac) const override {
+    const int n = static_cast<int>(w_.size());
+    for (int k = 0; k < n; ++k) r[k] = w_[k] * x[0][k];
+    if (jac && jac[0])
+      for (int a = 0; a < n; ++a)
+        for (int c = 0; c < n; ++c) jac[0][a * n + c] = a == c ? w_[a] : 0.0;
+    return true;
+  }
+
+ private:
+  std::vector<double> w_;
+};
+
+// (|p_a - p_b| - d) / sigma on two pose blocks.
+class DistanceCost : public ceres::SizedCostFunction<1, kPoseAmbient, kPoseAmbient> {
+ public:
+  explicit DistanceCost(DistancePrior p) : p_(p) {}
+  bool Evaluate(double const* const* x, double* r, double** jac) const override {
+    const Vec3d d(x[0][0] - x[1][0], x[0][1] - x[1][1], x[0][2] - x[1][2]);
+    const double len = d.norm();
+    r[0] = (len - p_.distance) / p_.sigma;
+    const Vec3d u = len > 0 ? Vec3d(d / len) : Vec3d::Zero();
+    for (int b = 0; b < 2 && jac; ++b) {
+      if (!jac[b]) continue;
+      for (int c = 0; c < kPoseAmbient; ++c) jac[b][c] = c < 3 ? (b == 0 ? 1.0 : -1.0) * u(c) / p_.sigma : 0.0;
+    }
+    return true;
+  }
+
+ private:
+  DistancePrior p_;
+};
+
+class ProgressCallback : public ceres::IterationCallback {
+ public:
+  explicit ProgressCallback(std::function<void(int, double)> fn) : fn_(std::move(fn)) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    if (fn_) fn_(s.iteration, s.cost);
+    return ceres::SOLVER_CONTINUE;
+  }
+
+ private:
+  std::function<void(int, double)> fn_;
+};
+
+bool any_free(const std::vector<int>& v) {
+  for (int k : v)
+    if (k >= 0) return true;
+  return false;
+}
+
+}  // namespace
+
+std::vector<double> calibration_priors(const Element& e, CalibrationLevel level) {
+  const CalibrationLayout cl(e.model.n(), e.model.m());
+  std::vector<double> s(cl.size(), 0.0);
+  if (level == CalibrationLevel::kNone) return s;
+  const Tolerances& t = e.model.tolerances;
+  for (int i = 0; i < cl.n; ++i) s[cl.gain(i)] = t.gain;
+  for (int j = 0; j < cl.m; ++j) s[cl.moment(j)] = t.moment;
+  if (level == CalibrationLevel::kFull) {
+    for (int i = 0; i < cl.n; ++i) s[cl.axis_tilt(i)] = s[cl.axis_tilt(i) + 1] = t.axis;
+    for (int j = 0; j < cl.m; ++j) s[cl.coil_tilt(j)] = s[cl.coil_tilt(j) + 1] = t.coil_axis;
+  }
+  return s;
+}
+
+int ParameterIndex::calib(SensorIndex s, int k) const {
+  if (s.value >= static_cast<int>(calib_.size()) || calib_[s.value].empty()) return -1;
+  return calib_[s.value][k];
+}
+
+NetworkProblem::NetworkProblem(const Layout& L, const MeasurementGraph& G, ProblemOptions o)
+    : L_(L), G_(G), opt_(std::move(o)) {
+  build_index();
+}
+
+bool NetworkProblem::uses(const Edge& e) const {
+  if (!active(e.receiver)) return false;
+  if (e.source.is_sensor()) return active(e.source.sensor());
+  if (e.source.is_head_coil()) return index_.head(e.source.head_coil()) >= 0;
+  return true;
+}
+
+double NetworkProblem::prior_sigma(SensorIndex s, int k) const { return prior_[s.value][k]; }
+double NetworkProblem::head_moment_sigma(HeadCoilIndex h) const { return head_prior_[h.value]; }
+
+void NetworkProblem::build_index() {
+  const int N = L_.num_sensors(), H = L_.num_head_coils();
+  ParameterIndex& ix = index_;
+  ix.pose_.assign(N, -1);
+  ix.calib_.assign(N, {});
+  ix.head_.assign(H, -1);
+  ix.head_moment_.assign(H, -1);
+  prior_.assign(N, {});
+  int d = 0;
+  for (int i = 0; i < N; ++i)
+    if (active(SensorIndex(i)) && !(opt_.held == SensorIndex(i))) {
+      ix.pose_[i] = d;
+      d += 6;
+    }
+  for (int i = 0; i < N; ++i) {
+    const Element& e = L_.sensors()[i];
+    prior_[i] = calibration_priors(e, opt_.calibration);
+    for (const SensorIndex t : opt_.trusted)
+      if (t == SensorIndex(i)) std::fill(prior_[i].begin(), prior_[i].end(), 0.0);
+    ix.calib_[i].assign(prior_[i].size(), -1);
+    if (!active(SensorIndex(i))) continue;
+    for (size_t k = 0; k < prior_[i].size(); ++k)
+      if (prior_[i][k] > 0) ix.calib_[i][k] = d++;
+  }
+  std::vector<bool> measured(H, false);
+  for (const Edge& e : G_.edges())
+    if (e.source.is_head_coil() && active(e.receiver)) measured[e.source.index] = true;
+  head_prior_.assign(H, 0.0);
+  for (int h = 0; h < H; ++h) {
+    if (!measured[h] || (!opt_.head_active.empty() && !opt_.head_active[h])) continue;
+    ix.head_[h] = d;
+    d += kHeadTangent;
+    const Tolerances& t = L_.head_coils()[h].model.tolerances;
+    const double sm = t.moment > 0 ? t.moment : L_.default_model.tolerances.moment;
+    if (opt_.calibration != CalibrationLevel::kNone && sm > 0) {
+      head_prior_[h] = sm;
+      ix.head_moment_[h] = d++;
+    }
+  }
+  ix.dim_ = d;
+}
+
+double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
+  double c = 0;
+  int r = 0;
+  EdgeLinearization lin;
+  for (const Edge& e : G_.edges()) {
+    if (!uses(e)) continue;
+    linearize_edge(L_, x, e, opt_.model, EdgeJacobians::kNone, &lin);
+    c += lin.residual.squaredNorm();
+    r += e.residuals();
+  }
+  if (residuals) *residuals = r;
+  return c;
+}
+
+Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
+  const ParameterIndex& ix = index_;
+  Eigen::MatrixXd F = Eigen::MatrixXd::Zero(ix.dimension(), ix.dimension());
+  const bool calib = opt_.calibration != CalibrationLevel::kNone;
+  EdgeLinearization lin;
+  std::vector<int> idx;
+  Eigen::MatrixXd J;
+  for (const Edge& e : G_.edges()) {
+    if (!uses(e)) continue;
+    linearize_edge(L_, x, e, opt_.model, calib ? EdgeJacobians::kAll : EdgeJacobians::kPoses, &lin);
+    idx.clear();
+    std::vector<std::pair<const BlockJacobian*, int>> cols;  // (block, column) per global index
+    auto add_block = [&](const BlockJacobian& B, int offset) {
+      if (offset < 0) return;
+      for (int c = 0; c < B.cols(); ++c) {
+        idx.push_back(offset + c);
+        cols.emplace_back(&B, c);
+      }
+    };
+    auto add_components = [&](const BlockJacobian& B, const std::vector<int>& map) {
+      for (int c = 0; c < static_cast<int>(map.size()) && c < B.cols(); ++c)
+        if (map[c] >= 0) {
+          idx.push_back(map[c]);
+          cols.emplace_back(&B, c);
+        }
+    };
+    if (e.source.is_sensor()) add_block(lin.J_src_geom, ix.pose(e.source.sensor()));
+    if (e.source.is_head_coil()) add_block(lin.J_src_geom, ix.head(e.source.head_coil()));
+    add_block(lin.J_rcv_pose, ix.pose(e.receiver));
+    if (calib) {
+      if (e.source.is_sensor()) add_components(lin.J_src_calib, ix.calib_components(e.source.sensor()));
+      if (e.source.is_head_coil() && ix.head_moment(e.source.head_coil()) >= 0)
+        add_block(lin.J_src_calib, ix.head_moment(e.source.head_coil()));
+      add_components(lin.J_rcv_calib, ix.calib_components(e.receiver));
+    }
+    if (idx.empty()) continue;
+    J.resize(e.residuals(), static_cast<int>(idx.size()));
+    for (size_t c = 0; c < idx.size(); ++c) J.col(c) = cols[c].first->col(cols[c].second);
+    F(idx, idx) += J.transpose() * J;
+  }
+  for (int i = 0; i < L_.num_sensors(); ++i)
+    for (size_t k = 0; k < prior_[i].size(); ++k) {
+      const int o = ix.calib(SensorIndex(i), static_cast<int>(k));
+      if (o >= 0) F(o, o) += 1.0 / (prior_[i][k] * prior_[i][k]);
+    }
+  for (int h = 0; h < L_.num_head_coils(); ++h)
+    if (ix.head_moment(HeadCoilIndex(h)) >= 0) {
+      const int o = ix.head_moment(HeadCoilIndex(h));
+      F(o, o) += 1.0 / (head_prior_[h] * head_prior_[h]);
+    }
+  for (const DistancePrior& d : opt_.distances) {
+    const Vec3d u = (x.pose[d.a.value].position - x.pose[d.b.value].position).normalized() / d.sigma;
+    const int oa = ix.pose(d.a), ob = ix.pose(d.b);
+    if (oa >= 0) F.block<3, 3>(oa, oa) += u * u.transpose();
+    if (ob >= 0) F.block<3, 3>(ob, ob) += u * u.transpose();
+    if (oa >= 0 && ob >= 0) {
+      F.block<3, 3>(oa, ob) -= u * u.transpose();
+      F.block<3, 3>(ob, oa) -= u * u.transpose();
+    }
+  }
+  return F;
+}
+
+SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
+  const ParameterIndex& ix = index_;
+  const int N = L_.num_sensors(), H = L_.num_head_coils();
+  Params p;
+  for (int i = 0; i < N; ++i) p.pose.push_back(pose_params(x->pose[i]));
+  p.calib = x->calib;
+  for (int h = 0; h < H; ++h) {
+    const HeadCoilState& s = x->head[h];
+    p.head.push_back({s.position(0), s.position(1), s.position(2), s.axis(0), s.axis(1), s.axis(2)});
+    p.head_moment.push_back(s.moment_error);
+  }
+  ceres::Problem::Options popt;
+  popt.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(popt);
+  PoseManifold pose_manifold;
+  HeadCoilManifold head_manifold;
+  std::vector<std::unique_ptr<ceres::Manifold>> subset_manifolds;
+  std::vector<bool> calib_free(N, false);
+  for (int i = 0; i < N; ++i) calib_free[i] = active(SensorIndex(i)) && any_free(ix.calib_components(SensorIndex(i)));
+  int residual_blocks = 0;
+  for (const Edge& e : G_.edges()) {
+    if (!uses(e)) continue;
+    const bool head = e.source.is_head_coil();
+    const bool src_geom = e.source.is_sensor() || (head && ix.head(e.source.head_coil()) >= 0);
+    const bool src_calib = (e.source.is_sensor() && calib_free[e.source.index]) ||
+                           (head && ix.head_moment(e.source.head_coil()) >= 0);
+    const bool rcv_calib = calib_free[e.receiver.value];
+    std::vector<double*> blocks;
+    if (src_geom) blocks.push_back(head ? p.head[e.source.index].data() : p.pose[e.source.index].data());
+    blocks.push_back(p.pose[e.receiver.value].data());
+    if (src_calib) blocks.push_back(head ? &p.head_moment[e.source.index] : p.calib[e.source.index].data());
+    if (rcv_calib) blocks.push_back(p.calib[e.receiver.value].data());
+    ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
+    problem.AddResidualBlock(new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, *x), loss, blocks);
+    ++residual_blocks;
+  }
+  if (residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
+  for (int i = 0; i < N; ++i) {
+    double* b = p.pose[i].data();
+    if (!problem.HasParameterBlock(b)) continue;
+    problem.SetManifold(b, &pose_manifold);
+    if (ix.pose(SensorIndex(i)) < 0) problem.SetParameterBlockConstant(b);
+  }
+  for (int h = 0; h < H; ++h)
+    if (problem.HasParameterBlock(p.head[h].data())) problem.SetManifold(p.head[h].data(), &head_manifold);
+  for (int i = 0; i < N; ++i) {
+    if (!calib_free[i] || !problem.HasParameterBlock(p.calib[i].data())) continue;
+    std::vector<int> held;
+    const auto& comp = ix.calib_components(SensorIndex(i));
+    for (size_t k = 0; k < comp.size(); ++k)
+      if (comp[k] < 0) held.push_back(static_cast<int>(k));
+    if (!held.empty()) {
+      subset_manifolds.push_back(std::make_unique<ceres::SubsetManifold>(static_cast<int>(comp.size()), held));
+      problem.SetManifold(p.calib[i].data(), subset_manifolds.back().get());
+    }
+    problem.AddResidualBlock(new ZeroPriorCost(prior_[i]), nullptr, p.calib[i].data());
+  }
+  for (int h = 0; h < H; ++h)
+    if (ix.head_moment(HeadCoilIndex(h)) >= 0 && problem.HasParameterBlock(&p.head_moment[h]))
+      problem.AddResidualBlock(new ZeroPriorCost({head_prior_[h]}), nullptr, &p.head_moment[h]);
+  for (const DistancePrior& d : opt_.distances)
+    if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
+      problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
+
+  ceres::Solver::Options o;
+  o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  o.max_num_iterations = std::max(0, so.max_iterations);
+  o.num_threads = std::max(1, so.num_threads);
+  o.function_tolerance = 1e-12;
+  o.gradient_tolerance = 1e-14;
+  o.parameter_tolerance = 1e-12;
+  o.logging_type = ceres::SILENT;
+  ProgressCallback cb(so.progress);
+  if (so.progress) o.callbacks.push_back(&cb);
+  ceres::Solver::Summary sum;
+  ceres::Solve(o, &problem, &sum);
+
+  for (int i = 0; i < N; ++i) x->pose[i] = pose_of(p.pose[i].data());
+  x->calib = p.calib;
+  for (int h = 0; h < H; ++h) {
+    x->head[h].position = Vec3d(p.head[h][0], p.head[h][1], p.head[h][2]);
+    x->head[h].axis = Vec3d(p.head[h][3], p.head[h][4], p.head[h][5]).normalized();
+    x->head[h].moment_error = p.head_moment[h];
+  }
+  SolveReport r;
+  r.termination = std::string(ceres::TerminationTypeToString(sum.termination_type)) + ": " + sum.message;
+  r.usable = sum.IsSolutionUsable() && std::isfinite(sum.final_cost);
+  r.initial_cost = sum.initial_cost;
+  r.final_cost = sum.final_cost;
+  r.iterations = std::max(0, static_cast<int>(sum.iterations.size()) - 1);
+  return r;
+}
+
+}  // namespace opmloc

@@ -1,0 +1,119 @@
+// opmloc/estimation/network_problem.h — the estimation problem of a whole acquisition, in
+// the manner of ceres::Problem plus GTSAM's factor graph and Values:
+//
+//   min over x of 1/2 sum_edges rho(|W (h(x) + offset - c)|^2) + 1/2 sum_priors |(x - 0) / sigma|^2
+//
+// Parameter blocks (estimation/network_state.h):
+//   - one pose per active sensor, on the SE(3) manifold (left perturbations; held sensor
+//     constant: the gauge);
+//   - with --calibrate, one calibration block per sensor (gains and moments; with full,
+//     axis and coil tilts too), components with a zero tolerance held at zero; priors
+//     from the layout's tolerances;
+//   - one block per head coil: position and axis (a 5-dof manifold), and its moment
+//     error under --calibrate (prior from its tolerance);
+//   - a known distance between two sensors (--scale-reference) as a prior.
+// ParameterIndex names where every free component sits in the information matrix; the
+// same edge model (edge_model.h) gives the residuals, the Ceres Jacobians and the Fisher
+// information, so the solver, the bound and the diagnostics cannot disagree.
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimation/edge_model.h"
+#include "estimation/gauge.h"
+#include "estimation/measurement_graph.h"
+#include "estimation/network_state.h"
+
+namespace opmloc {
+
+/// A prior on the distance between two sensors (m), anchoring the global scale.
+struct DistancePrior {
+  SensorIndex a, b;
+  double distance = 0, sigma = 1e-6;
+};
+
+struct ProblemOptions {
+  CalibrationLevel calibration = CalibrationLevel::kNone;
+  FieldModel model = FieldModel::kExact;
+  std::vector<bool> active;         ///< per sensor; empty: all
+  std::vector<bool> head_active;    ///< per head coil; empty: all that are measured
+  SensorIndex held;                 ///< pose held during the solve (invalid: none)
+  std::vector<SensorIndex> trusted; ///< sensors whose calibration is exact (--scale-reference)
+  std::vector<DistancePrior> distances;
+};
+
+/// Where each free parameter component sits in the information matrix (-1: not free).
+class ParameterIndex {
+ public:
+  int dimension() const { return dim_; }
+  int pose(SensorIndex s) const { return pose_[s.value]; }
+  /// Offset of calibration component k of sensor s (-1: held at its value).
+  int calib(SensorIndex s, int k) const;
+  int head(HeadCoilIndex h) const { return head_[h.value]; }
+  int head_moment(HeadCoilIndex h) const { return head_moment_[h.value]; }
+  const std::vector<int>& calib_components(SensorIndex s) const { return calib_[s.value]; }
+
+ private:
+  friend class NetworkProblem;
+  int dim_ = 0;
+  std::vector<int> pose_, head_, head_moment_;
+  std::vector<std::vector<int>> calib_;  // per sensor, per component: offset or -1
+};
+
+struct SolveOptions {
+  int max_iterations = 100;
+  int num_threads = 2;
+  double huber_delta = 0.0;  ///< > 0: Huber loss on each edge's whitened residual norm
+  std::function<void(int iteration, double cost)> progress;
+};
+
+struct SolveReport {
+  std::string termination;
+  bool usable = false;
+  double initial_cost = 0, final_cost = 0;
+  int iterations = 0;
+};
+
+class NetworkProblem {
+ public:
+  NetworkProblem(const Layout& layout, const MeasurementGraph& graph, ProblemOptions options);
+
+  const ParameterIndex& index() const { return index_; }
+  const ProblemOptions& options() const { return opt_; }
+  const Layout& layout() const { return L_; }
+  const MeasurementGraph& graph() const { return G_; }
+  bool active(SensorIndex s) const { return opt_.active.empty() || opt_.active[s.value]; }
+  /// An edge is used when both of its ends are active (head coils: when they are free).
+  bool uses(const Edge& e) const;
+  /// Prior std of calibration component k of sensor s (0: held).
+  double prior_sigma(SensorIndex s, int k) const;
+  double head_moment_sigma(HeadCoilIndex h) const;
+
+  /// Information matrix (dimension()^2) at x: sum J^T J over used edges + priors.
+  Eigen::MatrixXd information(const NetworkState& x) const;
+  /// chi^2 of the used edges at x (sum of squared whitened residuals), and their count.
+  double chi2(const NetworkState& x, int* residuals = nullptr) const;
+
+  /// One Levenberg–Marquardt solve (Ceres, sparse normal Cholesky) from x; x updated.
+  SolveReport solve(NetworkState* x, const SolveOptions& options) const;
+
+ private:
+  void build_index();
+  const Layout& L_;
+  const MeasurementGraph& G_;
+  ProblemOptions opt_;
+  ParameterIndex index_;
+  std::vector<std::vector<double>> prior_;  // per sensor, per component: std (0: held)
+  std::vector<double> head_prior_;
+};
+
+/// Free calibration components of a sensor at a level, with their prior std (0: held):
+/// the layout's tolerances (CalibrationLayout order).
+std::vector<double> calibration_priors(const Element& sensor, CalibrationLevel level);
+
+}  // namespace opmloc

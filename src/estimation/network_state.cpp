@@ -1,0 +1,138 @@
+#include "estimation/network_state.h"
+
+#include "physics/rotation.h"
+
+namespace opmloc {
+
+const char* to_string(CalibrationLevel c) {
+  switch (c) {
+    case CalibrationLevel::kNone: return "none";
+    case CalibrationLevel::kGains: return "gains";
+    case CalibrationLevel::kFull: return "full";
+  }
+  return "none";
+}
+
+CalibrationLevel calibration_level(const std::string& s, const std::string& what) {
+  if (s == "none") return CalibrationLevel::kNone;
+  if (s == "gains") return CalibrationLevel::kGains;
+  if (s == "full") return CalibrationLevel::kFull;
+  throw InputError(what + ": expected none, gains or full, got \"" + s + "\"");
+}
+
+Eigen::Matrix<double, 3, 2> tangent_basis(const Vec3d& a) {
+  Eigen::Matrix<double, 3, 2> E;
+  E.col(0) = a.unitOrthogonal();
+  E.col(1) = a.cross(Vec3d(E.col(0))).normalized();
+  return E;
+}
+
+namespace {
+Vec3d tilted(const Vec3d& a0, const double* c, int k) {
+  if (!c || (c[k] == 0.0 && c[k + 1] == 0.0)) return a0;
+  const Eigen::Vector2d t(c[k], c[k + 1]);
+  return (exp_so3(Vec3d(tangent_basis(a0) * t)) * a0).normalized();
+}
+}  // namespace
+
+EmitterCoils sensor_coils(const Element& el, const double* c) {
+  EmitterCoils v = EmitterCoils::of(el.model);
+  if (!c) return v;
+  const CalibrationLayout cl(el.model.n(), el.model.m());
+  for (int j = 0; j < v.m; ++j) {
+    v.scale[j] = 1.0 + c[cl.moment(j)];
+    v.coil[j].axis = tilted(el.model.coils[j].axis, c, cl.coil_tilt(j));
+  }
+  return v;
+}
+
+EmitterCoils head_coil_view(const Element& head, const Vec3d& axis, double moment_error) {
+  EmitterCoils v = EmitterCoils::of(head.model);
+  v.coil[0].axis = axis;
+  v.scale[0] = 1.0 + moment_error;
+  return v;
+}
+
+ReceiverAxes sensor_axes(const Element& el, const double* c) {
+  ReceiverAxes v = ReceiverAxes::of(el.model, el.gains);
+  if (!c) return v;
+  const CalibrationLayout cl(el.model.n(), el.model.m());
+  for (int i = 0; i < v.n; ++i) {
+    v.gain[i] *= 1.0 + c[cl.gain(i)];
+    v.axis[i] = tilted(el.model.measure_axes[i], c, cl.axis_tilt(i));
+  }
+  return v;
+}
+
+NetworkState NetworkState::nominal(const Layout& L) {
+  NetworkState x;
+  for (const auto& e : L.sensors()) {
+    x.pose.push_back(e.pose);
+    x.calib.push_back(Eigen::VectorXd::Zero(CalibrationLayout(e.model.n(), e.model.m()).size()));
+  }
+  for (const auto& h : L.head_coils()) {
+    HeadCoilState s;
+    s.position = h.pose.position;
+    s.axis = h.model.coils[0].axis;
+    x.head.push_back(s);
+  }
+  return x;
+}
+
+EmitterCoils emitter_view(const Layout& L, const NetworkState& x, EmitterRef e) {
+  const Element& el = L.element(e);
+  if (e.is_sensor()) return sensor_coils(el, x.calib[e.index].data());
+  if (e.is_head_coil()) return head_coil_view(el, x.head[e.index].axis, x.head[e.index].moment_error);
+  return EmitterCoils::of(el.model);
+}
+
+ReceiverAxes receiver_view(const Layout& L, const NetworkState& x, SensorIndex s) {
+  return sensor_axes(L.sensor(s), x.calib[s.value].data());
+}
+
+Pose emitter_pose(const Layout& L, const NetworkState& x, EmitterRef e) {
+  switch (e.kind) {
+    case ElementKind::kSensor: return x.pose[e.index];
+    case ElementKind::kFixedSource: return L.source(SourceIndex(e.index)).pose;
+    case ElementKind::kHeadCoil: return Pose{x.head[e.index].position, Mat3d::Identity()};
+  }
+  return Pose{};
+}
+
+Layout calibrated_layout(const Layout& L, const NetworkState& x) {
+  Layout out;
+  out.frame = L.frame;
+  out.default_model = L.default_model;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const SensorIndex s(i);
+    Element e = L.sensor(s);
+    const EmitterCoils ev = emitter_view(L, x, EmitterRef::of(s));
+    const ReceiverAxes rv = receiver_view(L, x, s);
+    for (int a = 0; a < e.model.n(); ++a) {
+      e.model.measure_axes[a] = rv.axis[a];
+      e.gains[a] = rv.gain[a];
+    }
+    for (int j = 0; j < e.model.m(); ++j) {
+      Coil& c = e.model.coils[j];
+      c.axis = ev.coil[j].axis;
+      if (c.type == CoilType::kDipole) c.moment *= ev.scale[j];
+      else c.turns *= ev.scale[j];
+    }
+    e.has_own_model = true;
+    out.add(std::move(e));
+  }
+  for (const auto& s : L.sources()) out.add(s);
+  for (int h = 0; h < L.num_head_coils(); ++h) {
+    Element e = L.head_coils()[h];
+    e.pose.position = x.head[h].position;
+    e.model.coils[0].axis = x.head[h].axis;
+    Coil& c = e.model.coils[0];
+    const double s = 1.0 + x.head[h].moment_error;
+    if (c.type == CoilType::kDipole) c.moment *= s;
+    else c.turns *= s;
+    out.add(std::move(e));
+  }
+  return out;
+}
+
+}  // namespace opmloc

@@ -1,0 +1,96 @@
+#include "estimation/statistics.h"
+
+#include <cmath>
+#include <limits>
+
+namespace opmloc {
+
+namespace {
+
+// Regularized lower and upper incomplete gamma functions P(a, x), Q(a, x).
+double gamma_p_series(double a, double x) {
+  double sum = 1.0 / a, term = sum;
+  for (int n = 1; n < 1000; ++n) {
+    term *= x / (a + n);
+    sum += term;
+    if (std::abs(term) < std::abs(sum) * 1e-16) break;
+  }
+  return sum * std::exp(-x + a * std::log(x) - std::lgamma(a));
+}
+
+double gamma_q_fraction(double a, double x) {
+  const double tiny = 1e-300;
+  double b = x + 1.0 - a, c = 1.0 / tiny, d = 1.0 / b, h = d;
+  for (int i = 1; i < 1000; ++i) {
+    const double an = -i * (i - a);
+    b += 2.0;
+    d = an * d + b;
+    if (std::abs(d) < tiny) d = tiny;
+    c = b + an / c;
+    if (std::abs(c) < tiny) c = tiny;
+    d = 1.0 / d;
+    const double del = d * c;
+    h *= del;
+    if (std::abs(del - 1.0) < 1e-16) break;
+  }
+  return std::exp(-x + a * std::log(x) - std::lgamma(a)) * h;
+}
+
+}  // namespace
+
+double chi2_sf(double x, double k) {
+  if (!(x > 0)) return 1.0;
+  const double a = 0.5 * k, y = 0.5 * x;
+  if (y < a + 1.0) return 1.0 - gamma_p_series(a, y);
+  return gamma_q_fraction(a, y);
+}
+
+double normal_quantile(double p) {
+  const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+                      1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00};
+  const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+                      6.680131188771972e+01, -1.328068155288572e+01};
+  const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+                      -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00};
+  const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
+                      3.754408661907416e+00};
+  if (p <= 0) return -std::numeric_limits<double>::infinity();
+  if (p >= 1) return std::numeric_limits<double>::infinity();
+  if (p < 0.02425) {
+    const double q = std::sqrt(-2 * std::log(p));
+    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+           ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+  }
+  if (p > 0.97575) {
+    const double q = std::sqrt(-2 * std::log(1 - p));
+    return -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+           ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+  }
+  const double q = p - 0.5, r = q * q;
+  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
+}
+
+double chi2_quantile(double p, int k) {
+  if (p >= 1.0) return std::numeric_limits<double>::infinity();
+  if (!(p > 0.0) || k <= 0) return 0.0;
+  // Wilson–Hilferty start, then Newton on log Q (upper tail: p close to 1 stays accurate).
+  const double h = 2.0 / (9.0 * k), z = normal_quantile(p);
+  double x = k * std::pow(std::max(1e-3, 1 - h + z * std::sqrt(h)), 3);
+  const double target = 1.0 - p;  // upper tail
+  for (int it = 0; it < 60; ++it) {
+    const double q = chi2_sf(x, k);
+    // density of chi^2(k) at x
+    const double a = 0.5 * k;
+    const double f = std::exp((a - 1) * std::log(0.5 * x) - 0.5 * x - std::lgamma(a)) * 0.5;
+    if (!(f > 0) || !(q > 0)) break;
+    // Newton on log(q): d log q / dx = -f / q.
+    double step = (std::log(q) - std::log(target)) * q / f;
+    if (x + step <= 0) step = -0.5 * x;
+    x += step;
+    if (std::abs(step) < 1e-12 * x) break;
+  }
+  return x;
+}
+
+}  // namespace opmloc
