@@ -23,7 +23,7 @@ add_compile_options(-Wall -Wextra)
 
 # physics: the forward model, templated on the scalar type (headers), and the closed-loop
 # network solve.
-add_library(opmloc_physics STATIC src/physics/closed_loop.cpp)
+add_library(opmloc_physics STATIC src/physics/closed_loop.cpp src/math/statistics.cpp)
 target_include_directories(opmloc_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen)
 
@@ -46,12 +46,12 @@ add_library(opmloc_acquisition STATIC
   src/acquisition/demodulator.cpp
   src/acquisition/schedule.cpp
   src/acquisition/raw_input.cpp
+  src/acquisition/response.cpp
   src/acquisition/motion.cpp)
-target_link_libraries(opmloc_acquisition PUBLIC opmloc_io)
+target_link_libraries(opmloc_acquisition PUBLIC opmloc_io Ceres::ceres)
 
 # estimation: pair estimator, Fisher information / CRB, rigid fits, joint solver.
 add_library(opmloc_estimation STATIC
-  src/estimation/statistics.cpp
   src/estimation/noise_model.cpp
   src/estimation/measurement_graph.cpp
   src/estimation/network_state.cpp

@@ -1,14 +1,24 @@
 #include "acquisition/demodulator.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <set>
 
 #include <Eigen/Dense>
 
 namespace opmloc {
 
 namespace {
+
+constexpr double kTwoPi = 6.283185307179586;
+// Sideband offsets (in units of 1 / window) where the noise's spectral shape is measured.
+constexpr int kSidebands[4] = {-3, -2, 2, 3};
+// Bounds of the noise-shape factor (a guard against a sideband landing on a line).
+constexpr double kMinShape = 0.5, kMaxShape = 4.0;
+// Correlations below this between the coils of one axis: the covariance is written diagonal.
+constexpr double kDiagonalCorrelation = 0.05;
 
 double legendre(int k, double x) {
   double p0 = 1, p1 = x;
@@ -25,9 +35,48 @@ double legendre(int k, double x) {
 
 double drive_regressor(const Drive& d, long n, double fs) { return drive_value(d, static_cast<double>(n), fs); }
 
-Demodulator::Demodulator(const RecordingInfo& info, const std::vector<double>& samples,
-                         const DemodOptions& opt, const Layout* layout)
-    : info_(info), y_(samples), opt_(opt) {
+void DemodOptions::validate() const {
+  if (poly_degree < 0 || poly_degree > 12) throw InputError("poly_degree: expected 0 to 12");
+  if (harmonics < 0 || harmonics > 40) throw InputError("harmonics: expected 0 to 40");
+  if (!(line_frequency >= 0) || line_frequency > 1e4) throw InputError("line_frequency: expected 0 (automatic) to 10000 Hz");
+  if (!(min_valid_fraction > 0) || min_valid_fraction > 1) throw InputError("min_valid_fraction: expected (0, 1]");
+  if (!(settle_ms >= 0) || settle_ms > 1000) throw InputError("settle_ms: expected 0 (automatic) to 1000 ms");
+  if (!(delay_prior > 0) || delay_prior > 1) throw InputError("delay_prior: expected (0, 1] s");
+  if (!(settle_time_constants >= 0) || settle_time_constants > 50) throw InputError("settle_time_constants: expected 0 to 50");
+  if (!(probe_settle_ms >= 0) || probe_settle_ms > 1000) throw InputError("probe_settle_ms: expected 0 to 1000 ms");
+  if (probe_groups < 1) throw InputError("probe_groups: expected at least 1");
+}
+
+// The noise's spectral shape at each carrier: (x_s^T e)^2 summed over sidebands against its
+// white-noise expectation s^2 x_s^T (I - H) x_s.
+struct Demodulator::NoiseShape {
+  std::map<double, std::pair<double, double>> sums;
+  double factor(double f) const {
+    const auto it = sums.find(f);
+    if (it == sums.end() || !(it->second.second > 0)) return 1.0;
+    return std::clamp(it->second.first / it->second.second, kMinShape, kMaxShape);
+  }
+};
+
+struct Demodulator::Design {
+  long a = 0, b = 0;
+  std::vector<long> rows;       // kept sample indices
+  int p = 0;
+  std::vector<int> col0, m;     // per target: first column, coils (I at col0 + j, Q at col0 + m + j)
+  std::vector<std::vector<double>> freq;  // per target, per coil
+  Eigen::MatrixXd X, XtX, XtXinv;
+  Eigen::LDLT<Eigen::MatrixXd> ldlt;
+  // Sidebands (identification pass): columns, their products with X, expectations.
+  Eigen::MatrixXd Xs, XstX;
+  Eigen::VectorXd expect;
+  std::vector<double> side_target;  // per sideband column: the carrier it measures
+  bool ok = false;
+};
+
+Demodulator::Demodulator(const RecordingInfo& info, const std::vector<double>& samples, const DemodOptions& opt,
+                         const Layout* layout)
+    : info_(info), y_(samples), opt_(opt), noise_(std::make_unique<NoiseShape>()) {
+  opt_.validate();
   if (layout) {
     for (const Span& s : info.schedule) {
       span_source_.push_back(layout->ref(s.source));
@@ -46,59 +95,140 @@ Demodulator::Demodulator(const RecordingInfo& info, const std::vector<double>& s
   for (const auto& f : info.flags) bad_[f.channel].emplace_back(f.start, f.stop);
 }
 
-std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector<size_t>& targets,
-                                               DemodReport* rep) const {
-  std::vector<Measurement> out;
+Demodulator::~Demodulator() = default;
+
+void Demodulator::set_response(const ResponseEstimate& r) { response_ = r; }
+
+long Demodulator::settle_samples() const {
   const double fs = info_.sample_rate;
-  const int C = static_cast<int>(info_.channels.size());
-  const long N = b - a;
-  if (N <= 0 || targets.empty()) return out;
-  // Columns: the target sources' coils, other drives active in [a, b) (nuisance), the
-  // drift polynomial and the line harmonics.
-  std::vector<int> col0;  // first column of each target
+  double s = 0;
+  if (opt_.settle_ms > 0) s = opt_.settle_ms * 1e-3 * fs;
+  else if (response_.estimated) s = std::ceil(response_.settle_time(opt_.settle_time_constants) * fs) + 1;
+  else if (!opt_.no_response) s = opt_.probe_settle_ms * 1e-3 * fs;
+  // Never more than a quarter of the shortest span (a settling that long means the
+  // response estimate is wrong, and the span would be lost).
+  long shortest = info_.samples;
+  for (const Span& sp : info_.schedule) shortest = std::min(shortest, sp.stop - sp.start);
+  if (!std::isfinite(s)) s = 0;
+  return std::clamp<long>(std::lround(s), 0, shortest / 4);
+}
+
+// The columns: target coils (I and Q), other drives active in [a, b) (I and Q), the drift
+// polynomial and the line harmonics; the rows: [a, b) without the settling after switches.
+Demodulator::Design Demodulator::design(long a, long b, const std::vector<size_t>& targets, long settle,
+                                        bool sidebands) const {
+  Design d;
+  d.a = a;
+  d.b = b;
+  const double fs = info_.sample_rate;
+  std::vector<const Drive*> others;
+  std::vector<long> edges;
+  auto add_edges = [&](const Drive& dr) {
+    edges.push_back(dr.start);
+    edges.push_back(dr.stop);
+    if (!dr.code.empty() && dr.chip > 0)
+      for (long e = dr.start + dr.chip; e < dr.stop; e += dr.chip) edges.push_back(e);
+  };
   int cols = 0;
   for (size_t t : targets) {
-    col0.push_back(cols);
     int m = 0;
-    for (const auto& d : info_.schedule[t].drives) m = std::max(m, d.coil + 1);
-    cols += m;
+    std::vector<double> f;
+    for (const auto& dr : info_.schedule[t].drives) m = std::max(m, dr.coil + 1);
+    f.assign(m, 0.0);
+    for (const auto& dr : info_.schedule[t].drives) {
+      f[dr.coil] = dr.frequency;
+      add_edges(dr);
+    }
+    d.col0.push_back(cols);
+    d.m.push_back(m);
+    d.freq.push_back(f);
+    cols += 2 * m;
   }
-  const int coils_total = cols;
-  std::vector<const Drive*> others;
   for (size_t s = 0; s < info_.schedule.size(); ++s) {
     if (std::find(targets.begin(), targets.end(), s) != targets.end()) continue;
     const Span& o = info_.schedule[s];
-    if (o.start < b && o.stop > a)
-      for (const auto& d : o.drives)
-        if (d.start < b && d.stop > a) others.push_back(&d);
-  }
-  const int base = coils_total + static_cast<int>(others.size());
-  const int p = base + (opt_.poly_degree + 1) + 2 * opt_.harmonics;
-  if (N <= p + 2) return out;
-  // Work buffers reused across calls (the tracker demodulates thousands of windows of
-  // the same size: no allocation, no page faults).
-  thread_local Eigen::MatrixXd X, Y;
-  X.setZero(N, p);
-  for (long i = 0; i < N; ++i) {
-    const long n = a + i;
-    const double t = n / fs;
-    for (size_t k = 0; k < targets.size(); ++k)
-      for (const auto& d : info_.schedule[targets[k]].drives) X(i, col0[k] + d.coil) += drive_regressor(d, n, fs);
-    for (size_t k = 0; k < others.size(); ++k) X(i, coils_total + k) = drive_regressor(*others[k], n, fs);
-    const double x = N > 1 ? 2.0 * i / (N - 1) - 1.0 : 0.0;
-    for (int k = 0; k <= opt_.poly_degree; ++k) X(i, base + k) = legendre(k, x);
-    for (int h = 0; h < opt_.harmonics; ++h) {
-      const double ph = 2.0 * 3.14159265358979323846 * line_ * (h + 1) * t;
-      X(i, base + opt_.poly_degree + 1 + 2 * h) = std::cos(ph);
-      X(i, base + opt_.poly_degree + 2 + 2 * h) = std::sin(ph);
+    if (!(o.start < b + settle && o.stop > a - settle)) continue;
+    for (const auto& dr : o.drives) {
+      if (dr.start < b && dr.stop > a) others.push_back(&dr);
+      if (dr.start < b + settle && dr.stop > a - settle) add_edges(dr);
     }
   }
-  const Eigen::MatrixXd XtX = X.transpose() * X;
-  Eigen::LDLT<Eigen::MatrixXd> full(XtX);
-  const Eigen::MatrixXd XtXinv = full.solve(Eigen::MatrixXd::Identity(p, p));
+  const int base = cols + 2 * static_cast<int>(others.size());
+  d.p = base + (opt_.poly_degree + 1) + 2 * opt_.harmonics;
+  // Rows: without [e, e + settle) for every switch e.
+  std::vector<char> keep(b - a, 1);
+  for (long e : edges)
+    for (long n = std::max(a, e); n < std::min(b, e + settle); ++n) keep[n - a] = 0;
+  for (long n = a; n < b; ++n)
+    if (keep[n - a]) d.rows.push_back(n);
+  const long N = static_cast<long>(d.rows.size());
+  if (N <= d.p + 2) return d;
+  d.X.setZero(N, d.p);
+  for (long i = 0; i < N; ++i) {
+    const long n = d.rows[i];
+    const double t = n / fs;
+    for (size_t k = 0; k < targets.size(); ++k)
+      for (const auto& dr : info_.schedule[targets[k]].drives) {
+        d.X(i, d.col0[k] + dr.coil) += drive_value(dr, static_cast<double>(n), fs);
+        d.X(i, d.col0[k] + d.m[k] + dr.coil) += drive_quadrature(dr, static_cast<double>(n), fs);
+      }
+    for (size_t k = 0; k < others.size(); ++k) {
+      d.X(i, cols + 2 * k) = drive_value(*others[k], static_cast<double>(n), fs);
+      d.X(i, cols + 2 * k + 1) = drive_quadrature(*others[k], static_cast<double>(n), fs);
+    }
+    const double x = b - a > 1 ? 2.0 * (n - a) / (b - a - 1) - 1.0 : 0.0;
+    for (int k = 0; k <= opt_.poly_degree; ++k) d.X(i, base + k) = legendre(k, x);
+    for (int h = 0; h < opt_.harmonics; ++h) {
+      const double ph = kTwoPi * line_ * (h + 1) * t;
+      d.X(i, base + opt_.poly_degree + 1 + 2 * h) = std::cos(ph);
+      d.X(i, base + opt_.poly_degree + 2 + 2 * h) = std::sin(ph);
+    }
+  }
+  d.XtX = d.X.transpose() * d.X;
+  d.ldlt.compute(d.XtX);
+  if (d.ldlt.info() != Eigen::Success) return d;
+  d.XtXinv = d.ldlt.solve(Eigen::MatrixXd::Identity(d.p, d.p));
+  d.ok = d.XtXinv.allFinite();
+  if (!sidebands || !d.ok) return d;
+  // Sidebands of every target carrier, clear of every regressor frequency.
+  std::set<double> taken;
+  for (const auto& f : d.freq) taken.insert(f.begin(), f.end());
+  for (const Drive* o : others) taken.insert(o->frequency);
+  for (int h = 0; h < opt_.harmonics; ++h) taken.insert(line_ * (h + 1));
+  const double df = fs / static_cast<double>(b - a);
+  std::vector<double> sf;
+  for (const auto& fv : d.freq)
+    for (double f : fv)
+      for (int k : kSidebands) {
+        const double s = f + k * df;
+        bool clear = s > 2 * df;
+        for (double t : taken) clear = clear && std::abs(s - t) > 1.5 * df;
+        if (!clear) continue;
+        sf.push_back(s);
+        d.side_target.push_back(f);
+        d.side_target.push_back(f);
+      }
+  d.Xs.resize(N, 2 * sf.size());
+  for (long i = 0; i < N; ++i)
+    for (size_t k = 0; k < sf.size(); ++k) {
+      const double ph = kTwoPi * sf[k] * d.rows[i] / fs;
+      d.Xs(i, 2 * k) = std::sin(ph);
+      d.Xs(i, 2 * k + 1) = std::cos(ph);
+    }
+  d.XstX = d.Xs.transpose() * d.X;
+  const Eigen::MatrixXd G = d.XstX * d.XtXinv;
+  d.expect = d.Xs.colwise().squaredNorm().transpose() - (G.array() * d.XstX.array()).rowwise().sum().matrix();
+  return d;
+}
 
-  // Receiver channels of any target, gathered row by row; excluded samples set to 0 so
-  // that one product X^T Y serves every channel (X_v^T y_v = X^T y with zeros there).
+// Least squares of every receiver channel of the targets; excluded samples (flags, NaN,
+// the settling after a flagged run) by rank-one downdates of X^T X.
+std::vector<RawCoupling> Demodulator::fit(const Design& d, const std::vector<size_t>& targets, long settle,
+                                          DemodReport* rep, NoiseShape* acc) const {
+  std::vector<RawCoupling> out;
+  if (!d.ok) return out;
+  const int C = static_cast<int>(info_.channels.size());
+  const long N = static_cast<long>(d.rows.size());
   std::vector<int> span_ch;
   std::map<int, int> col_of;
   for (size_t t : targets)
@@ -112,109 +242,232 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
         }
     }
   const int K = static_cast<int>(span_ch.size());
-  Y.resize(N, K);
+  Eigen::MatrixXd Y(N, K);
   for (long i = 0; i < N; ++i) {
-    const double* row = &y_[static_cast<size_t>(a + i) * C];
+    const double* row = &y_[static_cast<size_t>(d.rows[i]) * C];
     for (int k = 0; k < K; ++k) Y(i, k) = row[span_ch[k]];
   }
   std::vector<std::vector<long>> excluded(K);
   for (int k = 0; k < K; ++k) {
     std::vector<char> bad_here;
-    for (const auto& [b0, b1] : bad_[span_ch[k]])
-      for (long t = std::max(b0, a); t < std::min(b1, b); ++t) {
-        if (bad_here.empty()) bad_here.assign(N, 0);
-        bad_here[t - a] = 1;
+    for (const auto& [b0, b1] : bad_[span_ch[k]]) {
+      const long lo = std::max(b0, d.a), hi = std::min(b1 + settle, d.b);
+      for (long t = lo; t < hi; ++t) {
+        if (bad_here.empty()) bad_here.assign(d.b - d.a, 0);
+        bad_here[t - d.a] = 1;
       }
+    }
     for (long i = 0; i < N; ++i)
-      if (!std::isfinite(Y(i, k)) || (!bad_here.empty() && bad_here[i])) {
+      if (!std::isfinite(Y(i, k)) || (!bad_here.empty() && bad_here[d.rows[i] - d.a])) {
         excluded[k].push_back(i);
         Y(i, k) = 0.0;
       }
   }
-  const Eigen::MatrixXd XtY = X.transpose() * Y;
+  const Eigen::MatrixXd XtY = d.X.transpose() * Y;
   const Eigen::RowVectorXd yy = Y.colwise().squaredNorm();
-  struct Fit { Eigen::VectorXd beta; Eigen::MatrixXd cinv; double s2 = 0; bool ok = false; };
+  Eigen::MatrixXd XsY;
+  if (acc && d.Xs.cols() > 0) XsY = d.Xs.transpose() * Y;
+  // cinv: the channel's own (X^T X)^-1 when samples were excluded, else the design's.
+  struct Fit {
+    Eigen::VectorXd beta;
+    Eigen::MatrixXd own;
+    const Eigen::MatrixXd* cinv = nullptr;
+    double s2 = 0;
+    bool ok = false;
+  };
   std::vector<Fit> fits(K);
   for (int k = 0; k < K; ++k) {
     const long nvalid = N - static_cast<long>(excluded[k].size());
     if (rep) rep->samples_excluded += N - nvalid;
     Fit& f = fits[k];
-    if (nvalid < opt_.min_valid_fraction * N || nvalid <= p + 2) continue;
+    if (nvalid < opt_.min_valid_fraction * N || nvalid <= d.p + 2) continue;
     if (excluded[k].empty()) {
-      f.beta = full.solve(XtY.col(k));
-      f.cinv = XtXinv;
+      f.beta = d.ldlt.solve(XtY.col(k));
+      f.cinv = &d.XtXinv;
     } else {
-      Eigen::MatrixXd XtXv = XtX;
-      for (long i : excluded[k]) XtXv.noalias() -= X.row(i).transpose() * X.row(i);
+      Eigen::MatrixXd XtXv = d.XtX;
+      for (long i : excluded[k]) XtXv.noalias() -= d.X.row(i).transpose() * d.X.row(i);
       Eigen::LDLT<Eigen::MatrixXd> part(XtXv);
       f.beta = part.solve(XtY.col(k));
-      f.cinv = part.solve(Eigen::MatrixXd::Identity(p, p));
+      f.own = part.solve(Eigen::MatrixXd::Identity(d.p, d.p));
+      f.cinv = &f.own;
     }
     // RSS = y.y - beta.(X^T y) (costs at most ~5 of the 16 digits at these SNRs).
-    f.s2 = (yy(k) - f.beta.dot(XtY.col(k))) / static_cast<double>(nvalid - p);
-    f.ok = true;
+    f.s2 = (yy(k) - f.beta.dot(XtY.col(k))) / static_cast<double>(nvalid - d.p);
+    f.ok = f.beta.allFinite() && std::isfinite(f.s2) && f.s2 > 0;
+    if (acc && f.ok && excluded[k].empty() && XsY.cols() > 0) {
+      const Eigen::VectorXd proj = XsY.col(k) - d.XstX * f.beta;
+      for (int q = 0; q < proj.size(); ++q) {
+        auto& s = acc->sums[d.side_target[q]];
+        s.first += proj(q) * proj(q);
+        s.second += f.s2 * d.expect(q);
+      }
+    }
   }
-
   for (size_t ti = 0; ti < targets.size(); ++ti) {
     const Span& sp = info_.schedule[targets[ti]];
-    int coils = 0;
-    for (const auto& d : sp.drives) coils = std::max(coils, d.coil + 1);
+    const int m = d.m[ti];
     for (size_t ri = 0; ri < sp.receivers.size(); ++ri) {
-      const std::string& rid = sp.receivers[ri];
-      auto it = chans_.find(rid);
+      auto it = chans_.find(sp.receivers[ri]);
       if (it == chans_.end()) continue;
       const std::vector<int>& rc = it->second;
-      const int n = static_cast<int>(rc.size());
-      Measurement meas;
-      meas.source = sp.source;
-      meas.receiver = rid;
+      RawCoupling r;
+      r.span = targets[ti];
+      r.source = sp.source;
+      r.receiver = sp.receivers[ri];
       if (!span_source_.empty()) {
-        meas.source_ref = span_source_[targets[ti]];
-        meas.receiver_ref = span_receivers_[targets[ti]][ri];
+        r.source_ref = span_source_[targets[ti]];
+        r.receiver_ref = span_receivers_[targets[ti]][ri];
       }
-      meas.coupling.resize(n, coils);
-      meas.covariance = Eigen::MatrixXd::Zero(n * coils, n * coils);
+      r.n = static_cast<int>(rc.size());
+      r.m = m;
+      r.frequency = d.freq[ti];
+      r.I.resize(r.n, m);
+      r.Q.resize(r.n, m);
       bool ok = true;
-      double max_corr = 0;
-      for (int ax = 0; ax < n && ok; ++ax) {
+      std::vector<int> idx;
+      for (int j = 0; j < 2 * m; ++j) idx.push_back(d.col0[ti] + j);
+      for (int ax = 0; ax < r.n && ok; ++ax) {
         const Fit& f = fits[col_of.at(rc[ax])];
-        if (!f.ok) { ok = false; break; }
-        for (int j = 0; j < coils; ++j) {
-          const int cj = col0[ti] + j;
-          meas.coupling(ax, j) = f.beta(cj);
-          for (int k = 0; k < coils; ++k) {
-            const int ck = col0[ti] + k;
-            meas.covariance(ax * coils + j, ax * coils + k) = f.s2 * f.cinv(cj, ck);
-            if (j != k)
-              max_corr = std::max(max_corr, std::abs(f.cinv(cj, ck)) / std::sqrt(f.cinv(cj, cj) * f.cinv(ck, ck)));
-          }
+        ok = f.ok;
+        if (!ok) break;
+        for (int j = 0; j < m; ++j) {
+          r.I(ax, j) = f.beta(d.col0[ti] + j);
+          r.Q(ax, j) = f.beta(d.col0[ti] + m + j);
         }
+        r.cov.push_back(f.s2 * (*f.cinv)(idx, idx));
       }
       if (!ok) {
         if (rep) ++rep->pairs_dropped;
         continue;
       }
-      meas.diagonal = max_corr < 0.05;
-      if (meas.diagonal) meas.covariance = Eigen::MatrixXd(meas.covariance.diagonal().asDiagonal());
-      out.push_back(std::move(meas));
-      if (rep) ++rep->pairs;
+      out.push_back(std::move(r));
     }
   }
   return out;
 }
 
-CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y,
-                       const DemodOptions& opt, DemodReport* report) {
+std::vector<RawCoupling> Demodulator::raw_interval(long a, long b, const std::vector<size_t>& targets, long settle,
+                                                   DemodReport* rep) const {
+  if (b - a <= 0 || targets.empty()) return {};
+  return fit(design(a, b, targets, settle, false), targets, settle, rep, nullptr);
+}
+
+Measurement Demodulator::correct(const RawCoupling& r) const {
+  Measurement meas;
+  meas.source = r.source;
+  meas.receiver = r.receiver;
+  meas.source_ref = r.source_ref;
+  meas.receiver_ref = r.receiver_ref;
+  const int n = r.n, m = r.m;
+  meas.coupling.resize(n, m);
+  meas.quadrature = r.Q;
+  meas.frequency = r.frequency;
+  meas.covariance = Eigen::MatrixXd::Zero(n * m, n * m);
+  const auto it = response_.receivers.find(r.receiver);
+  const bool have = response_.estimated && it != response_.receivers.end() && !opt_.no_response;
+  double max_corr = 0;
+  for (int ax = 0; ax < n; ++ax) {
+    Eigen::MatrixXd L = Eigen::MatrixXd::Zero(2 * m, m);  // c = L^T (I, Q)
+    Eigen::VectorXd c(m);
+    for (int j = 0; j < m; ++j) {
+      const double f = r.frequency[j];
+      const double th = have ? it->second.lag(f) : 0.0, g = have ? it->second.gain(f) : 1.0;
+      const double shape = std::sqrt(noise_->factor(f));
+      L(j, j) = shape * std::cos(th) / g;
+      L(m + j, j) = shape * std::sin(th) / g;
+      c(j) = (r.I(ax, j) * std::cos(th) + r.Q(ax, j) * std::sin(th)) / g;
+      meas.coupling(ax, j) = c(j);
+    }
+    Eigen::MatrixXd S = L.transpose() * r.cov[ax] * L;
+    for (int j = 0; j < m && have; ++j) S(j, j) += c(j) * c(j) * it->second.log_gain_var(r.frequency[j]);
+    meas.covariance.block(ax * m, ax * m, m, m) = S;
+    for (int j = 0; j < m; ++j)
+      for (int k = 0; k < m; ++k)
+        if (j != k) max_corr = std::max(max_corr, std::abs(S(j, k)) / std::sqrt(S(j, j) * S(k, k)));
+  }
+  meas.diagonal = max_corr < kDiagonalCorrelation;
+  if (meas.diagonal) meas.covariance = Eigen::MatrixXd(meas.covariance.diagonal().asDiagonal());
+  return meas;
+}
+
+void Demodulator::add_phases(const RawCoupling& r, std::map<std::string, std::map<double, PhaseSums>>* phases) {
+  auto& per = (*phases)[r.receiver];
+  for (int ax = 0; ax < r.n; ++ax)
+    for (int j = 0; j < r.m; ++j) {
+      const double v = 0.5 * (r.cov[ax](j, j) + r.cov[ax](r.m + j, r.m + j));
+      if (v > 0) per[r.frequency[j]].add(r.I(ax, j), r.Q(ax, j), 1.0 / v);
+    }
+}
+
+std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector<size_t>& targets, DemodReport* rep,
+                                               std::map<std::string, std::map<double, PhaseSums>>* phases) const {
+  std::vector<Measurement> out;
+  for (const RawCoupling& r : raw_interval(a, b, targets, settle_samples(), rep)) {
+    if (phases) add_phases(r, phases);
+    out.push_back(correct(r));
+    if (rep) ++rep->pairs;
+  }
+  return out;
+}
+
+void Demodulator::identify(DemodReport* rep) {
+  const auto groups = simultaneous_spans(info_);
+  const double fs = info_.sample_rate;
+  const long settle = std::lround(opt_.probe_settle_ms * 1e-3 * fs);
+  const size_t step = std::max<size_t>(1, groups.size() / static_cast<size_t>(opt_.probe_groups));
+  std::map<std::string, std::map<double, PhaseSums>> phases;
+  NoiseShape acc;
+  for (size_t g = 0; g < groups.size(); g += step) {
+    const Span& s = info_.schedule[groups[g].front()];
+    // Long continuous emissions: a few slices of one second.
+    const long len = s.stop - s.start, slice = std::lround(fs);
+    const long pieces = len > 2 * slice ? std::min<long>(4, len / slice) : 1;
+    for (long k = 0; k < pieces; ++k) {
+      const long a = pieces == 1 ? s.start : s.start + k * (len / pieces);
+      const long b = pieces == 1 ? s.stop : a + slice;
+      for (const RawCoupling& r : fit(design(a, b, groups[g], settle, true), groups[g], settle, nullptr, &acc))
+        add_phases(r, &phases);
+    }
+  }
+  *noise_ = acc;
+  if (!opt_.no_response) response_ = estimate_response(phases, opt_.delay_prior, info_.sample_rate);
+  if (rep) {
+    rep->response = response_.summary;
+    rep->warnings.insert(rep->warnings.end(), response_.warnings.begin(), response_.warnings.end());
+  }
+}
+
+CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, const DemodOptions& opt,
+                       DemodReport* report) {
   const auto t0 = std::chrono::steady_clock::now();
-  const Demodulator demod(info, y, opt);
-  CouplingSet out;
+  Demodulator demod(info, y, opt);
   DemodReport rep;
+  demod.identify(&rep);
+  const long settle = demod.settle_samples();
+  // Every span with the settling of the first response; then the response refitted on
+  // every span's phases, and every coupling corrected with it.
+  std::vector<RawCoupling> raws;
+  std::map<std::string, std::map<double, PhaseSums>> phases;
   const auto groups = simultaneous_spans(info);
   for (size_t g = 0; g < groups.size(); ++g) {
     if (opt.progress) opt.progress(static_cast<double>(g) / groups.size());
     const Span& s = info.schedule[groups[g].front()];
-    for (auto& m : demod.interval(s.start, s.stop, groups[g], &rep)) out.measurements.push_back(std::move(m));
+    for (RawCoupling& r : demod.raw_interval(s.start, s.stop, groups[g], settle, &rep)) {
+      Demodulator::add_phases(r, &phases);
+      raws.push_back(std::move(r));
+    }
   }
+  if (!opt.no_response) {
+    demod.set_response(estimate_response(phases, opt.delay_prior, info.sample_rate));
+    rep.response = demod.response().summary;
+    rep.warnings = demod.response().warnings;
+  }
+  CouplingSet out;
+  for (const RawCoupling& r : raws) out.measurements.push_back(demod.correct(r));
+  rep.pairs = static_cast<int>(out.measurements.size());
+  rep.settle_s = settle / info.sample_rate;
+  if (demod.response().estimated) out.receivers = demod.response().to_json();
   if (opt.progress) opt.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (report) *report = rep;

@@ -2,21 +2,37 @@
 //
 // For every span (one source) and every receiver channel of its zone, ordinary least
 // squares on the span's samples with the model
-//   y(t) = sum_j c_j r_j(t) + sum_k d_k P_k(t) + sum_h (a_h cos + b_h sin)(2 pi h f_line t)
-// r_j the known drive of coil j normalised to its nominal current (so c_j is the
-// coupling, its sign referenced to the drive's phase), P_k Legendre polynomials over the
-// span (static offset and drift; for tdm the off slot is where they are pinned down: the
-// off-slot subtraction of claim 4), and line-frequency harmonics (ambient rejection).
-// Flagged samples (blind, nonlinear, saturated, dead) are excluded per channel. sigma
-// comes from the residuals: s^2 (X^T X)^-1 with s^2 = RSS / (N - p), not assumed.
+//   y(t) = sum_j (I_j r_j(t) + Q_j q_j(t)) + sum_k d_k P_k(t) + sum_h (a_h cos + b_h sin)(2 pi h f_line t)
+// r_j the known drive of coil j normalised to its nominal current and q_j the same drive
+// 90 degrees behind: (I_j, Q_j) is the complex amplitude of the coupling as the receiver
+// saw it (response.h); P_k Legendre polynomials over the span (static offset and drift;
+// for tdm the off slot pins them down: the off-slot subtraction of claim 4), and
+// line-frequency harmonics (ambient rejection); drives of other sources active in the
+// interval are nuisance columns too.
+//
+// Left out of every fit: the settling after every switch of the drives (drive starts and
+// stops, code chips, the edges of flagged runs) — the chain's delay plus a few time
+// constants of its low-pass, as estimated — and per channel the flagged samples (blind,
+// nonlinear, saturated, dead). sigma comes from the residuals, s^2 (X^T X)^-1 with
+// s^2 = RSS / (N - p), and is scaled at each carrier by the noise's spectral shape there
+// (1/f noise makes low carriers noisier than the broadband residual says), measured on
+// sidebands of the carriers in the identification pass.
+//
+// Passes (demodulate()): (1) identification on a subset of the spans with a conservative
+// settling: the noise shape and a first response; (2) every span with the settling of
+// that response; (3) the response fitted to the phases of every span; (4) the couplings
+// corrected with it: c = Re(Z e^{-i theta}) / |H|, sigma including the response's
+// uncertainty. Written beside each coupling: the raw quadrature Q.
 #pragma once
 
 #include <functional>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "acquisition/recording.h"
+#include "acquisition/response.h"
 #include "io/couplings_io.h"
 #include "io/layout.h"
 
@@ -28,8 +44,14 @@ struct DemodOptions {
   double line_frequency = 0;   ///< Hz; 0: from the recording (simulation) or 50
   double min_valid_fraction = 0.5;  ///< fewer valid samples in a span: channel dropped
   double settle_ms = 0;        ///< ms left out after every switch (0: from the response)
-  bool no_response = false;    ///< skip the response estimation (in-phase only)
+  bool no_response = false;    ///< skip the response estimation (in-phase, uncorrected)
+  double delay_prior = 1e-3;   ///< s, prior std of a receiver's delay beyond the common one
+  double settle_time_constants = 6;  ///< of the slowest estimated low-pass, after the delay
+  double probe_settle_ms = 20; ///< settling of the identification pass
+  int probe_groups = 24;       ///< spans (groups) used by the identification pass, at most
   std::function<void(double fraction)> progress;  ///< optional, once per span
+  /// Throws InputError naming the field for an out-of-range value.
+  void validate() const;
 };
 
 struct DemodReport {
@@ -38,12 +60,25 @@ struct DemodReport {
   long samples_excluded = 0;   ///< flagged samples left out of the regressions
   double seconds = 0;
   std::string response = "not estimated";  ///< what the response estimation identified
+  double settle_s = 0;         ///< settling left out after every switch
   std::vector<std::string> warnings;
 };
 
 /// The drive of coil d at sample n normalised to its nominal current (the regressor
 /// whose coefficient is the coupling); 0 outside [start, stop).
 double drive_regressor(const Drive& d, long n, double fs);
+
+/// One pair's demodulated complex amplitudes, before the response correction.
+struct RawCoupling {
+  size_t span = 0;
+  std::string source, receiver;
+  EmitterRef source_ref;
+  SensorIndex receiver_ref;
+  int n = 0, m = 0;
+  std::vector<double> frequency;      ///< Hz, per coil
+  Eigen::MatrixXd I, Q;               ///< n x m (T per nominal current)
+  std::vector<Eigen::MatrixXd> cov;   ///< per axis: covariance (2m x 2m) of (I_0..I_m-1, Q_0..Q_m-1)
+};
 
 /// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
 class Demodulator {
@@ -52,12 +87,37 @@ class Demodulator {
   /// receiver_ref), the span's ids looked up once here.
   Demodulator(const RecordingInfo& info, const std::vector<double>& samples,
               const DemodOptions& options = {}, const Layout* layout = nullptr);
+  ~Demodulator();
+
+  /// The identification pass: noise shape and response from a subset of the spans.
+  void identify(DemodReport* report = nullptr);
+  /// Replaces the response (e.g. refitted on every span).
+  void set_response(const ResponseEstimate& r);
+  const ResponseEstimate& response() const { return response_; }
+  /// Settling (samples) left out after every switch with the current response.
+  long settle_samples() const;
+
   /// Couplings of the spans `targets` (indices into info.schedule, all emitting over
-  /// [a, b)) from the samples in [a, b); other drives active there are nuisance terms.
+  /// [a, b)) from the samples in [a, b), response-corrected; other drives active there
+  /// are nuisance terms. `phases` (optional) accumulates the phase sums of these fits.
   std::vector<Measurement> interval(long a, long b, const std::vector<size_t>& targets,
-                                    DemodReport* report = nullptr) const;
+                                    DemodReport* report = nullptr,
+                                    std::map<std::string, std::map<double, PhaseSums>>* phases = nullptr) const;
+
+  /// The raw complex amplitudes of [a, b) with `settle` samples left out after switches.
+  std::vector<RawCoupling> raw_interval(long a, long b, const std::vector<size_t>& targets, long settle,
+                                        DemodReport* report) const;
+  /// The coupling of a raw pair, corrected with the current response.
+  Measurement correct(const RawCoupling& raw) const;
+  static void add_phases(const RawCoupling& raw, std::map<std::string, std::map<double, PhaseSums>>* phases);
 
  private:
+  struct Design;
+  struct NoiseShape;
+  Design design(long a, long b, const std::vector<size_t>& targets, long settle, bool sidebands) const;
+  std::vector<RawCoupling> fit(const Design& d, const std::vector<size_t>& targets, long settle,
+                               DemodReport* report, NoiseShape* accumulate) const;
+
   const RecordingInfo& info_;
   const std::vector<double>& y_;
   DemodOptions opt_;
@@ -66,8 +126,9 @@ class Demodulator {
   std::vector<std::vector<std::pair<long, long>>> bad_;
   std::vector<EmitterRef> span_source_;                 // with a layout: per span
   std::vector<std::vector<SensorIndex>> span_receivers_;  // with a layout: per span, per receiver
+  ResponseEstimate response_;
+  std::unique_ptr<NoiseShape> noise_;
 };
-
 
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& samples,
                        const DemodOptions& options = {}, DemodReport* report = nullptr);

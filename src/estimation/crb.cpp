@@ -62,7 +62,8 @@ CrbResult acquisition_crb(const Layout& truth, const MeasurementGraph& graph, co
   if (gauge.kind != GaugeKind::kFixedSources) po.held = gauge.held;
   po.trusted = o.trusted;
   po.distances = o.distances;
-  const NetworkState x = NetworkState::nominal(truth);
+  NetworkState x = NetworkState::nominal(truth);
+  x.chain = Eigen::VectorXd::Zero(graph.frequencies().empty() ? 0 : 1);
   const NetworkCovariance cov(truth, graph, po, x, gauge);
   CrbResult r;
   r.measurements = graph.size();

@@ -2,6 +2,8 @@
 
 #include "physics/coupling_jacobian.h"
 
+#include <array>
+
 namespace opmloc {
 
 namespace {
@@ -38,7 +40,7 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
     return;
   }
   if (e.source.is_head_coil()) {
-    out->J_src_calib.noalias() = e.noise.whitener() * D.scale;
+    out->J_src_calib.noalias() = e.noise.whitener() * (D.scale * ends.chain[0]);
     return;
   }
   const CalibrationLayout cs(src.model.n(), src.model.m());
@@ -47,7 +49,7 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
     const Eigen::Matrix<double, 3, 2> T = tilt_map(src.model.coils[j].axis, ends.src_calib, cs.coil_tilt(j));
     for (int i = 0; i < e.n; ++i) {
       const int row = i * e.m + j;
-      J(row, cs.moment(j)) = D.scale(row);
+      J(row, cs.moment(j)) = D.scale(row) * ends.chain[j];
       J.block<1, 2>(row, cs.coil_tilt(j)) = D.coil_rot.row(row) * T;
     }
   }
@@ -75,6 +77,13 @@ void geometry_columns(const Edge& e, const EdgeEnds& ends, const CouplingDerivat
 
 }  // namespace
 
+void apply_chain(const Edge& e, const double* curvature, EdgeEnds* ends) {
+  for (int j = 0; j < e.m; ++j) {
+    ends->chain[j] = curvature ? 1.0 + curvature[0] * e.frequency[j] * e.frequency[j] : 1.0;
+    ends->coils.scale[j] *= ends->chain[j];
+  }
+}
+
 EdgeEnds edge_ends(const Layout& L, const NetworkState& x, const Edge& e) {
   EdgeEnds ends;
   ends.src = emitter_pose(L, x, e.source);
@@ -83,6 +92,7 @@ EdgeEnds edge_ends(const Layout& L, const NetworkState& x, const Edge& e) {
   ends.axes = receiver_view(L, x, e.receiver);
   if (e.source.is_sensor()) ends.src_calib = x.calib[e.source.index].data();
   ends.rcv_calib = x.calib[e.receiver.value].data();
+  apply_chain(e, x.chain.size() > 0 ? x.chain.data() : nullptr, &ends);
   return ends;
 }
 
@@ -116,6 +126,12 @@ void linearize_edge(const Layout& L, const Edge& e, const EdgeEnds& ends, FieldM
   if (which == EdgeJacobians::kNone) return;
   geometry_columns(e, ends, D, out);
   if (!calib) return;
+  // d/d curvature = sum_j f_j^2 d/d chain_j, d/d chain_j = d/d scale_j * scale_j / chain_j.
+  SmallVector Jc = SmallVector::Zero(q);
+  for (int i = 0; i < e.n; ++i)
+    for (int j = 0; j < e.m; ++j)
+      Jc(i * e.m + j) = D.scale(i * e.m + j) * ends.coils.scale[j] / ends.chain[j] * e.frequency[j] * e.frequency[j];
+  out->J_chain.noalias() = e.noise.whitener() * Jc;
   receiver_calibration(L.sensor(e.receiver), e, ends, D, out);
   source_calibration(L.element(e.source), e, ends, D, out);
 }

@@ -8,7 +8,7 @@ namespace opmloc {
 
 namespace {
 
-NetworkState initial_state(const Layout& L, const JointOptions& opt, const Gauge& gauge) {
+NetworkState initial_state(const Layout& L, const JointOptions& opt, const Gauge& gauge, int graph_frequencies) {
   NetworkState x = NetworkState::nominal(L);
   for (int i = 0; i < L.num_sensors(); ++i) {
     const bool use = !opt.initial.empty() && (opt.initial_valid.empty() || opt.initial_valid[i]);
@@ -16,6 +16,7 @@ NetworkState initial_state(const Layout& L, const JointOptions& opt, const Gauge
   }
   if (gauge.kind == GaugeKind::kReference) x.pose[gauge.held.value] = L.sensor(gauge.held).pose;
   if (!opt.initial_head.empty()) x.head = opt.initial_head;
+  x.chain = Eigen::VectorXd::Zero(graph_frequencies > 0 ? 1 : 0);
   return x;
 }
 
@@ -44,7 +45,7 @@ int prior_components(const NetworkProblem& P) {
   for (int i = 0; i < P.layout().num_sensors(); ++i)
     for (int k : ix.calib_components(SensorIndex(i))) n += k >= 0;
   for (int h = 0; h < P.layout().num_head_coils(); ++h) n += ix.head_moment(HeadCoilIndex(h)) >= 0;
-  return n;
+  return n + ix.num_chain();
 }
 
 JointSummary summarize(const NetworkProblem& P, const NetworkState& x, const SolveReport& rep,
@@ -247,7 +248,7 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph, const Jo
 
   JointResult out;
   out.calibration = opt.calibration;
-  out.state = initial_state(L, opt, gauge);
+  out.state = initial_state(L, opt, gauge, static_cast<int>(graph.frequencies().size()));
   SolveOptions so;
   so.max_iterations = opt.max_iterations;
   so.num_threads = opt.num_threads;

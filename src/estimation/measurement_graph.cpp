@@ -1,5 +1,7 @@
 #include "estimation/measurement_graph.h"
 
+#include <cmath>
+
 namespace opmloc {
 
 Edge MeasurementGraph::make_edge(const Layout& layout, const Measurement& m, const EntryMask& mask) {
@@ -39,6 +41,12 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
     if (!keep.empty() && !keep[k]) continue;
     Edge e = make_edge(layout, set.measurements[k], mask);
     e.measurement = static_cast<int>(k);
+    const auto& f = set.measurements[k].frequency;
+    for (int j = 0; j < e.m && j < static_cast<int>(f.size()); ++j)
+      if (f[j] > 0) {
+        e.frequency[j] = f[j];
+        g.frequency_index(f[j]);
+      }
     if (e.residuals() == 0) continue;  // every entry masked
     g.add(std::move(e));
   }
@@ -48,6 +56,13 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
 void MeasurementGraph::add(Edge e) {
   unit_weights_ = unit_weights_ || e.noise.unit_weights();
   edges_.push_back(std::move(e));
+}
+
+int MeasurementGraph::frequency_index(double f) {
+  for (size_t k = 0; k < frequencies_.size(); ++k)
+    if (std::abs(frequencies_[k] - f) <= 1e-9 * f) return static_cast<int>(k);
+  frequencies_.push_back(f);
+  return static_cast<int>(frequencies_.size()) - 1;
 }
 
 int MeasurementGraph::total_residuals() const {

@@ -5,6 +5,7 @@
 // an additive offset of the prediction (the closed-loop secondary terms, zero otherwise).
 #pragma once
 
+#include <array>
 #include <vector>
 
 #include "estimation/noise_model.h"
@@ -21,6 +22,8 @@ struct Edge {
   SmallVector offset;     ///< n m entries added to the prediction (T); zero by default
   NoiseModel noise;
   int measurement = -1;   ///< index in the CouplingSet it came from
+  /// Per coil: its drive frequency (Hz; 0: unknown), for the chain's response.
+  std::array<double, 3> frequency{0.0, 0.0, 0.0};
   int entries() const { return n * m; }
   int residuals() const { return noise.residuals(); }
 };
@@ -58,9 +61,13 @@ class MeasurementGraph {
   bool unit_weights() const { return unit_weights_; }
   int total_residuals() const;
   void add(Edge e);
+  /// The distinct drive frequencies (Hz) the edges' coils were demodulated at.
+  const std::vector<double>& frequencies() const { return frequencies_; }
+  int frequency_index(double f);  ///< adds it when new
 
  private:
   std::vector<Edge> edges_;
+  std::vector<double> frequencies_;
   bool unit_weights_ = false;
 };
 

@@ -2,7 +2,7 @@
 
 #include <algorithm>
 
-#include "estimation/statistics.h"
+#include "math/statistics.h"
 
 namespace opmloc {
 
@@ -57,6 +57,8 @@ Eigen::MatrixXd calibration_error_covariance(const NetworkProblem& P, const Netw
     if (a >= 0 && b >= 0)
       for (int k = 0; k < 5; ++k) x_idx[a + k] = b + k;
   }
+  for (int k = 0; k < P.index().num_chain(); ++k)
+    if (P.index().chain(k) >= 0 && ic.chain(k) >= 0) x_idx[P.index().chain(k)] = ic.chain(k);
   std::vector<int> c_idx;
   std::vector<double> c_var;
   for (int i = 0; i < L.num_sensors(); ++i) {

@@ -116,16 +116,19 @@ struct Params {
 class EdgeCost : public ceres::CostFunction {
  public:
   EdgeCost(const Layout& L, const Edge& e, FieldModel model, bool src_geom, bool src_calib,
-           bool rcv_calib, const NetworkState& x)
-      : L_(L), e_(e), model_(model), src_geom_(src_geom), src_calib_(src_calib), rcv_calib_(rcv_calib) {
+           bool rcv_calib, int chain_size, const NetworkState& x)
+      : L_(L), e_(e), model_(model), src_geom_(src_geom), src_calib_(src_calib), rcv_calib_(rcv_calib),
+        chain_size_(chain_size) {
     set_num_residuals(e.residuals());
     auto* sizes = mutable_parameter_block_sizes();
     if (src_geom) sizes->push_back(e.source.is_head_coil() ? kHeadAmbient : kPoseAmbient);
     sizes->push_back(kPoseAmbient);
     if (src_calib) sizes->push_back(e.source.is_head_coil() ? 1 : static_cast<int>(x.calib[e.source.index].size()));
     if (rcv_calib) sizes->push_back(static_cast<int>(x.calib[e.receiver.value].size()));
+    if (chain_size > 0) sizes->push_back(chain_size);
     // Values of the ends that are not parameters here (held or fixed).
     const_ = edge_ends(L, x, e);
+    const_chain_ = x.chain;
     if (e.source.is_sensor()) const_src_calib_ = x.calib[e.source.index];
     const_rcv_calib_ = x.calib[e.receiver.value];
     if (e.source.is_head_coil()) {
@@ -153,6 +156,7 @@ class EdgeCost : public ceres::CostFunction {
     ends.rcv = pose_of(x[rcv_block]);
     const int src_calib_block = src_calib_ ? k++ : -1;
     const int rcv_calib_block = rcv_calib_ ? k++ : -1;
+    const int chain_block = chain_size_ > 0 ? k++ : -1;
     const Element& src = L_.element(e_.source);
     if (e_.source.is_sensor()) {
       ends.src_calib = src_calib_ ? x[src_calib_block] : const_src_calib_.data();
@@ -163,9 +167,10 @@ class EdgeCost : public ceres::CostFunction {
     }
     ends.rcv_calib = rcv_calib_ ? x[rcv_calib_block] : const_rcv_calib_.data();
     ends.axes = sensor_axes(L_.sensor(e_.receiver), ends.rcv_calib);
+    apply_chain(e_, chain_block >= 0 ? x[chain_block] : (const_chain_.size() ? const_chain_.data() : nullptr), &ends);
     const EdgeJacobians which = !jac ? EdgeJacobians::kNone
-                                : (src_calib_ || rcv_calib_) ? EdgeJacobians::kAll
-                                                             : EdgeJacobians::kPoses;
+                                : (src_calib_ || rcv_calib_ || chain_block >= 0) ? EdgeJacobians::kAll
+                                                                                 : EdgeJacobians::kPoses;
     linearize_edge(L_, e_, ends, model_, which, &lin_);
     const int R = e_.residuals();
     for (int a = 0; a < R; ++a) residuals[a] = lin_.residual(a);
@@ -174,6 +179,11 @@ class EdgeCost : public ceres::CostFunction {
     write(jac[rcv_block], lin_.J_rcv_pose, kPoseAmbient);
     if (src_calib_block >= 0) write(jac[src_calib_block], lin_.J_src_calib, parameter_block_sizes()[src_calib_block]);
     if (rcv_calib_block >= 0) write(jac[rcv_calib_block], lin_.J_rcv_calib, parameter_block_sizes()[rcv_calib_block]);
+    if (chain_block >= 0 && jac[chain_block]) {
+      double* J = jac[chain_block];
+      std::fill(J, J + R * chain_size_, 0.0);
+      for (int a = 0; a < R; ++a) J[a] = lin_.J_chain(a, 0);
+    }
     return true;
   }
 
@@ -189,7 +199,9 @@ class EdgeCost : public ceres::CostFunction {
   const Edge& e_;
   FieldModel model_;
   bool src_geom_, src_calib_, rcv_calib_;
+  int chain_size_;
   EdgeEnds const_;
+  Eigen::VectorXd const_chain_;
   Eigen::VectorXd const_src_calib_, const_rcv_calib_;
   Vec3d const_head_axis_ = Vec3d::UnitZ();
   double const_head_moment_ = 0.0;
@@ -330,6 +342,8 @@ void NetworkProblem::build_index() {
       ix.head_moment_[h] = d++;
     }
   }
+  ix.chain_.clear();
+  if (opt_.chain_gains && !G_.frequencies().empty()) ix.chain_.push_back(d++);
   ix.dim_ = d;
 }
 
@@ -350,7 +364,7 @@ double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
 Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
   const ParameterIndex& ix = index_;
   Eigen::MatrixXd F = Eigen::MatrixXd::Zero(ix.dimension(), ix.dimension());
-  const bool calib = opt_.calibration != CalibrationLevel::kNone;
+  const bool calib = opt_.calibration != CalibrationLevel::kNone || estimates_chain();
   EdgeLinearization lin;
   std::vector<int> idx;
   Eigen::MatrixXd J;
@@ -381,6 +395,10 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
       if (e.source.is_head_coil() && ix.head_moment(e.source.head_coil()) >= 0)
         add_block(lin.J_src_calib, ix.head_moment(e.source.head_coil()));
       add_components(lin.J_rcv_calib, ix.calib_components(e.receiver));
+      if (ix.chain(0) >= 0) {
+        idx.push_back(ix.chain(0));
+        cols.emplace_back(&lin.J_chain, 0);
+      }
     }
     if (idx.empty()) continue;
     J.resize(e.residuals(), static_cast<int>(idx.size()));
@@ -397,6 +415,7 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
       const int o = ix.head_moment(HeadCoilIndex(h));
       F(o, o) += 1.0 / (head_prior_[h] * head_prior_[h]);
     }
+  if (ix.chain(0) >= 0) F(ix.chain(0), ix.chain(0)) += 1.0 / (kChainCurvaturePrior * kChainCurvaturePrior);
   for (const DistancePrior& d : opt_.distances) {
     const Vec3d u = (x.pose[d.a.value].position - x.pose[d.b.value].position).normalized() / d.sigma;
     const int oa = ix.pose(d.a), ob = ix.pose(d.b);
@@ -416,6 +435,8 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   Params p;
   for (int i = 0; i < N; ++i) p.pose.push_back(pose_params(x->pose[i]));
   p.calib = x->calib;
+  Eigen::VectorXd chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
+  const int nchain = ix.num_chain();
   for (int h = 0; h < H; ++h) {
     const HeadCoilState& s = x->head[h];
     p.head.push_back({s.position(0), s.position(1), s.position(2), s.axis(0), s.axis(1), s.axis(2)});
@@ -442,8 +463,13 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
     blocks.push_back(p.pose[e.receiver.value].data());
     if (src_calib) blocks.push_back(head ? &p.head_moment[e.source.index] : p.calib[e.source.index].data());
     if (rcv_calib) blocks.push_back(p.calib[e.receiver.value].data());
+    const bool use_chain = nchain > 0 && (e.frequency[0] > 0 || e.frequency[1] > 0 || e.frequency[2] > 0);
+    if (use_chain) blocks.push_back(chain.data());
     ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
-    problem.AddResidualBlock(new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, *x), loss, blocks);
+    NetworkState xc = *x;
+    xc.chain = chain;
+    problem.AddResidualBlock(new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, xc),
+                             loss, blocks);
     ++residual_blocks;
   }
   if (residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
@@ -470,6 +496,9 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   for (int h = 0; h < H; ++h)
     if (ix.head_moment(HeadCoilIndex(h)) >= 0 && problem.HasParameterBlock(&p.head_moment[h]))
       problem.AddResidualBlock(new ZeroPriorCost({head_prior_[h]}), nullptr, &p.head_moment[h]);
+  if (nchain > 0 && problem.HasParameterBlock(chain.data())) {
+    problem.AddResidualBlock(new ZeroPriorCost({kChainCurvaturePrior}), nullptr, chain.data());
+  }
   for (const DistancePrior& d : opt_.distances)
     if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
       problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
@@ -489,6 +518,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
 
   for (int i = 0; i < N; ++i) x->pose[i] = pose_of(p.pose[i].data());
   x->calib = p.calib;
+  x->chain = chain;
   for (int h = 0; h < H; ++h) {
     x->head[h].position = Vec3d(p.head[h][0], p.head[h][1], p.head[h][2]);
     x->head[h].axis = Vec3d(p.head[h][3], p.head[h][4], p.head[h][5]).normalized();

@@ -45,7 +45,17 @@ struct ProblemOptions {
   SensorIndex held;                 ///< pose held during the solve (invalid: none)
   std::vector<SensorIndex> trusted; ///< sensors whose calibration is exact (--scale-reference)
   std::vector<DistancePrior> distances;
+  /// Estimate the acquisition chain's residual gain curvature (when the graph knows the
+  /// drive frequencies; prior kChainCurvaturePrior).
+  bool chain_gains = true;
 };
+
+/// Prior std (Hz^-2) of the chain's residual gain curvature: what the response correction
+/// may miss. A first-order low-pass realised digitally (bilinear, exponential smoothing)
+/// has the analog model's phase but an amplitude off by up to ~0.7 % at 90 Hz for 2 kHz
+/// sampling, whatever its cut-off, growing as f^2: common to every receiver, and
+/// identifiable from the network's geometry when the moments are known.
+inline constexpr double kChainCurvaturePrior = 1e-6;
 
 /// Where each free parameter component sits in the information matrix (-1: not free).
 class ParameterIndex {
@@ -56,12 +66,15 @@ class ParameterIndex {
   int calib(SensorIndex s, int k) const;
   int head(HeadCoilIndex h) const { return head_[h.value]; }
   int head_moment(HeadCoilIndex h) const { return head_moment_[h.value]; }
+  /// Offset of the chain gain of the graph's k-th frequency (-1: not estimated).
+  int chain(int k) const { return k >= 0 && k < static_cast<int>(chain_.size()) ? chain_[k] : -1; }
+  int num_chain() const { return static_cast<int>(chain_.size()); }
   const std::vector<int>& calib_components(SensorIndex s) const { return calib_[s.value]; }
 
  private:
   friend class NetworkProblem;
   int dim_ = 0;
-  std::vector<int> pose_, head_, head_moment_;
+  std::vector<int> pose_, head_, head_moment_, chain_;
   std::vector<std::vector<int>> calib_;  // per sensor, per component: offset or -1
 };
 
@@ -93,6 +106,7 @@ class NetworkProblem {
   /// Prior std of calibration component k of sensor s (0: held).
   double prior_sigma(SensorIndex s, int k) const;
   double head_moment_sigma(HeadCoilIndex h) const;
+  bool estimates_chain() const { return index_.num_chain() > 0; }
 
   /// Information matrix (dimension()^2) at x: sum J^T J over used edges + priors.
   Eigen::MatrixXd information(const NetworkState& x) const;

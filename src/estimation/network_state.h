@@ -51,6 +51,10 @@ struct NetworkState {
   std::vector<Pose> pose;                 ///< per sensor
   std::vector<Eigen::VectorXd> calib;     ///< per sensor, CalibrationLayout order
   std::vector<HeadCoilState> head;        ///< per head coil
+  /// The acquisition chain's residual gain, common to every receiver, as a curvature:
+  /// a coupling at drive frequency f is scaled by 1 + chain(0) f^2 (Hz^-2): what the
+  /// demodulator's response correction could not know (network_problem.h). Empty: zero.
+  Eigen::VectorXd chain;
 
   /// Nominal layout poses, zero calibration, head coils at their guesses.
   static NetworkState nominal(const Layout& layout);

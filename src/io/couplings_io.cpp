@@ -75,6 +75,15 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
     const int mm = layout.element(m.source_ref).model.m();
     m.coupling = mc.at("coupling").matrix(n, mm);
     if (mc.has("quadrature")) m.quadrature = mc.at("quadrature").matrix(n, mm);
+    if (mc.has("frequency")) {
+      const JsonCursor fc = mc.at("frequency");
+      fc.array_size(mm, mm);
+      for (int c = 0; c < mm; ++c) {
+        const double f = fc.at(c).number();
+        if (!(f >= 0) || f > 1e5) fc.at(c).fail("a drive frequency in [0, 1e5] Hz");
+        m.frequency.push_back(f);
+      }
+    }
     const int q = n * mm;
     if (mc.has("covariance")) {
       m.covariance = mc.at("covariance").matrix(q, q);
@@ -114,6 +123,7 @@ Json couplings_to_json(const CouplingSet& set) {
     e["receiver"] = m.receiver;
     e["coupling"] = to_json(m.coupling);
     if (m.quadrature.size() > 0) e["quadrature"] = to_json(m.quadrature);
+    if (!m.frequency.empty()) e["frequency"] = m.frequency;
     if (m.covariance.size() > 0) {
       // sigma always (the marginal standard deviations, what most readers use); the full
       // covariance in addition when the entries are correlated (it then takes precedence).

@@ -25,6 +25,7 @@ struct Measurement {
   Eigen::MatrixXd covariance;
   bool diagonal = true;  ///< covariance is diagonal (written as sigma only; else sigma + covariance)
   Eigen::MatrixXd quadrature;  ///< n x m (T), 90 degrees behind the drive; may be empty
+  std::vector<double> frequency;  ///< Hz, the drive frequency of each coil (column); may be empty
   bool resolved() const { return source_ref.index >= 0 && receiver_ref.valid(); }
 };
 

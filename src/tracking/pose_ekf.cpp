@@ -7,7 +7,7 @@
 #include <Eigen/LU>
 
 #include "estimation/edge_model.h"
-#include "estimation/statistics.h"
+#include "math/statistics.h"
 #include "physics/rotation.h"
 #include "physics/se3.h"
 

@@ -25,7 +25,7 @@
 #include <Eigen/Core>
 
 #include "estimation/measurement_graph.h"
-#include "estimation/statistics.h"
+#include "math/statistics.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
 #include "physics/coupling.h"

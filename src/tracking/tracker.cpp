@@ -229,7 +229,8 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   TrackResult out;
   out.mode = fixed_only ? "independent" : "joint";
   out.duration = info.samples / fs;
-  const Demodulator demod(info, samples, o.demod, &L);
+  Demodulator demod(info, samples, o.demod, &L);
+  demod.identify();
 
   std::vector<Pose> poses;
   std::vector<Mat6d> prior_cov;

@@ -1,4 +1,4 @@
-// opmloc/estimation/statistics.h — the distributions the tests of consistency use: the
+// opmloc/math/statistics.h — the distributions the tests of consistency use: the
 // chi-square survival function and quantile, and the normal quantile.
 //
 // chi2_sf(x, k) = Q(k/2, x/2), the regularized upper incomplete gamma function, by its

@@ -1,4 +1,4 @@
-#include "estimation/statistics.h"
+#include "math/statistics.h"
 
 #include <cmath>
 #include <limits>

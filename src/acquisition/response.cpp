@@ -1,0 +1,329 @@
+#include "acquisition/response.h"
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "math/statistics.h"
+
+namespace opmloc {
+
+namespace {
+
+constexpr double kHalfTurn = 3.141592653589793;
+constexpr double kPi2 = 6.283185307179586;
+constexpr double kMinPhasePrecision = 100.0;  // phase std below 0.1 rad to count a frequency
+constexpr double kMaxDelay = 0.02;            // s, the search range of the common delay
+constexpr double kDelayStep = 2.5e-5;         // s, the fine grid step of the common delay
+constexpr double kLowpassDetection = 16.0;    // chi^2 improvement that detects a low-pass (4 sigma)
+
+// Angle difference modulo pi, into (-pi/2, pi/2] (the sign of a coupling is free).
+template <class T>
+T wrap_half(const T& d) {
+  using std::floor;
+  return d - T(kHalfTurn) * floor(d / kHalfTurn + 0.5);
+}
+
+struct Obs {
+  int receiver;
+  double f, phase, precision;
+};
+
+struct PhaseCost {
+  double f, phase, sqrt_p;
+  template <class T>
+  bool operator()(const T* tau_c, const T* nu, const T* delta, T* r) const {
+    using std::atan;
+    const T lag = T(kPi2 * f) * (tau_c[0] + delta[0]) + atan(T(f) * nu[0]);
+    r[0] = T(sqrt_p) * wrap_half(lag - T(phase));
+    return true;
+  }
+};
+
+struct PriorCost {
+  double inv_sigma;
+  template <class T>
+  bool operator()(const T* delta, T* r) const {
+    r[0] = T(inv_sigma) * delta[0];
+    return true;
+  }
+};
+
+// The grid of cut-offs of the start (0: flat).
+const double kFcGrid[] = {0,   2000, 1000, 700, 500, 400, 300, 250, 200, 170, 150, 130,
+                          115, 100,  90,   80,  70,  60,  50,  40,  30,  25,  20};
+constexpr int kFcCount = sizeof(kFcGrid) / sizeof(kFcGrid[0]);
+
+// Per receiver, the best cut-off for a given common delay; `lp[k][o]` caches the low-pass
+// phase atan(f nu_k) of observation o (it does not depend on the delay).
+double best_nu(const std::vector<const Obs*>& obs, const std::vector<std::vector<double>>& lp, double tau,
+               double* nu_out) {
+  double bv = 1e300;
+  for (int k = 0; k < kFcCount; ++k) {
+    double s = 0;
+    for (size_t o = 0; o < obs.size(); ++o) {
+      const double d = wrap_half(kPi2 * obs[o]->f * tau + lp[k][o] - obs[o]->phase);
+      s += obs[o]->precision * d * d;
+    }
+    if (s < bv) {
+      bv = s;
+      *nu_out = kFcGrid[k] > 0 ? 1.0 / kFcGrid[k] : 0.0;
+    }
+  }
+  return bv;
+}
+
+// Start: the profile over the common delay (every receiver's best cut-off at each grid
+// delay), coarse then fine. At zero cut-off the delay and the low-pass are collinear (to
+// first order both are a phase linear in f), so the start must come from the profile.
+void initial_guess(const std::vector<Obs>& obs, int R, double* tau, std::vector<double>* nu) {
+  std::vector<std::vector<const Obs*>> per(R);
+  for (const Obs& o : obs) per[o.receiver].push_back(&o);
+  std::vector<std::vector<std::vector<double>>> lp(R);
+  for (int r = 0; r < R; ++r) {
+    lp[r].assign(kFcCount, std::vector<double>(per[r].size()));
+    for (int k = 0; k < kFcCount; ++k)
+      for (size_t o = 0; o < per[r].size(); ++o)
+        lp[r][k][o] = kFcGrid[k] > 0 ? std::atan(per[r][o]->f / kFcGrid[k]) : 0.0;
+  }
+  std::vector<double> n(R, 0.0);
+  auto profile = [&](double t) {
+    double s = 0;
+    for (int r = 0; r < R; ++r) s += best_nu(per[r], lp[r], t, &n[r]);
+    return s;
+  };
+  double best = 1e300, best_t = 0;
+  for (double t = 0; t <= kMaxDelay; t += 10 * kDelayStep) {
+    const double v = profile(t);
+    if (v < best) {
+      best = v;
+      best_t = t;
+    }
+  }
+  const double lo = std::max(0.0, best_t - 10 * kDelayStep), hi = best_t + 10 * kDelayStep;
+  for (double t = lo; t <= hi; t += kDelayStep) {
+    const double v = profile(t);
+    if (v < best) {
+      best = v;
+      best_t = t;
+    }
+  }
+  profile(best_t);
+  *tau = best_t;
+  *nu = n;
+}
+
+// Levenberg–Marquardt on every phase: tau_c, nu_r >= 0 (held at 0 where !lowpass[r]),
+// delta_r under its prior.
+void fit_phases(const std::vector<Obs>& obs, double delay_prior, bool one_frequency, const std::vector<bool>& lowpass,
+                double* tau, std::vector<double>* nu, std::vector<double>* delta) {
+  const int R = static_cast<int>(nu->size());
+  ceres::Problem problem;
+  problem.AddParameterBlock(tau, 1);
+  for (int r = 0; r < R; ++r) {
+    if (!lowpass[r]) (*nu)[r] = 0.0;
+    problem.AddParameterBlock(&(*nu)[r], 1);
+    problem.AddParameterBlock(&(*delta)[r], 1);
+    problem.SetParameterLowerBound(&(*nu)[r], 0, 0.0);
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorCost, 1, 1>(new PriorCost{1.0 / delay_prior}), nullptr,
+                             &(*delta)[r]);
+  }
+  for (const Obs& o : obs)
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<PhaseCost, 1, 1, 1, 1>(new PhaseCost{o.f, o.phase, std::sqrt(o.precision)}),
+        nullptr, tau, &(*nu)[o.receiver], &(*delta)[o.receiver]);
+  for (int r = 0; r < R; ++r)
+    if (!lowpass[r]) problem.SetParameterBlockConstant(&(*nu)[r]);
+  if (one_frequency) problem.SetParameterBlockConstant(tau);  // the delay is per receiver then
+  ceres::Solver::Options so;
+  so.logging_type = ceres::SILENT;
+  so.max_num_iterations = 200;
+  so.function_tolerance = 1e-12;
+  so.parameter_tolerance = 1e-12;
+  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;  // an arrow: tau_c and per-receiver blocks
+  ceres::Solver::Summary sum;
+  ceres::Solve(so, &problem, &sum);
+}
+
+double receiver_chi2(const std::vector<Obs>& obs, int r, double tau, double nu, double delta, double delay_prior) {
+  double chi = delta * delta / (delay_prior * delay_prior);
+  for (const Obs& o : obs) {
+    if (o.receiver != r) continue;
+    const double d = wrap_half(kPi2 * o.f * (tau + delta) + std::atan(o.f * nu) - o.phase);
+    chi += o.precision * d * d;
+  }
+  return chi;
+}
+
+// chi^2 of one receiver with no low-pass and its delay re-fitted (tau_c held): the
+// linear weighted least squares of delta under its prior.
+double chi2_without_lowpass(const std::vector<Obs>& obs, int r, double tau, double delay_prior) {
+  double a = 1.0 / (delay_prior * delay_prior), b = 0;
+  for (const Obs& o : obs) {
+    if (o.receiver != r) continue;
+    const double d = wrap_half(kPi2 * o.f * tau - o.phase);
+    a += o.precision * (kPi2 * o.f) * (kPi2 * o.f);
+    b -= o.precision * (kPi2 * o.f) * d;
+  }
+  return receiver_chi2(obs, r, tau, 0.0, b / a, delay_prior);
+}
+
+// Covariance of (tau_c, nu_r, delta_r) from (J^T J)^-1, held parameters left out.
+Eigen::MatrixXd phase_covariance(const std::vector<Obs>& obs, int R, const std::vector<double>& nu, double delay_prior,
+                                 bool one_frequency, const std::vector<bool>& lowpass) {
+  const int D = 1 + 2 * R;
+  Eigen::MatrixXd F = Eigen::MatrixXd::Zero(D, D);
+  for (const Obs& o : obs) {
+    const int r = o.receiver;
+    const double nv = nu[r];
+    const double g[3] = {kPi2 * o.f, o.f / (1 + o.f * o.f * nv * nv), kPi2 * o.f};
+    const int idx[3] = {0, 1 + 2 * r, 2 + 2 * r};
+    for (int u = 0; u < 3; ++u)
+      for (int v = 0; v < 3; ++v) F(idx[u], idx[v]) += o.precision * g[u] * g[v];
+  }
+  for (int r = 0; r < R; ++r) F(2 + 2 * r, 2 + 2 * r) += 1.0 / (delay_prior * delay_prior);
+  std::vector<int> keep;
+  if (!one_frequency) keep.push_back(0);
+  for (int r = 0; r < R; ++r) {
+    if (lowpass[r]) keep.push_back(1 + 2 * r);
+    keep.push_back(2 + 2 * r);
+  }
+  Eigen::MatrixXd Cov = Eigen::MatrixXd::Zero(D, D);
+  const Eigen::MatrixXd Fk = F(keep, keep);
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(Fk);
+  if (ldlt.info() == Eigen::Success) {
+    const Eigen::MatrixXd inv = ldlt.solve(Eigen::MatrixXd::Identity(keep.size(), keep.size()));
+    Cov(keep, keep) = inv;
+  }
+  return Cov;
+}
+
+}  // namespace
+
+double ReceiverResponse::lag(double f) const { return kPi2 * f * delay + std::atan(f * nu); }
+double ReceiverResponse::gain(double f) const { return 1.0 / std::sqrt(1.0 + f * f * nu * nu); }
+double ReceiverResponse::log_gain_var(double f) const {
+  const double d = -f * f * nu / (1.0 + f * f * nu * nu);  // d ln|H| / d nu
+  return d * d * nu_std * nu_std;
+}
+
+double ResponseEstimate::settle_time(double time_constants) const {
+  double d = 0, nu = 0;
+  for (const auto& [id, r] : receivers) {
+    d = std::max(d, r.delay + 3 * r.delay_std);
+    nu = std::max(nu, r.nu + 3 * r.nu_std);
+  }
+  return d + time_constants * nu / kPi2;  // time constant 1 / (2 pi fc)
+}
+
+Json ResponseEstimate::to_json() const {
+  Json j = Json::object();
+  for (const auto& [id, r] : receivers) {
+    Json e{{"delay_s", r.delay}, {"delay_std_s", r.delay_std}, {"frequencies", r.frequencies},
+           {"identified", r.identified}, {"phase_chi2", r.chi2}, {"fits", r.fits}};
+    // bandwidth_hz: the low-pass cut-off; 0 means none detected.
+    e["bandwidth_hz"] = r.nu > 0 ? 1.0 / r.nu : 0.0;
+    e["bandwidth_std_hz"] = r.nu > 0 ? r.nu_std / (r.nu * r.nu) : 0.0;
+    e["common_delay_s"] = common_delay;
+    j[id] = e;
+  }
+  return j;
+}
+
+ResponseEstimate estimate_response(const std::map<std::string, std::map<double, PhaseSums>>& data,
+                                   double delay_prior, double fs) {
+  ResponseEstimate out;
+  std::vector<std::string> ids;
+  std::vector<Obs> obs;
+  std::vector<int> nfreq;
+  std::set<double> all_f;
+  for (const auto& [id, per_f] : data) {
+    const int r = static_cast<int>(ids.size());
+    ids.push_back(id);
+    int nf = 0;
+    for (const auto& [f, s] : per_f) {
+      if (s.power < kMinPhasePrecision || !(f > 0)) continue;
+      obs.push_back({r, f, 0.5 * std::atan2(s.sxy, s.sxx), s.power});
+      all_f.insert(f);
+      ++nf;
+    }
+    nfreq.push_back(nf);
+  }
+  const int R = static_cast<int>(ids.size());
+  if (obs.empty()) {
+    out.summary = "not identifiable (no drive strong enough)";
+    return out;
+  }
+  const bool one_frequency = all_f.size() < 2;
+  double tau = 0;
+  std::vector<double> nu, delta(R, 0.0);
+  initial_guess(obs, R, &tau, &nu);
+  std::vector<bool> lowpass(R, !one_frequency);
+  for (int r = 0; r < R; ++r)
+    if (nfreq[r] < 2) lowpass[r] = false;
+  fit_phases(obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
+  // A low-pass is kept where it is detected: the chi^2 without it (delay re-fitted) must be
+  // worse by kLowpassDetection; otherwise the receiver is taken as flat (at zero cut-off the
+  // low-pass is indistinguishable from a delay, and its amplitude effect is second order).
+  bool changed = false;
+  for (int r = 0; r < R; ++r) {
+    if (!lowpass[r]) continue;
+    const double with = receiver_chi2(obs, r, tau, nu[r], delta[r], delay_prior);
+    if (chi2_without_lowpass(obs, r, tau, delay_prior) - with < kLowpassDetection) {
+      lowpass[r] = false;
+      changed = true;
+    }
+  }
+  if (changed) fit_phases(obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
+  const Eigen::MatrixXd C = phase_covariance(obs, R, nu, delay_prior, one_frequency, lowpass);
+  out.estimated = true;
+  out.common_delay = tau;
+  out.common_delay_std = std::sqrt(std::max(0.0, C(0, 0)));
+  int bad = 0, detected = 0;
+  for (int r = 0; r < R; ++r) {
+    ReceiverResponse rr;
+    // A digital (bilinear) realisation of the low-pass looks like the analog one plus
+    // pi fc / (6 fs^2) of delay: part of the delay's uncertainty.
+    const double realisation = lowpass[r] && nu[r] > 2.0 / fs ? kHalfTurn / (6.0 * nu[r] * fs * fs) : 0.0;
+    rr.delay = tau + delta[r];
+    rr.delay_std = std::sqrt(std::max(0.0, C(0, 0) + C(2 + 2 * r, 2 + 2 * r) + 2 * C(0, 2 + 2 * r)) +
+                             realisation * realisation);
+    rr.nu = lowpass[r] ? nu[r] : 0.0;
+    rr.nu_std = lowpass[r] ? std::sqrt(std::max(0.0, C(1 + 2 * r, 1 + 2 * r))) : 0.0;
+    rr.frequencies = nfreq[r];
+    rr.chi2 = receiver_chi2(obs, r, tau, rr.nu, delta[r], delay_prior);
+    rr.identified = nfreq[r] == 0                        ? "none"
+                    : (one_frequency || nfreq[r] < 2) ? "delay (one frequency)"
+                    : lowpass[r]                      ? "bandwidth+delay"
+                                                      : "delay (no low-pass detected)";
+    detected += lowpass[r];
+    const int dof = std::max(1, nfreq[r] - (lowpass[r] ? 2 : 1));
+    rr.fits = nfreq[r] < 3 || rr.chi2 <= chi2_quantile(0.999, dof);
+    bad += !rr.fits;
+    out.receivers[ids[r]] = rr;
+  }
+  char buf[320];
+  if (one_frequency) {
+    std::snprintf(buf, sizeof buf, "one drive frequency: bandwidth and delay cannot be separated; the phase is "
+                                   "corrected as a delay (up to %.3g ms), amplitudes are not corrected", 1e3 * out.settle_time(0));
+    out.warnings.push_back(buf);
+  } else {
+    std::vector<double> stds;
+    for (const auto& [id, rr] : out.receivers) stds.push_back(rr.delay_std);
+    std::nth_element(stds.begin(), stds.begin() + stds.size() / 2, stds.end());
+    std::snprintf(buf, sizeof buf, "delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %d "
+                  "receivers, %zu drive frequencies", 1e3 * tau, 1e3 * stds[stds.size() / 2], detected, R, all_f.size());
+  }
+  out.summary = buf;
+  if (bad > 0) {
+    std::snprintf(buf, sizeof buf, "%d receiver(s) whose phases do not fit a low-pass plus delay (see receivers.*.fits)", bad);
+    out.warnings.push_back(buf);
+  }
+  return out;
+}
+
+}  // namespace opmloc

@@ -1,0 +1,77 @@
+// opmloc/acquisition/response.h — what the acquisition chain does to a drive between the
+// coil and the recorded sample, and how it is identified from the recording itself.
+//
+// Model: each receiver r sees a drive at frequency f through a first-order low-pass of
+// cut-off fc_r and a delay tau_r = tau_c + delta_r (tau_c common to the chain):
+//   H_r(f) = exp(-i 2 pi f tau_r) / (1 + i f / fc_r),
+//   lag    theta_r(f) = 2 pi f tau_r + atan(f / fc_r),   |H_r(f)| = (1 + (f / fc_r)^2)^-1/2.
+// A demodulated drive is the complex amplitude Z = I + i Q (I in phase with the drive, Q
+// 90 degrees behind) = c |H_r(f)| exp(i theta_r(f)), c the real coupling. The phase of Z
+// is known up to pi (c has either sign): per receiver and frequency the doubled-angle
+// mean of the Z's is the maximum-likelihood phase, with precision sum |Z|^2 / sigma^2.
+// The parameters (tau_c; per receiver nu_r = 1 / fc_r >= 0 and delta_r with a prior of
+// std delay_prior) are the weighted least-squares fit of those phases (a grid over tau_c,
+// then Levenberg–Marquardt); the curvature of the phase over frequency is what separates
+// a low-pass from a delay, so receivers need drives on several frequencies spread over
+// the band. One frequency: the phase is taken as a delay (amplitudes uncorrected) and the
+// estimate says so. A receiver whose phases do not fit (chi^2 beyond its 99.9 % quantile)
+// is flagged.
+//
+// The correction of one coupling entry: c = Re(Z exp(-i theta)) / |H|, its variance from
+// the regression's covariance of (I, Q) plus c^2 var(ln |H|) from the fit's uncertainty.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "io/json_util.h"
+
+namespace opmloc {
+
+/// Phase data of one receiver at one frequency (the sufficient statistics).
+struct PhaseSums {
+  double sxx = 0, sxy = 0, power = 0;  ///< sum w (I^2 - Q^2), sum w 2 I Q, sum w (I^2 + Q^2)
+  int count = 0;
+  void add(double I, double Q, double w) {
+    sxx += w * (I * I - Q * Q);
+    sxy += w * 2 * I * Q;
+    power += w * (I * I + Q * Q);
+    ++count;
+  }
+};
+
+struct ReceiverResponse {
+  double delay = 0, delay_std = 0;  ///< s, tau_c + delta_r
+  double nu = 0, nu_std = 0;        ///< s, 1 / fc (0: flat)
+  double chi2 = 0;
+  int frequencies = 0;              ///< distinct drive frequencies seen
+  bool fits = true;                 ///< phases consistent with the model
+  std::string identified = "none";  ///< "bandwidth+delay", "delay (one frequency)", "none"
+  double lag(double f) const;       ///< rad
+  double gain(double f) const;      ///< |H(f)|
+  double log_gain_var(double f) const;  ///< var(ln |H(f)|)
+};
+
+struct ResponseEstimate {
+  bool estimated = false;
+  double common_delay = 0, common_delay_std = 0;  ///< s
+  std::map<std::string, ReceiverResponse> receivers;  ///< by receiver (sensor) id
+  std::string summary = "not estimated";
+  std::vector<std::string> warnings;
+  /// The JSON of the couplings file's "receivers" key.
+  Json to_json() const;
+  /// The longest settling after a switch of the drives: the largest delay plus
+  /// `time_constants` time constants of the slowest low-pass (s).
+  double settle_time(double time_constants) const;
+};
+
+/// Fits the model to the phase sums: per receiver id, per frequency (Hz). The delays'
+/// standard deviations include how a digital realisation of the low-pass (bilinear, at
+/// `sample_rate`) departs from the analog model: pi fc / (6 fs^2) of apparent delay.
+ResponseEstimate estimate_response(const std::map<std::string, std::map<double, PhaseSums>>& data,
+                                   double delay_prior, double sample_rate);
+
+}  // namespace opmloc
