@@ -60,6 +60,7 @@ add_library(opmloc_estimation STATIC
   src/estimation/network_problem.cpp
   src/estimation/covariance.cpp
   src/estimation/model_error.cpp
+  src/estimation/closed_loop_terms.cpp
   src/estimation/pair_estimator.cpp
   src/estimation/crb.cpp
   src/estimation/joint_solver.cpp

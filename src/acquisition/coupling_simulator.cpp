@@ -10,6 +10,23 @@ CouplingMatrix<double> element_coupling(const Element& src, const Element& rcv,
   return model_coupling(src.model, rcv.model, rcv.gains, ps, rcv.pose, model);
 }
 
+std::unique_ptr<ClosedLoopNetwork> closed_loop_network(const Layout& L, FieldModel model) {
+  bool closed = false;
+  for (const auto& e : L.sensors()) closed = closed || e.model.feedback == Feedback::kClosedLoop;
+  if (!closed) return nullptr;
+  std::vector<EmitterCoils> coils;
+  std::vector<ReceiverAxes> axes;
+  std::vector<Pose> poses;
+  std::vector<bool> fb;
+  for (const auto& e : L.sensors()) {
+    coils.push_back(EmitterCoils::of(e.model));
+    axes.push_back(ReceiverAxes::of(e.model, e.gains));
+    poses.push_back(e.pose);
+    fb.push_back(e.model.feedback == Feedback::kClosedLoop);
+  }
+  return std::make_unique<ClosedLoopNetwork>(coils, axes, poses, fb, model);
+}
+
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o) {
   if (!(o.max_distance > 0)) throw InputError("--max-distance: must be positive");
   if (o.noise_density < 0) throw InputError("--noise-density: must be non-negative");
@@ -24,9 +41,21 @@ CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o)
   for (int k = 0; k < truth.num_sources(); ++k) sources.push_back(EmitterRef::of(SourceIndex(k)));
   for (int h = 0; h < truth.num_head_coils(); ++h) sources.push_back(EmitterRef::of(HeadCoilIndex(h)));
 
+  const std::unique_ptr<ClosedLoopNetwork> net = closed_loop_network(truth, o.model);
+  std::vector<ReceiverAxes> axes;
+  std::vector<Pose> poses;
+  for (const auto& e : truth.sensors()) {
+    axes.push_back(ReceiverAxes::of(e.model, e.gains));
+    poses.push_back(e.pose);
+  }
   CouplingSet set;
   for (const EmitterRef sr : sources) {
     const Element* s = &truth.element(sr);
+    std::vector<Eigen::MatrixXd> closed;
+    if (net) {
+      const Pose pe = sr.is_head_coil() ? Pose{s->pose.position, Mat3d::Identity()} : s->pose;
+      closed = closed_loop_readings(*net, EmitterCoils::of(s->model), pe, sr.is_sensor() ? sr.index : -1, axes, poses, o.model);
+    }
     for (int ri = 0; ri < truth.num_sensors(); ++ri) {
       const Element& r = truth.sensors()[ri];
       if (&r == s || r.model.n() == 0) continue;
@@ -36,7 +65,7 @@ CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o)
       m.receiver = r.id;
       m.source_ref = sr;
       m.receiver_ref = SensorIndex(ri);
-      m.coupling = element_coupling(*s, r, o.model);
+      m.coupling = net ? Eigen::MatrixXd(closed[ri]) : Eigen::MatrixXd(element_coupling(*s, r, o.model));
       if (sigma > 0) {
         for (int i = 0; i < m.coupling.rows(); ++i)
           for (int j = 0; j < m.coupling.cols(); ++j) m.coupling(i, j) += sigma * gauss(rng);

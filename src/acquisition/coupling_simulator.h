@@ -7,7 +7,10 @@
 
 #include "io/couplings_io.h"
 #include "io/layout.h"
+#include "physics/closed_loop.h"
 #include "physics/coupling.h"
+
+#include <memory>
 
 namespace opmloc {
 
@@ -23,6 +26,10 @@ struct CouplingSimOptions {
 /// with measuring axes, other than the source, within max_distance. Order: sources in
 /// layout order (sensors, then fixed sources), receivers in layout order.
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& options);
+
+/// The closed-loop network of a layout's sensors as described (null when no sensor runs
+/// in closed loop).
+std::unique_ptr<ClosedLoopNetwork> closed_loop_network(const Layout& layout, FieldModel model);
 
 /// Exact (noise-free) coupling of one pair of elements of a layout, poses as given.
 CouplingMatrix<double> element_coupling(const Element& src, const Element& rcv,

@@ -442,41 +442,27 @@ struct GroupCouplings {
 GroupCouplings group_couplings(const Layout& P, const std::vector<const Span*>& spans, FieldModel model) {
   GroupCouplings out;
   const int N = P.num_sensors();
-  bool closed = false;
-  for (const auto& e : P.sensors()) closed = closed || e.model.feedback == Feedback::kClosedLoop;
-  std::unique_ptr<ClosedLoopNetwork> net;
-  if (closed) {
-    std::vector<EmitterCoils> coils;
-    std::vector<ReceiverAxes> axes;
-    std::vector<Pose> poses;
-    std::vector<bool> fb;
-    for (const auto& e : P.sensors()) {
-      coils.push_back(EmitterCoils::of(e.model));
-      axes.push_back(ReceiverAxes::of(e.model, e.gains));
-      poses.push_back(e.pose);
-      fb.push_back(e.model.feedback == Feedback::kClosedLoop);
-    }
-    net = std::make_unique<ClosedLoopNetwork>(coils, axes, poses, fb, model);
+  const std::unique_ptr<ClosedLoopNetwork> net = closed_loop_network(P, model);
+  std::vector<ReceiverAxes> axes;
+  std::vector<Pose> poses;
+  for (const auto& e : P.sensors()) {
+    axes.push_back(ReceiverAxes::of(e.model, e.gains));
+    poses.push_back(e.pose);
   }
   for (const Span* sp : spans) {
     const EmitterRef ref = P.ref(sp->source);
     const Element& src = P.element(ref);
     std::vector<CouplingMatrix<double>> C(N);
-    for (int r = 0; r < N; ++r)
-      if (!(ref.is_sensor() && ref.index == r) && P.sensors()[r].model.n() > 0)
-        C[r] = element_coupling(src, P.sensors()[r], model);
-    if (net) {  // the closed-loop readings g_i z_i, z from the unit-gain open-loop fields
-      Eigen::MatrixXd b = Eigen::MatrixXd::Zero(net->total_rows(), src.model.m());
-      for (int r = 0; r < N; ++r) {
-        if (C[r].size() == 0) continue;
-        Element unit = P.sensors()[r];
-        unit.gains.assign(unit.model.n(), 1.0);
-        b.middleRows(net->offset(r), net->rows(r)) = element_coupling(src, unit, model);
-      }
-      const Eigen::MatrixXd z = net->solve(b, ref.is_sensor() ? ref.index : -1);
+    if (net) {  // closed loop: the readings of the whole network for this emitter
+      const Pose pe = ref.is_head_coil() ? Pose{src.pose.position, Mat3d::Identity()} : src.pose;
+      const auto z = closed_loop_readings(*net, EmitterCoils::of(src.model), pe, ref.is_sensor() ? ref.index : -1, axes,
+                                          poses, model);
       for (int r = 0; r < N; ++r)
-        for (int a = 0; a < net->rows(r) && C[r].size() > 0; ++a)
-          C[r].row(a) = P.sensors()[r].gains[a] * z.row(net->offset(r) + a);
+        if (z[r].size() > 0) C[r] = z[r];
+    } else {
+      for (int r = 0; r < N; ++r)
+        if (!(ref.is_sensor() && ref.index == r) && P.sensors()[r].model.n() > 0)
+          C[r] = element_coupling(src, P.sensors()[r], model);
     }
     out.C.push_back(std::move(C));
   }

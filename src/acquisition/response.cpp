@@ -207,8 +207,8 @@ Eigen::MatrixXd phase_covariance(const std::vector<Obs>& obs, int R, const std::
 double ReceiverResponse::lag(double f) const { return kPi2 * f * delay + std::atan(f * nu); }
 double ReceiverResponse::gain(double f) const { return 1.0 / std::sqrt(1.0 + f * f * nu * nu); }
 double ReceiverResponse::log_gain_var(double f) const {
-  const double d = -f * f * nu / (1.0 + f * f * nu * nu);  // d ln|H| / d nu
-  return d * d * nu_std * nu_std;
+  const double d = f * f * gain_curvature_std();
+  return d * d;
 }
 
 double ResponseEstimate::settle_time(double time_constants) const {
@@ -229,6 +229,7 @@ Json ResponseEstimate::to_json() const {
     e["bandwidth_hz"] = r.nu > 0 ? 1.0 / r.nu : 0.0;
     e["bandwidth_std_hz"] = r.nu > 0 ? r.nu_std / (r.nu * r.nu) : 0.0;
     e["common_delay_s"] = common_delay;
+    e["gain_curvature_std"] = r.gain_curvature_std();
     j[id] = e;
   }
   return j;

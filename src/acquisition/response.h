@@ -52,7 +52,11 @@ struct ReceiverResponse {
   std::string identified = "none";  ///< "bandwidth+delay", "delay (one frequency)", "none"
   double lag(double f) const;       ///< rad
   double gain(double f) const;      ///< |H(f)|
-  double log_gain_var(double f) const;  ///< var(ln |H(f)|)
+  /// Std of the gain's curvature (Hz^-2): the gain at f is uncertain by f^2 times it, the
+  /// same error at every coupling the receiver saw (nu sigma_nu, the first order of
+  /// ln |H| in nu). The joint solver estimates it (network_problem.h).
+  double gain_curvature_std() const { return nu * nu_std; }
+  double log_gain_var(double f) const;  ///< var(ln |H(f)|) = (f^2 gain_curvature_std)^2
 };
 
 struct ResponseEstimate {

@@ -40,7 +40,7 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
     return;
   }
   if (e.source.is_head_coil()) {
-    out->J_src_calib.noalias() = e.noise.whitener() * (D.scale * ends.chain[0]);
+    out->J_src_calib.noalias() = e.noise.whitener() * (D.scale * (ends.chain[0] * ends.rcv_chain[0]));
     return;
   }
   const CalibrationLayout cs(src.model.n(), src.model.m());
@@ -49,7 +49,7 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
     const Eigen::Matrix<double, 3, 2> T = tilt_map(src.model.coils[j].axis, ends.src_calib, cs.coil_tilt(j));
     for (int i = 0; i < e.n; ++i) {
       const int row = i * e.m + j;
-      J(row, cs.moment(j)) = D.scale(row) * ends.chain[j];
+      J(row, cs.moment(j)) = D.scale(row) * ends.chain[j] * ends.rcv_chain[j];
       J.block<1, 2>(row, cs.coil_tilt(j)) = D.coil_rot.row(row) * T;
     }
   }
@@ -77,10 +77,12 @@ void geometry_columns(const Edge& e, const EdgeEnds& ends, const CouplingDerivat
 
 }  // namespace
 
-void apply_chain(const Edge& e, const double* curvature, EdgeEnds* ends) {
+void apply_chain(const Edge& e, const double* curvature, const double* rcv_curvature, EdgeEnds* ends) {
   for (int j = 0; j < e.m; ++j) {
-    ends->chain[j] = curvature ? 1.0 + curvature[0] * e.frequency[j] * e.frequency[j] : 1.0;
-    ends->coils.scale[j] *= ends->chain[j];
+    const double f2 = e.frequency[j] * e.frequency[j];
+    ends->chain[j] = curvature ? 1.0 + curvature[0] * f2 : 1.0;
+    ends->rcv_chain[j] = rcv_curvature ? 1.0 + rcv_curvature[0] * f2 : 1.0;
+    ends->coils.scale[j] *= ends->chain[j] * ends->rcv_chain[j];
   }
 }
 
@@ -92,7 +94,8 @@ EdgeEnds edge_ends(const Layout& L, const NetworkState& x, const Edge& e) {
   ends.axes = receiver_view(L, x, e.receiver);
   if (e.source.is_sensor()) ends.src_calib = x.calib[e.source.index].data();
   ends.rcv_calib = x.calib[e.receiver.value].data();
-  apply_chain(e, x.chain.size() > 0 ? x.chain.data() : nullptr, &ends);
+  apply_chain(e, x.chain.size() > 0 ? x.chain.data() : nullptr,
+              x.receiver_curvature.size() > 0 ? &x.receiver_curvature[e.receiver.value] : nullptr, &ends);
   return ends;
 }
 
@@ -127,11 +130,15 @@ void linearize_edge(const Layout& L, const Edge& e, const EdgeEnds& ends, FieldM
   geometry_columns(e, ends, D, out);
   if (!calib) return;
   // d/d curvature = sum_j f_j^2 d/d chain_j, d/d chain_j = d/d scale_j * scale_j / chain_j.
-  SmallVector Jc = SmallVector::Zero(q);
+  SmallVector Jc = SmallVector::Zero(q), Jr = SmallVector::Zero(q);
   for (int i = 0; i < e.n; ++i)
-    for (int j = 0; j < e.m; ++j)
-      Jc(i * e.m + j) = D.scale(i * e.m + j) * ends.coils.scale[j] / ends.chain[j] * e.frequency[j] * e.frequency[j];
+    for (int j = 0; j < e.m; ++j) {
+      const double base = D.scale(i * e.m + j) * ends.coils.scale[j] * e.frequency[j] * e.frequency[j];
+      Jc(i * e.m + j) = base / ends.chain[j];
+      Jr(i * e.m + j) = base / ends.rcv_chain[j];
+    }
   out->J_chain.noalias() = e.noise.whitener() * Jc;
+  out->J_rcv_curvature.noalias() = e.noise.whitener() * Jr;
   receiver_calibration(L.sensor(e.receiver), e, ends, D, out);
   source_calibration(L.element(e.source), e, ends, D, out);
 }

@@ -23,6 +23,7 @@ struct EdgeLinearization {
   SmallVector predicted;  ///< h(x) + offset, entries (T)
   BlockJacobian J_src_geom, J_rcv_pose, J_src_calib, J_rcv_calib;
   BlockJacobian J_chain;  ///< residuals x 1: d/d(chain curvature)
+  BlockJacobian J_rcv_curvature;  ///< residuals x 1: d/d(receiver's gain curvature)
   int src_geom_size = 0;  ///< 6 (sensor), 5 (head coil) or 0 (fixed source)
 };
 
@@ -36,10 +37,12 @@ struct EdgeEnds {
   ReceiverAxes axes;
   const double* src_calib = nullptr;  ///< a sensor source's CalibrationLayout vector (null: zero)
   const double* rcv_calib = nullptr;  ///< the receiver's (null: zero)
-  std::array<double, 3> chain{1.0, 1.0, 1.0};  ///< 1 + curvature f_j^2 per coil (in coils.scale)
+  std::array<double, 3> chain{1.0, 1.0, 1.0};  ///< 1 + c f_j^2 of the chain, per coil (in coils.scale)
+  std::array<double, 3> rcv_chain{1.0, 1.0, 1.0};  ///< 1 + c_r f_j^2 of the receiver, per coil (in coils.scale)
 };
-/// Folds the chain's gain at the edge's frequencies (curvature: null for none) into the ends.
-void apply_chain(const Edge& edge, const double* curvature, EdgeEnds* ends);
+/// Folds the chain's and the receiver's gain curvatures at the edge's frequencies (null:
+/// none) into the ends.
+void apply_chain(const Edge& edge, const double* curvature, const double* rcv_curvature, EdgeEnds* ends);
 EdgeEnds edge_ends(const Layout& layout, const NetworkState& x, const Edge& edge);
 
 void linearize_edge(const Layout& layout, const Edge& edge, const EdgeEnds& ends, FieldModel model,

@@ -2,6 +2,7 @@
 
 #include <chrono>
 
+#include "estimation/closed_loop_terms.h"
 #include "physics/coupling_jacobian.h"
 
 namespace opmloc {
@@ -45,6 +46,7 @@ int prior_components(const NetworkProblem& P) {
   for (int i = 0; i < P.layout().num_sensors(); ++i)
     for (int k : ix.calib_components(SensorIndex(i))) n += k >= 0;
   for (int h = 0; h < P.layout().num_head_coils(); ++h) n += ix.head_moment(HeadCoilIndex(h)) >= 0;
+  for (int i = 0; i < P.layout().num_sensors(); ++i) n += ix.receiver_curvature(SensorIndex(i)) >= 0;
   return n + ix.num_chain();
 }
 
@@ -239,12 +241,40 @@ Layout calibrated_layout_of(const Layout& L, const JointResult& r) {
   return out;
 }
 
-JointResult solve_joint(const Layout& L, const MeasurementGraph& graph, const JointOptions& opt) {
+namespace {
+
+// Solves; with closed-loop sensors, re-evaluates the feedback terms at the solution and
+// solves again until they stop changing (kClosedLoopTolerance, sigma units).
+SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const ProblemOptions& po,
+                                const SolveOptions& so, int max_passes, NetworkState* x, int* passes) {
+  constexpr double kClosedLoopTolerance = 1e-4;
+  const bool closed = any_closed_loop(L);
+  SolveReport rep;
+  int iterations = 0;
+  double initial = -1;
+  *passes = 0;
+  for (int pass = 0; pass < (closed ? std::max(1, max_passes) : 1); ++pass) {
+    const double change = closed ? update_closed_loop_offsets(L, *x, po.model, graph) : 0.0;
+    if (pass > 0 && change < kClosedLoopTolerance) break;
+    rep = NetworkProblem(L, *graph, po).solve(x, so);
+    if (initial < 0) initial = rep.initial_cost;
+    iterations += rep.iterations;
+    ++*passes;
+  }
+  if (closed) update_closed_loop_offsets(L, *x, po.model, graph);  // the offsets of the estimate
+  rep.iterations = iterations;
+  rep.initial_cost = initial;
+  return rep;
+}
+
+}  // namespace
+
+JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const JointOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
   check_priors(L, opt);
+  MeasurementGraph graph = graph_in;  // the offsets hold the closed-loop terms
   const Gauge gauge = choose_gauge(L, graph, opt.reference);
   const ProblemOptions po = problem_options(opt, gauge, reachable_sensors(L, graph, gauge));
-  const NetworkProblem problem(L, graph, po);
 
   JointResult out;
   out.calibration = opt.calibration;
@@ -254,10 +284,13 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph, const Jo
   so.num_threads = opt.num_threads;
   so.huber_delta = opt.huber_delta;
   so.progress = opt.progress;
-  const SolveReport rep = problem.solve(&out.state, so);
+  int passes = 0;
+  const SolveReport rep = solve_with_feedback(L, &graph, po, so, opt.max_closed_loop_passes, &out.state, &passes);
+  const NetworkProblem problem(L, graph, po);
 
   NetworkCovariance cov(L, graph, po, out.state, gauge);
   out.summary = summarize(problem, out.state, rep, gauge);
+  out.summary.closed_loop_passes = passes;
   account_for_model_error(L, graph, po, out.state, &cov, &out.summary);
   out.sensors = estimates_of(L, out.state, cov, opt.calibration);
   out.head_coils = head_estimates_of(L, out.state, cov);

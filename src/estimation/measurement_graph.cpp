@@ -1,8 +1,28 @@
 #include "estimation/measurement_graph.h"
 
 #include <cmath>
+#include <optional>
 
 namespace opmloc {
+
+namespace {
+// The demodulator counted its response uncertainty (c^2 f^4 sigma_curvature^2 per entry)
+// in sigma; the joint problem estimates that curvature, so the edge keeps the noise only
+// (never below kMinNoiseFraction of the given variance).
+void remove_curvature_variance(Measurement* m, const std::vector<double>& prior, const Layout& layout) {
+  constexpr double kMinNoiseFraction = 0.05;
+  const auto r = m->receiver_ref.valid() ? std::optional<EmitterRef>(EmitterRef::of(m->receiver_ref)) : layout.find(m->receiver);
+  if (!r || !r->is_sensor() || prior[r->index] <= 0 || m->frequency.empty() || m->covariance.size() == 0) return;
+  const int n = static_cast<int>(m->coupling.rows()), mm = static_cast<int>(m->coupling.cols());
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < mm && j < static_cast<int>(m->frequency.size()); ++j) {
+      const double f2 = m->frequency[j] * m->frequency[j];
+      const double resp = std::pow(m->coupling(i, j) * f2 * prior[r->index], 2);
+      double& v = m->covariance(i * mm + j, i * mm + j);
+      v = std::max(v - resp, kMinNoiseFraction * v);
+    }
+}
+}  // namespace
 
 Edge MeasurementGraph::make_edge(const Layout& layout, const Measurement& m, const EntryMask& mask) {
   Edge e;
@@ -37,9 +57,35 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
                                          const EntryMask& mask, const std::vector<bool>& keep) {
   MeasurementGraph g;
   g.edges_.reserve(set.measurements.size());
+  // Measurements without sigma: unit weights scaled to a small fraction of the couplings'
+  // RMS, so that the solvers' tolerances see residuals of order one (the covariance is
+  // rescaled by chi^2 / dof anyway; kUnitWeightFraction sets no result).
+  constexpr double kUnitWeightFraction = 1e-4;
+  double ss = 0;
+  long cnt = 0;
+  for (const auto& m : set.measurements)
+    if (m.covariance.size() == 0) {
+      ss += m.coupling.squaredNorm();
+      cnt += m.coupling.size();
+    }
+  const double unit_sigma = cnt > 0 ? std::max(1e-300, kUnitWeightFraction * std::sqrt(ss / cnt)) : 1.0;
+  g.curvature_prior_.assign(layout.num_sensors(), 0.0);
+  for (auto it = set.receivers.begin(); it != set.receivers.end(); ++it) {
+    const auto r = layout.find(it.key());
+    if (!r || !r->is_sensor() || !it.value().is_object()) continue;
+    const auto c = it.value().find("gain_curvature_std");
+    if (c != it.value().end() && c->is_number() && std::isfinite(c->get<double>()) && c->get<double>() > 0)
+      g.curvature_prior_[r->index] = c->get<double>();
+  }
   for (size_t k = 0; k < set.measurements.size(); ++k) {
     if (!keep.empty() && !keep[k]) continue;
-    Edge e = make_edge(layout, set.measurements[k], mask);
+    Measurement m = set.measurements[k];
+    if (m.covariance.size() == 0) {
+      g.unit_weights_ = true;
+      m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (unit_sigma * unit_sigma);
+    }
+    remove_curvature_variance(&m, g.curvature_prior_, layout);
+    Edge e = make_edge(layout, m, mask);
     e.measurement = static_cast<int>(k);
     const auto& f = set.measurements[k].frequency;
     for (int j = 0; j < e.m && j < static_cast<int>(f.size()); ++j)
@@ -57,6 +103,8 @@ void MeasurementGraph::add(Edge e) {
   unit_weights_ = unit_weights_ || e.noise.unit_weights();
   edges_.push_back(std::move(e));
 }
+
+void MeasurementGraph::set_unit_weights(bool u) { unit_weights_ = u; }
 
 int MeasurementGraph::frequency_index(double f) {
   for (size_t k = 0; k < frequencies_.size(); ++k)

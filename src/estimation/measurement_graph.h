@@ -57,17 +57,24 @@ class MeasurementGraph {
   std::vector<Edge>& mutable_edges() { return edges_; }
   int size() const { return static_cast<int>(edges_.size()); }
   bool empty() const { return edges_.empty(); }
-  /// True when some measurement carried no covariance (unit weights).
+  /// True when some measurement carried no covariance: their weights are equal (scaled
+  /// to the couplings' size) and the covariance is rescaled by chi^2 / dof.
   bool unit_weights() const { return unit_weights_; }
   int total_residuals() const;
   void add(Edge e);
+  void set_unit_weights(bool u);
   /// The distinct drive frequencies (Hz) the edges' coils were demodulated at.
   const std::vector<double>& frequencies() const { return frequencies_; }
+  /// Per sensor: the prior std (Hz^-2) of its gain curvature from the demodulator's
+  /// response fit (couplings "receivers.<id>.gain_curvature_std"; 0: none). The edges'
+  /// noise excludes that part: the joint problem estimates it instead.
+  const std::vector<double>& receiver_curvature_prior() const { return curvature_prior_; }
   int frequency_index(double f);  ///< adds it when new
 
  private:
   std::vector<Edge> edges_;
   std::vector<double> frequencies_;
+  std::vector<double> curvature_prior_;
   bool unit_weights_ = false;
 };
 

@@ -59,6 +59,10 @@ Eigen::MatrixXd calibration_error_covariance(const NetworkProblem& P, const Netw
   }
   for (int k = 0; k < P.index().num_chain(); ++k)
     if (P.index().chain(k) >= 0 && ic.chain(k) >= 0) x_idx[P.index().chain(k)] = ic.chain(k);
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const int a = P.index().receiver_curvature(SensorIndex(i)), b = ic.receiver_curvature(SensorIndex(i));
+    if (a >= 0 && b >= 0) x_idx[a] = b;
+  }
   std::vector<int> c_idx;
   std::vector<double> c_var;
   for (int i = 0; i < L.num_sensors(); ++i) {

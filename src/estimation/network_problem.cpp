@@ -116,9 +116,9 @@ struct Params {
 class EdgeCost : public ceres::CostFunction {
  public:
   EdgeCost(const Layout& L, const Edge& e, FieldModel model, bool src_geom, bool src_calib,
-           bool rcv_calib, int chain_size, const NetworkState& x)
+           bool rcv_calib, int chain_size, bool rcv_curvature, const NetworkState& x)
       : L_(L), e_(e), model_(model), src_geom_(src_geom), src_calib_(src_calib), rcv_calib_(rcv_calib),
-        chain_size_(chain_size) {
+        chain_size_(chain_size), rcv_curvature_(rcv_curvature) {
     set_num_residuals(e.residuals());
     auto* sizes = mutable_parameter_block_sizes();
     if (src_geom) sizes->push_back(e.source.is_head_coil() ? kHeadAmbient : kPoseAmbient);
@@ -126,9 +126,11 @@ class EdgeCost : public ceres::CostFunction {
     if (src_calib) sizes->push_back(e.source.is_head_coil() ? 1 : static_cast<int>(x.calib[e.source.index].size()));
     if (rcv_calib) sizes->push_back(static_cast<int>(x.calib[e.receiver.value].size()));
     if (chain_size > 0) sizes->push_back(chain_size);
+    if (rcv_curvature) sizes->push_back(1);
     // Values of the ends that are not parameters here (held or fixed).
     const_ = edge_ends(L, x, e);
     const_chain_ = x.chain;
+    const_rcv_curvature_ = x.receiver_curvature.size() > 0 ? x.receiver_curvature[e.receiver.value] : 0.0;
     if (e.source.is_sensor()) const_src_calib_ = x.calib[e.source.index];
     const_rcv_calib_ = x.calib[e.receiver.value];
     if (e.source.is_head_coil()) {
@@ -157,6 +159,7 @@ class EdgeCost : public ceres::CostFunction {
     const int src_calib_block = src_calib_ ? k++ : -1;
     const int rcv_calib_block = rcv_calib_ ? k++ : -1;
     const int chain_block = chain_size_ > 0 ? k++ : -1;
+    const int curv_block = rcv_curvature_ ? k++ : -1;
     const Element& src = L_.element(e_.source);
     if (e_.source.is_sensor()) {
       ends.src_calib = src_calib_ ? x[src_calib_block] : const_src_calib_.data();
@@ -167,10 +170,11 @@ class EdgeCost : public ceres::CostFunction {
     }
     ends.rcv_calib = rcv_calib_ ? x[rcv_calib_block] : const_rcv_calib_.data();
     ends.axes = sensor_axes(L_.sensor(e_.receiver), ends.rcv_calib);
-    apply_chain(e_, chain_block >= 0 ? x[chain_block] : (const_chain_.size() ? const_chain_.data() : nullptr), &ends);
+    apply_chain(e_, chain_block >= 0 ? x[chain_block] : (const_chain_.size() ? const_chain_.data() : nullptr),
+                curv_block >= 0 ? x[curv_block] : &const_rcv_curvature_, &ends);
     const EdgeJacobians which = !jac ? EdgeJacobians::kNone
-                                : (src_calib_ || rcv_calib_ || chain_block >= 0) ? EdgeJacobians::kAll
-                                                                                 : EdgeJacobians::kPoses;
+                                : (src_calib_ || rcv_calib_ || chain_block >= 0 || curv_block >= 0) ? EdgeJacobians::kAll
+                                                                                                    : EdgeJacobians::kPoses;
     linearize_edge(L_, e_, ends, model_, which, &lin_);
     const int R = e_.residuals();
     for (int a = 0; a < R; ++a) residuals[a] = lin_.residual(a);
@@ -184,6 +188,8 @@ class EdgeCost : public ceres::CostFunction {
       std::fill(J, J + R * chain_size_, 0.0);
       for (int a = 0; a < R; ++a) J[a] = lin_.J_chain(a, 0);
     }
+    if (curv_block >= 0 && jac[curv_block])
+      for (int a = 0; a < R; ++a) jac[curv_block][a] = lin_.J_rcv_curvature(a, 0);
     return true;
   }
 
@@ -200,8 +206,10 @@ class EdgeCost : public ceres::CostFunction {
   FieldModel model_;
   bool src_geom_, src_calib_, rcv_calib_;
   int chain_size_;
+  bool rcv_curvature_;
   EdgeEnds const_;
   Eigen::VectorXd const_chain_;
+  double const_rcv_curvature_ = 0.0;
   Eigen::VectorXd const_src_calib_, const_rcv_calib_;
   Vec3d const_head_axis_ = Vec3d::UnitZ();
   double const_head_moment_ = 0.0;
@@ -344,6 +352,10 @@ void NetworkProblem::build_index() {
   }
   ix.chain_.clear();
   if (opt_.chain_gains && !G_.frequencies().empty()) ix.chain_.push_back(d++);
+  ix.rcurv_.assign(N, -1);
+  const auto& cp = G_.receiver_curvature_prior();
+  for (int i = 0; i < N && opt_.chain_gains && !G_.frequencies().empty(); ++i)
+    if (active(SensorIndex(i)) && i < static_cast<int>(cp.size()) && cp[i] > 0) ix.rcurv_[i] = d++;
   ix.dim_ = d;
 }
 
@@ -399,6 +411,10 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
         idx.push_back(ix.chain(0));
         cols.emplace_back(&lin.J_chain, 0);
       }
+      if (ix.receiver_curvature(e.receiver) >= 0) {
+        idx.push_back(ix.receiver_curvature(e.receiver));
+        cols.emplace_back(&lin.J_rcv_curvature, 0);
+      }
     }
     if (idx.empty()) continue;
     J.resize(e.residuals(), static_cast<int>(idx.size()));
@@ -416,6 +432,10 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
       F(o, o) += 1.0 / (head_prior_[h] * head_prior_[h]);
     }
   if (ix.chain(0) >= 0) F(ix.chain(0), ix.chain(0)) += 1.0 / (kChainCurvaturePrior * kChainCurvaturePrior);
+  for (int i = 0; i < L_.num_sensors(); ++i) {
+    const int o = ix.receiver_curvature(SensorIndex(i));
+    if (o >= 0) F(o, o) += 1.0 / std::pow(G_.receiver_curvature_prior()[i], 2);
+  }
   for (const DistancePrior& d : opt_.distances) {
     const Vec3d u = (x.pose[d.a.value].position - x.pose[d.b.value].position).normalized() / d.sigma;
     const int oa = ix.pose(d.a), ob = ix.pose(d.b);
@@ -436,6 +456,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   for (int i = 0; i < N; ++i) p.pose.push_back(pose_params(x->pose[i]));
   p.calib = x->calib;
   Eigen::VectorXd chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
+  Eigen::VectorXd rcurv = x->receiver_curvature.size() == N ? x->receiver_curvature : Eigen::VectorXd::Zero(N);
   const int nchain = ix.num_chain();
   for (int h = 0; h < H; ++h) {
     const HeadCoilState& s = x->head[h];
@@ -465,11 +486,14 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
     if (rcv_calib) blocks.push_back(p.calib[e.receiver.value].data());
     const bool use_chain = nchain > 0 && (e.frequency[0] > 0 || e.frequency[1] > 0 || e.frequency[2] > 0);
     if (use_chain) blocks.push_back(chain.data());
+    const bool use_curv = use_chain && ix.receiver_curvature(e.receiver) >= 0;
+    if (use_curv) blocks.push_back(&rcurv[e.receiver.value]);
     ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
     NetworkState xc = *x;
     xc.chain = chain;
-    problem.AddResidualBlock(new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, xc),
-                             loss, blocks);
+    xc.receiver_curvature = rcurv;
+    problem.AddResidualBlock(
+        new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, use_curv, xc), loss, blocks);
     ++residual_blocks;
   }
   if (residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
@@ -499,6 +523,9 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   if (nchain > 0 && problem.HasParameterBlock(chain.data())) {
     problem.AddResidualBlock(new ZeroPriorCost({kChainCurvaturePrior}), nullptr, chain.data());
   }
+  for (int i = 0; i < N; ++i)
+    if (ix.receiver_curvature(SensorIndex(i)) >= 0 && problem.HasParameterBlock(&rcurv[i]))
+      problem.AddResidualBlock(new ZeroPriorCost({G_.receiver_curvature_prior()[i]}), nullptr, &rcurv[i]);
   for (const DistancePrior& d : opt_.distances)
     if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
       problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
@@ -519,6 +546,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   for (int i = 0; i < N; ++i) x->pose[i] = pose_of(p.pose[i].data());
   x->calib = p.calib;
   x->chain = chain;
+  x->receiver_curvature = rcurv;
   for (int h = 0; h < H; ++h) {
     x->head[h].position = Vec3d(p.head[h][0], p.head[h][1], p.head[h][2]);
     x->head[h].axis = Vec3d(p.head[h][3], p.head[h][4], p.head[h][5]).normalized();

@@ -66,15 +66,17 @@ class ParameterIndex {
   int calib(SensorIndex s, int k) const;
   int head(HeadCoilIndex h) const { return head_[h.value]; }
   int head_moment(HeadCoilIndex h) const { return head_moment_[h.value]; }
-  /// Offset of the chain gain of the graph's k-th frequency (-1: not estimated).
+  /// Offset of the chain's gain curvature (k = 0; -1: not estimated).
   int chain(int k) const { return k >= 0 && k < static_cast<int>(chain_.size()) ? chain_[k] : -1; }
   int num_chain() const { return static_cast<int>(chain_.size()); }
+  /// Offset of a receiver's gain curvature (-1: not estimated).
+  int receiver_curvature(SensorIndex s) const { return rcurv_.empty() ? -1 : rcurv_[s.value]; }
   const std::vector<int>& calib_components(SensorIndex s) const { return calib_[s.value]; }
 
  private:
   friend class NetworkProblem;
   int dim_ = 0;
-  std::vector<int> pose_, head_, head_moment_, chain_;
+  std::vector<int> pose_, head_, head_moment_, chain_, rcurv_;
   std::vector<std::vector<int>> calib_;  // per sensor, per component: offset or -1
 };
 

@@ -55,6 +55,10 @@ struct NetworkState {
   /// a coupling at drive frequency f is scaled by 1 + chain(0) f^2 (Hz^-2): what the
   /// demodulator's response correction could not know (network_problem.h). Empty: zero.
   Eigen::VectorXd chain;
+  /// Per sensor: its own gain curvature (Hz^-2, the same scaling 1 + c f^2 of every coupling
+  /// it receives at drive frequency f): the part of its response the demodulator fitted
+  /// with an uncertainty (MeasurementGraph::receiver_curvature_prior). Empty: zero.
+  Eigen::VectorXd receiver_curvature;
 
   /// Nominal layout poses, zero calibration, head coils at their guesses.
   static NetworkState nominal(const Layout& layout);

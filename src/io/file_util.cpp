@@ -53,7 +53,11 @@ void write_text_file(const std::string& path, const std::string& content) {
     return;
   }
   std::mt19937_64 rng(std::random_device{}());
-  const std::string tmp = (dir / ("." + target.filename().string() + ".tmp" + std::to_string(rng() % 1000000))).string();
+  std::string name = ".";  // (built step by step: GCC 12 warns falsely on "." + string, -Wrestrict)
+  name += target.filename().string();
+  name += ".tmp";
+  name += std::to_string(rng() % 1000000);
+  const std::string tmp = (dir / name).string();
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL, 0644);
   if (fd < 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
   const bool ok = write_all(fd, content.data(), content.size());

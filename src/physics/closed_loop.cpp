@@ -59,4 +59,24 @@ Eigen::MatrixXd ClosedLoopNetwork::solve(const Eigen::MatrixXd& b, int excluded)
   return z;
 }
 
+std::vector<Eigen::MatrixXd> closed_loop_readings(const ClosedLoopNetwork& net, const EmitterCoils& emitter,
+                                                  const Pose& pe, int excluded, const std::vector<ReceiverAxes>& axes,
+                                                  const std::vector<Pose>& poses, FieldModel model) {
+  const int N = static_cast<int>(poses.size());
+  Eigen::MatrixXd b = Eigen::MatrixXd::Zero(net.total_rows(), emitter.m);
+  for (int i = 0; i < N; ++i) {
+    if (i == excluded || axes[i].n == 0) continue;
+    b.middleRows(net.offset(i), net.rows(i)) =
+        coupling<double>(emitter, unit_gains(axes[i]), pe.position, pe.R, poses[i].position, poses[i].R, model);
+  }
+  const Eigen::MatrixXd z = net.solve(b, excluded);
+  std::vector<Eigen::MatrixXd> out(N);
+  for (int i = 0; i < N; ++i) {
+    if (i == excluded || axes[i].n == 0) continue;
+    out[i] = z.middleRows(net.offset(i), net.rows(i));
+    for (int a = 0; a < axes[i].n; ++a) out[i].row(a) *= axes[i].gain[a];
+  }
+  return out;
+}
+
 }  // namespace opmloc

@@ -51,6 +51,14 @@ class ClosedLoopNetwork {
   Eigen::MatrixXd M_;
 };
 
+/// The readings (gains included) of every sensor for one emitter (its coils at its pose;
+/// `emitter_sensor` its sensor index, or -1 for a fixed source or head coil): per sensor
+/// an n_i x m matrix (empty for the emitter itself). `axes` carry the gains.
+std::vector<Eigen::MatrixXd> closed_loop_readings(const ClosedLoopNetwork& net, const EmitterCoils& emitter,
+                                                  const Pose& emitter_pose, int emitter_sensor,
+                                                  const std::vector<ReceiverAxes>& axes,
+                                                  const std::vector<Pose>& poses, FieldModel model);
+
 /// Self coupling S (n x m) of a sensor: its coils' fields at its own cell centre on its
 /// axes, without gains. Needs coils of finite size.
 Eigen::MatrixXd self_coupling(const EmitterCoils& coils, const ReceiverAxes& axes, FieldModel model);

@@ -9,6 +9,7 @@
 #include <Eigen/Geometry>
 #include <sstream>
 
+#include "estimation/closed_loop_terms.h"
 #include "estimation/gauge.h"
 #include "io/file_util.h"
 #include "network/localize.h"
@@ -134,6 +135,16 @@ Filters make_filters(const Layout& L, const std::vector<Pose>& poses, const std:
   return F;
 }
 
+// Closed-loop sensors: the feedback terms of this window's edges at the filters' poses.
+void closed_loop_offsets(const Layout& L, const Filters& F, std::vector<Edge>* edges) {
+  MeasurementGraph g;
+  for (Edge& e : *edges) g.add(std::move(e));
+  NetworkState x = NetworkState::nominal(L);
+  for (int i = 0; i < L.num_sensors(); ++i) x.pose[i] = F.f[F.of[i]].pose(SensorIndex(i));
+  update_closed_loop_offsets(L, x, FieldModel::kExact, &g);
+  *edges = g.edges();
+}
+
 // Fuses one window; appends one row per sensor.
 void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, double t, long hop,
                  Filters* F, std::vector<Pose>* poses, std::vector<bool>* ever, TrackResult* out) {
@@ -148,8 +159,10 @@ void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, dou
   if (overlap > 1.0)
     for (auto& m : ms) m.covariance *= overlap;
   out->demod_seconds += since(td);
-  for (const Measurement& m : ms) {
-    const Edge e = MeasurementGraph::make_edge(L, m);
+  std::vector<Edge> edges;
+  for (const Measurement& m : ms) edges.push_back(MeasurementGraph::make_edge(L, m));
+  if (any_closed_loop(L)) closed_loop_offsets(L, *F, &edges);
+  for (const Edge& e : edges) {
     const int ir = e.receiver.value;
     // The other end of the measurement, if a sensor tracked by another filter.
     if (e.source.is_sensor() && F->of[e.source.index] != F->of[ir])
