@@ -18,14 +18,15 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(glog REQUIRED)
+find_package(LAPACK REQUIRED)  # liblapack3 (OpenBLAS-backed when libopenblas0 is installed)
 
 add_compile_options(-Wall -Wextra)
 
 # physics: the forward model, templated on the scalar type (headers), and the closed-loop
 # network solve.
-add_library(opmloc_physics STATIC src/physics/closed_loop.cpp src/math/statistics.cpp)
+add_library(opmloc_physics STATIC src/physics/closed_loop.cpp src/math/statistics.cpp src/math/dense.cpp)
 target_include_directories(opmloc_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen)
+target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen LAPACK::LAPACK)
 
 # io: layout / couplings / poses files.
 add_library(opmloc_io STATIC

@@ -46,13 +46,33 @@ struct Row {
   double seconds = 0;
 };
 
+// RMS angle (rad) between the estimated and the true sensing axes, rigidly aligned: the
+// calibrated estimate's sensing axes, or the body frame's axes of an uncalibrated one.
+double sensing_axis_error(const PosesFile& P, const Layout& truth) {
+  const SE3 T = fit_to_layout(P.sensors, truth);
+  double s = 0;
+  int n = 0;
+  for (const auto& e : P.sensors) {
+    const auto r = truth.find(e.id);
+    if (!e.ok() || !r) continue;
+    const Element& t = truth.sensor(r->sensor());
+    for (int k = 0; k < t.model.n(); ++k) {
+      const Vec3d v = e.calibration ? Vec3d(T.R * e.calibration->sensing_axes[k]) : Vec3d(T.R * e.pose.R * truth.default_model.measure_axes[k]);
+      s += std::pow(std::acos(std::clamp(v.normalized().dot(t.pose.R * t.model.measure_axes[k]), -1.0, 1.0)), 2);
+      ++n;
+    }
+  }
+  return n ? std::sqrt(s / n) : 0.0;
+}
+
 void print_row(const Row& r, const Layout& truth, double crb_p, double crb_o) {
   const ShapeError e = shape_error(r.poses.sensors, truth);
   double rp, ro;
   rms_std(r.poses.sensors, &rp, &ro);
-  std::printf("%-16s %3d/%-3zu %13.2f %14.4f %8.2f %8.2f %12.2f %9s %9.2f\n", r.name.c_str(), e.sensors, r.poses.sensors.size(),
-              e.rms_position * 1e6, e.rms_orientation * 180 / kPi, e.rms_position / crb_p, e.rms_orientation / crb_o,
-              rp * 1e6, r.poses.summary.value("model_mismatch", false) ? "yes" : "no", r.seconds);
+  std::printf("%-16s %3d/%-3zu %13.2f %14.4f %15.4f %8.2f %8.2f %12.2f %9s %9.2f\n", r.name.c_str(), e.sensors,
+              r.poses.sensors.size(), e.rms_position * 1e6, e.rms_orientation * 180 / kPi,
+              sensing_axis_error(r.poses, truth) * 180 / kPi, e.rms_position / crb_p, e.rms_orientation / crb_o, rp * 1e6,
+              r.poses.summary.value("model_mismatch", false) ? "yes" : "no", r.seconds);
 }
 
 int run_demo(const DemoOptions& o) {
@@ -118,8 +138,8 @@ int run_demo(const DemoOptions& o) {
   if (o.miscalibrated)
     std::printf("; Bayesian bound with the calibration estimated: %.2f um, %.4f deg", crb_cal.rms_position * 1e6,
                 crb_cal.rms_orientation * 180 / kPi);
-  std::printf("\n\n%-16s %7s %13s %14s %8s %8s %12s %9s %9s\n", "method", "ok", "rms pos (um)", "rms ori (deg)", "pos/CRB",
-              "ori/CRB", "std (um)", "mismatch", "time (s)");
+  std::printf("\n\n%-16s %7s %13s %14s %15s %8s %8s %12s %9s %9s\n", "method", "ok", "rms pos (um)", "rms ori (deg)",
+              "sensing (deg)", "pos/CRB", "ori/CRB", "std (um)", "mismatch", "time (s)");
   std::vector<Row> rows;
   auto run = [&](const std::string& name, const std::string& method, CalibrationLevel cal) {
     LocalizeOptions lo;

@@ -3,6 +3,8 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
+#include "math/dense.h"
+
 namespace opmloc {
 
 NetworkCovariance::NetworkCovariance(const Layout& L, const MeasurementGraph& graph, ProblemOptions opt,
@@ -52,19 +54,28 @@ NetworkCovariance::NetworkCovariance(const Layout& L, const MeasurementGraph& gr
 bool NetworkCovariance::invert(const Eigen::MatrixXd& F, std::vector<int>* bad_sensors,
                                std::vector<int>* bad_heads) {
   const int D = static_cast<int>(F.rows());
-  // Scale to unit diagonal for a meaningful conditioning test (metres vs radians).
+  // Scale to unit diagonal for a meaningful conditioning test (metres vs radians); in
+  // place, the matrices of a calibrated helmet are large.
   const Eigen::VectorXd d = F.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
-  const Eigen::MatrixXd Fs = d.asDiagonal() * F * d.asDiagonal();
-  const Eigen::LLT<Eigen::MatrixXd> llt(Fs);
-  if (llt.info() == Eigen::Success && llt.rcond() > kSingularRcond) {
-    S_ = d.asDiagonal() * llt.solve(Eigen::MatrixXd::Identity(D, D)) * d.asDiagonal();
+  Eigen::MatrixXd Fs = F;
+  Fs.array().colwise() *= d.array();
+  Fs.array().rowwise() *= d.transpose().array();
+  double rcond = 0;
+  if (spd_inverse(&Fs, &rcond) && rcond > kSingularRcond) {
+    Fs.array().colwise() *= d.array();
+    Fs.array().rowwise() *= d.transpose().array();
+    S_ = std::move(Fs);
     return true;
   }
+  Fs = F;
+  Fs.array().colwise() *= d.array();
+  Fs.array().rowwise() *= d.transpose().array();
+  (void)D;
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Fs);
   const double lmax = es.eigenvalues().maxCoeff();
   const int N = L_.num_sensors(), H = L_.num_head_coils();
   std::vector<double> ws(N, 0.0), wh(H, 0.0);
-  for (int k = 0; k < D; ++k) {
+  for (int k = 0; k < F.rows(); ++k) {
     if (es.eigenvalues()(k) > 1e-12 * lmax) continue;
     const auto v = es.eigenvectors().col(k);
     for (int i = 0; i < N; ++i)

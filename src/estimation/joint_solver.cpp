@@ -135,6 +135,17 @@ double known_calibration_bound(const Layout& L, const MeasurementGraph& graph, P
   return n ? std::sqrt(s / n) : 0.0;
 }
 
+// Degrees of freedom of chi^2 with priors: residuals - trace(F_data S), the components
+// the measurements determine (a component fixed by its prior consumes none).
+void effective_dof(const NetworkProblem& P, const NetworkCovariance& cov, JointSummary* s) {
+  const Eigen::MatrixXd& S = cov.unprojected();
+  if (S.rows() != P.index().dimension() || S.rows() == 0) return;
+  const Eigen::VectorXd prior = P.prior_information();
+  const double determined = S.rows() - prior.dot(S.diagonal());
+  s->dof = static_cast<int>(std::lround(s->residuals - determined)) + static_cast<int>(P.options().distances.size());
+  s->chi2_per_dof = s->dof > 0 ? s->chi2 / s->dof : 0.0;
+}
+
 // Consistency test; when the fit is inconsistent, the covariance covers the model error.
 void account_for_model_error(const Layout& L, const MeasurementGraph& graph, ProblemOptions po,
                              const NetworkState& x, NetworkCovariance* cov, JointSummary* s) {
@@ -291,6 +302,7 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   NetworkCovariance cov(L, graph, po, out.state, gauge);
   out.summary = summarize(problem, out.state, rep, gauge);
   out.summary.closed_loop_passes = passes;
+  effective_dof(problem, cov, &out.summary);
   account_for_model_error(L, graph, po, out.state, &cov, &out.summary);
   out.sensors = estimates_of(L, out.state, cov, opt.calibration);
   out.head_coils = head_estimates_of(L, out.state, cov);

@@ -449,6 +449,23 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
   return F;
 }
 
+Eigen::VectorXd NetworkProblem::prior_information() const {
+  const ParameterIndex& ix = index_;
+  Eigen::VectorXd p = Eigen::VectorXd::Zero(ix.dimension());
+  for (int i = 0; i < L_.num_sensors(); ++i) {
+    for (size_t k = 0; k < prior_[i].size(); ++k) {
+      const int o = ix.calib(SensorIndex(i), static_cast<int>(k));
+      if (o >= 0) p(o) = 1.0 / (prior_[i][k] * prior_[i][k]);
+    }
+    const int c = ix.receiver_curvature(SensorIndex(i));
+    if (c >= 0) p(c) = 1.0 / std::pow(G_.receiver_curvature_prior()[i], 2);
+  }
+  for (int h = 0; h < L_.num_head_coils(); ++h)
+    if (ix.head_moment(HeadCoilIndex(h)) >= 0) p(ix.head_moment(HeadCoilIndex(h))) = 1.0 / (head_prior_[h] * head_prior_[h]);
+  if (ix.chain(0) >= 0) p(ix.chain(0)) = 1.0 / (kChainCurvaturePrior * kChainCurvaturePrior);
+  return p;
+}
+
 SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
   const ParameterIndex& ix = index_;
   const int N = L_.num_sensors(), H = L_.num_head_coils();
@@ -465,6 +482,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   }
   ceres::Problem::Options popt;
   popt.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  popt.disable_all_safety_checks = true;  // the blocks are built right here
   ceres::Problem problem(popt);
   PoseManifold pose_manifold;
   HeadCoilManifold head_manifold;
@@ -472,6 +490,9 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   std::vector<bool> calib_free(N, false);
   for (int i = 0; i < N; ++i) calib_free[i] = active(SensorIndex(i)) && any_free(ix.calib_components(SensorIndex(i)));
   int residual_blocks = 0;
+  NetworkState xc = *x;  // the values of the ends that are not parameters of a cost
+  xc.chain = chain;
+  xc.receiver_curvature = rcurv;
   for (const Edge& e : G_.edges()) {
     if (!uses(e)) continue;
     const bool head = e.source.is_head_coil();
@@ -489,9 +510,6 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
     const bool use_curv = use_chain && ix.receiver_curvature(e.receiver) >= 0;
     if (use_curv) blocks.push_back(&rcurv[e.receiver.value]);
     ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
-    NetworkState xc = *x;
-    xc.chain = chain;
-    xc.receiver_curvature = rcurv;
     problem.AddResidualBlock(
         new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, use_curv, xc), loss, blocks);
     ++residual_blocks;
@@ -534,9 +552,14 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   o.max_num_iterations = std::max(0, so.max_iterations);
   o.num_threads = std::max(1, so.num_threads);
-  o.function_tolerance = 1e-12;
+  o.function_tolerance = 1e-11;
   o.gradient_tolerance = 1e-14;
   o.parameter_tolerance = 1e-12;
+  // Near Gauss-Newton from the start: the problem is nearly quadratic from a patent-method
+  // start, and its prior-determined modes (the global scale of a calibration, the body
+  // frames against the axis tilts) have a small curvature that a small initial trust
+  // region would crawl along.
+  o.initial_trust_region_radius = 1e10;
   o.logging_type = ceres::SILENT;
   ProgressCallback cb(so.progress);
   if (so.progress) o.callbacks.push_back(&cb);

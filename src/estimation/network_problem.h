@@ -112,6 +112,8 @@ class NetworkProblem {
 
   /// Information matrix (dimension()^2) at x: sum J^T J over used edges + priors.
   Eigen::MatrixXd information(const NetworkState& x) const;
+  /// The priors' part of its diagonal (1 / sigma^2 of every component with a prior).
+  Eigen::VectorXd prior_information() const;
   /// chi^2 of the used edges at x (sum of squared whitened residuals), and their count.
   double chi2(const NetworkState& x, int* residuals = nullptr) const;
 

@@ -4,6 +4,8 @@
 #include <chrono>
 #include <sstream>
 
+#include "math/statistics.h"
+
 namespace opmloc {
 
 namespace {
@@ -108,6 +110,36 @@ void flag_implausible(const Layout& L, std::vector<PoseEstimate>* est) {
   }
 }
 
+// The patent estimate is not a least-squares fit: its chi^2 exceeds the fit's by its
+// inefficiency. Its covariances are inflated by chi^2 / dof when above 1, and a model
+// mismatch is reported only beyond kPatentMismatchFactor times the fit's quantile.
+void patent_consistency(const Layout& L, const CouplingSet& couplings, PosesFile* out) {
+  constexpr double kPatentMismatchFactor = 2.0;
+  const MeasurementGraph g = MeasurementGraph::build(L, couplings);
+  NetworkState x = NetworkState::nominal(L);
+  std::vector<bool> active(L.num_sensors(), false);
+  for (int i = 0; i < L.num_sensors(); ++i)
+    if (out->sensors[i].ok()) {
+      x.pose[i] = out->sensors[i].pose;
+      active[i] = true;
+    }
+  ProblemOptions po;
+  po.active = active;
+  po.chain_gains = false;
+  const NetworkProblem P(L, g, po);
+  int residuals = 0;
+  const double chi2 = P.chi2(x, &residuals);
+  const int dof = residuals - P.index().dimension();
+  const double per_dof = dof > 0 ? chi2 / dof : 0.0;
+  const bool testable = !g.unit_weights() && dof > 0;
+  const double quantile = testable ? chi2_quantile(kMismatchProbability, dof) / dof : 0.0;
+  out->summary["chi2_per_dof"] = per_dof;
+  out->summary["model_mismatch"] = testable && per_dof > kPatentMismatchFactor * quantile;
+  out->summary["covariance_inflation"] = std::max(1.0, per_dof);
+  if (per_dof > 1)
+    for (auto& e : out->sensors) e.covariance *= per_dof;
+}
+
 }  // namespace
 
 void LocalizeOptions::validate() const {
@@ -142,8 +174,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.summary = patent_summary(patent.summary);
     out.summary["method"] = "patent";
     out.summary["time_s"] = patent.summary.seconds;
-    out.summary["model_mismatch"] = false;  // (not tested: the patent estimate is not a fit)
-    out.summary["model_mismatch_tested"] = false;
+    patent_consistency(layout, couplings, &out);
   } else {
     const MeasurementGraph graph = MeasurementGraph::build(layout, couplings);
     const JointResult j = solve_joint(layout, graph, joint_options(layout, opt, patent));

@@ -129,7 +129,8 @@ Json summary_rows(const ReportInput& in, const Totals& t) {
       summary.push_back({"RMS orientation error", number(std::sqrt(t.eo / t.ok) * 180 / kPi, 4) + " deg"});
     }
   }
-  for (const char* k : {"chi2_per_dof", "model_mismatch", "covariance_inflation", "calibration", "iterations", "time_s", "gauge"})
+  for (const char* k : {"chi2_per_dof", "model_mismatch", "covariance_inflation", "calibration", "bound_rms_position",
+                        "bound_rms_position_known_calibration", "weak_modes", "iterations", "time_s", "gauge"})
     if (P.summary.contains(k)) summary.push_back({k, value_text(P.summary[k])});
   std::function<void(const std::string&, const Json&)> add = [&](const std::string& k, const Json& v) {
     if (v.is_object()) {
