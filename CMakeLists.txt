@@ -19,6 +19,8 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(glog REQUIRED)
 find_package(LAPACK REQUIRED)  # liblapack3 (OpenBLAS-backed when libopenblas0 is installed)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)  # libmatio-dev: MAT files for FieldTrip / SPM
 
 add_compile_options(-Wall -Wextra)
 
@@ -35,8 +37,10 @@ add_library(opmloc_io STATIC
   src/io/layout.cpp
   src/io/couplings_io.cpp
   src/io/poses_io.cpp
-  src/io/exports.cpp)
-target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_json)
+  src/io/exports.cpp
+  src/io/head_pos_io.cpp
+  src/io/mat_file.cpp)
+target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_json PRIVATE PkgConfig::MATIO)
 
 # acquisition: coupling-level simulator (and, later, recordings and demodulation).
 add_library(opmloc_acquisition STATIC
@@ -62,6 +66,7 @@ add_library(opmloc_estimation STATIC
   src/estimation/covariance.cpp
   src/estimation/model_error.cpp
   src/estimation/closed_loop_terms.cpp
+  src/estimation/head_coils.cpp
   src/estimation/pair_estimator.cpp
   src/estimation/crb.cpp
   src/estimation/joint_solver.cpp
@@ -79,7 +84,7 @@ add_library(opmloc_layouts STATIC src/io/helmet_presets.cpp)
 target_link_libraries(opmloc_layouts PUBLIC opmloc_io)
 
 # tracking: the extended Kalman filter and the streaming tracker.
-add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/tracker.cpp)
+add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/head_tracker.cpp src/tracking/tracker.cpp)
 target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
 
 # report: self-contained HTML page.
@@ -119,11 +124,13 @@ if(OPMLOC_BUILD_TESTS)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60)
   add_test(NAME Recording.NumpyReadsTheSamplesInTwoLines
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_npy.sh $<TARGET_FILE:opmloc>)
+  add_test(NAME Export.FieldTripGradLoadsInOctave
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_fieldtrip.sh $<TARGET_FILE:opmloc>)
   if(OPMLOC_BUILD_PYTHON)
     add_test(NAME Python.BindingsAndMneExport
              COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/tests/python_test.py)
     set_tests_properties(Python.BindingsAndMneExport PROPERTIES
-      ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MPLBACKEND=Agg")
+      ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MPLBACKEND=Agg;OPMLOC_BINARY=$<TARGET_FILE:opmloc>")
   endif()
   add_test(NAME Report.RendersInHeadlessChromiumWithoutErrors
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_report.sh $<TARGET_FILE:opmloc>)

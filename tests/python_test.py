@@ -130,5 +130,74 @@ class MneExport(unittest.TestCase):
             opmloc.mne.make_info(self.poses, 500.0, layout=lpath)
 
 
+class HeadFrame(unittest.TestCase):
+    """Head coils -> dev_head_t and dig through a FIF file; tracked head positions ->
+    mne.chpi.read_head_pos."""
+
+    @classmethod
+    def setUpClass(cls):
+        import subprocess
+        cls.tmp = tempfile.mkdtemp()
+        cls.bin = os.environ.get("OPMLOC_BINARY", "opmloc")
+        t = lambda name: os.path.join(cls.tmp, name)
+        run = lambda *a: subprocess.run([cls.bin, *a, "-q"], check=True)
+        run("layout", "--preset", "adult32", "--head-coils", "5", "--head-guess-mm", "15",
+            "--output", t("nom.json"), "--truth", t("truth.json"))
+        run("couplings", "--layout", t("truth.json"), "--output", t("c.json"))
+        run("localize", "--layout", t("nom.json"), "--couplings", t("c.json"), "--output", t("p.json"))
+        run("simulate", "--layout", t("truth.json"), "--motion", "slip", "--duration", "2",
+            "--output", t("rec"))
+        run("track", "--layout", t("truth.json"), "--recording", t("rec"), "--output", t("track.tsv"),
+            "--head-pos", t("head.pos"))
+        cls.poses = t("p.json")
+
+    def test_dev_head_t_and_dig_survive_a_fif_round_trip(self):
+        import mne
+        from mne.io.constants import FIFF
+        info = opmloc.mne.make_info(self.poses, 1000.0)
+        raw = mne.io.RawArray(np.zeros((len(info["ch_names"]), 50)), info, verbose="error")
+        fname = os.path.join(self.tmp, "head_raw.fif")
+        raw.save(fname, verbose="error", overwrite=True)
+        back = mne.io.read_raw_fif(fname, verbose="error").info
+        p = _load(self.poses)
+        T = np.asarray(p["device_to_head"])
+        np.testing.assert_allclose(back["dev_head_t"]["trans"], T, atol=1e-7)
+        self.assertEqual(back["dev_head_t"]["from"], FIFF.FIFFV_COORD_DEVICE)
+        self.assertEqual(back["dev_head_t"]["to"], FIFF.FIFFV_COORD_HEAD)
+        card = {d["ident"]: d["r"] for d in back["dig"] if d["kind"] == FIFF.FIFFV_POINT_CARDINAL}
+        hpi = [d for d in back["dig"] if d["kind"] == FIFF.FIFFV_POINT_HPI]
+        self.assertEqual(len(card), 3)
+        self.assertEqual(len(hpi), 5)
+        self.assertTrue(all(d["coord_frame"] == FIFF.FIFFV_COORD_HEAD for d in back["dig"]))
+        # the Neuromag convention: nasion on +y, LPA and RPA on the x axis
+        nas, lpa, rpa = card[FIFF.FIFFV_POINT_NASION], card[FIFF.FIFFV_POINT_LPA], card[FIFF.FIFFV_POINT_RPA]
+        np.testing.assert_allclose([nas[0], nas[2], lpa[1], lpa[2], rpa[1], rpa[2]], 0, atol=1e-6)
+        self.assertGreater(nas[1], 0.05)
+        self.assertLess(lpa[0], -0.05)
+        self.assertGreater(rpa[0], 0.05)
+        # the nasion coil, mapped by dev_head_t, lands on the cardinal point
+        c0 = np.asarray(p["head_coils"][0]["position"])
+        np.testing.assert_allclose(T[:3, :3] @ c0 + T[:3, 3], nas, atol=1e-6)
+        # what the FIF was missing before: MNE fits a sphere to the digitization
+        radius, origin, _ = mne.bem.fit_sphere_to_headshape(back, dig_kinds=("cardinal", "hpi"),
+                                                            units="m", verbose="error")
+        self.assertTrue(0.03 < radius < 0.2)
+
+    def test_head_positions_read_by_mne(self):
+        import mne
+        pos = mne.chpi.read_head_pos(os.path.join(self.tmp, "head.pos"))
+        truth = mne.chpi.read_head_pos(os.path.join(self.tmp, "rec", "truth_head.pos"))
+        self.assertEqual(pos.shape[1], 10)
+        self.assertGreater(len(pos), 10)
+        trans, rot, t = mne.chpi.head_pos_to_trans_rot_t(pos)
+        ttrans, trot, tt = mne.chpi.head_pos_to_trans_rot_t(truth)
+        for k in range(len(t)):
+            j = np.argmin(np.abs(tt - t[k]))
+            self.assertLess(np.linalg.norm(trans[k] - ttrans[j]), 1e-4)
+            cosang = (np.trace(rot[k].T @ trot[j]) - 1) / 2
+            self.assertLess(np.degrees(np.arccos(min(1.0, cosang))), 0.05)
+        self.assertTrue(np.all(pos[:, 7] > 0.99))  # goodness of fit
+
+
 if __name__ == "__main__":
     unittest.main(verbosity=2)

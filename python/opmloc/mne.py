@@ -3,6 +3,12 @@
 One MEG channel per sensing axis, named "<sensor id>-X|Y|Z" (as `opmloc export`), with an
 OPM coil type, in the device coordinate frame, `loc` from the poses: loc[0:3] the cell
 centre (m) and loc[3:12] the channel's coil frame, whose z (loc[9:12]) is the sensing axis.
+
+With head coils in the poses file, the head frame comes too: `info["dev_head_t"]` is the
+poses' `device_to_head` (Neuromag convention: x toward RPA, y toward the nasion), and
+`info["dig"]` holds the nasion, LPA and RPA as cardinal points and every head coil as an
+HPI point (ident = its rank in the poses file, from 1), in head coordinates. MNE can then
+fit a sphere (`mne.bem.fit_sphere_to_headshape(info, dig_kinds=("cardinal", "hpi"))`).
 """
 import json
 
@@ -102,9 +108,34 @@ def make_info(poses_path, sfreq, layout=None, coil_type=None):
         ch["loc"][:] = loc
         ch["coord_frame"] = FIFF.FIFFV_COORD_DEVICE
         ch["unit"] = FIFF.FIFF_UNIT_T
+    dev_head, dig = _head_frame(poses)
     with info._unlock():
-        info["dev_head_t"] = mne.transforms.Transform("meg", "head", np.eye(4))
+        info["dev_head_t"] = mne.transforms.Transform("meg", "head", dev_head)
+        if dig:
+            info["dig"] = dig
     return info
+
+
+def _head_frame(poses):
+    """(4x4 device -> head, list of DigPoints in head coordinates) from the poses file:
+    identity and no points without nasion, LPA and RPA head coils."""
+    import mne
+
+    if "device_to_head" not in poses:
+        return np.eye(4), []
+    T = np.asarray(poses["device_to_head"], float)
+    fid, hpi = {}, []
+    for c in poses.get("head_coils", []):
+        if c.get("status", "ok") != "ok":
+            continue
+        r = T[:3, :3] @ np.asarray(c["position"], float) + T[:3, 3]
+        hpi.append(r)
+        if c.get("label") in ("nasion", "lpa", "rpa"):
+            fid[c["label"]] = r
+    montage = mne.channels.make_dig_montage(nasion=fid.get("nasion"), lpa=fid.get("lpa"),
+                                            rpa=fid.get("rpa"), hpi=np.array(hpi) if hpi else None,
+                                            coord_frame="head")
+    return T, list(montage.dig)
 
 
 def apply_poses(info, poses_path, layout=None):

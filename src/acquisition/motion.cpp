@@ -6,13 +6,14 @@
 #include <sstream>
 
 #include "io/file_util.h"
+#include "physics/head_frame.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
 
 void validate_motion(const MotionSpec& m) {
-  if (m.kind != "nod" && m.kind != "shake" && m.kind != "drift")
-    throw InputError("--motion: expected nod, shake or drift, got \"" + m.kind + "\"");
+  if (m.kind != "nod" && m.kind != "shake" && m.kind != "drift" && m.kind != "slip")
+    throw InputError("--motion: expected nod, shake, drift or slip, got \"" + m.kind + "\"");
 }
 
 Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
@@ -24,6 +25,11 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
     const double f = m.frequency > 0 ? m.frequency : (m.kind == "nod" ? 0.25 : 0.3);
     const Vec3d axis = m.kind == "nod" ? Vec3d::UnitX() : Vec3d::UnitZ();
     R = exp_so3(Vec3d(axis * (ramp * A * std::sin(2 * kPi * f * t))));
+  } else if (m.kind == "slip") {
+    const double A = m.amplitude > 0 ? m.amplitude : 2.0 * kPi / 180;
+    const double f = m.frequency > 0 ? m.frequency : 0.2;
+    R = exp_so3(Vec3d(Vec3d(1.0, 0.0, 0.3).normalized() * (ramp * A * std::sin(2 * kPi * f * t))));
+    shift = ramp * std::sin(2 * kPi * f * t + 1.0) * Vec3d(0.5e-3, 2e-3, 1e-3);
   } else {
     const double rate = m.amplitude > 0 ? m.amplitude : 0.3 * kPi / 180;  // rad/s
     R = exp_so3(Vec3d(Vec3d(0.3, 0.2, 1.0).normalized() * (ramp * rate * t)));
@@ -32,12 +38,13 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
   Layout L = start;
   std::mt19937_64 rng(m.seed);
   std::uniform_real_distribution<double> ph(0, 2 * kPi), fr(0.1, 0.35);
+  const bool helmet_moves = m.kind != "slip";
   for (int i = 0; i < L.num_sensors(); ++i) {
     Pose p = L.sensors()[i].pose;
     const double phase = ph(rng), freq = fr(rng);
     const Vec3d flexed = p.position + p.R.col(2) * (ramp * m.flex * std::sin(2 * kPi * freq * t + phase));
-    p.position = m.pivot + R * (flexed - m.pivot) + shift;
-    p.R = R * p.R;
+    p.position = helmet_moves ? Vec3d(m.pivot + R * (flexed - m.pivot) + shift) : p.position;
+    if (helmet_moves) p.R = R * p.R;
     L.set_pose(EmitterRef::of(SensorIndex(i)), p);
   }
   // Head coils move with the head (rigidly, without the helmet's flex).
@@ -67,6 +74,33 @@ void write_truth_track(const std::string& path, const Layout& start, const Motio
     }
   }
   write_text_file(path, out.str());
+}
+
+std::vector<HeadPositionRow> truth_head_positions(const Layout& start, const MotionSpec& m, double duration,
+                                                  double step) {
+  int idx[3] = {-1, -1, -1};
+  for (int h = 0; h < start.num_head_coils(); ++h) {
+    const Fiducial f = start.head_coils()[h].label;
+    if (f == Fiducial::kNasion) idx[0] = h;
+    if (f == Fiducial::kLpa) idx[1] = h;
+    if (f == Fiducial::kRpa) idx[2] = h;
+  }
+  std::vector<HeadPositionRow> rows;
+  if (idx[0] < 0 || idx[1] < 0 || idx[2] < 0) return rows;
+  const long n = std::lround(duration / step);
+  for (long k = 0; k <= n; ++k) {
+    const Layout L = moved_layout(start, m, k * step);
+    const auto& c = L.head_coils();
+    const auto D = head_frame(c[idx[0]].pose.position, c[idx[1]].pose.position, c[idx[2]].pose.position);
+    if (!D) return {};
+    HeadPositionRow r;
+    r.time = k * step;
+    r.device_to_head = *D;
+    r.goodness = 1.0;
+    rows.push_back(r);
+  }
+  fill_velocities(&rows);
+  return rows;
 }
 
 std::vector<TrackRow> read_track(const std::string& path) {

@@ -5,6 +5,8 @@
 //   nod:   rotation about the left-right (x) axis, amplitude 10 deg, 0.25 Hz
 //   shake: rotation about the vertical (z) axis, amplitude 15 deg, 0.3 Hz
 //   drift: slow translation (1 mm/s along y, 0.5 mm/s along z) and rotation (0.3 deg/s)
+//   slip:  the head moves inside a still helmet (only the head coils move): rotation of
+//          amplitude 2 deg and translation of (0.5, 2, 1) mm, 0.2 Hz; no flex
 // Every kind starts at rest at t = 0 (the layout as given) and ramps in over 0.5 s.
 // Flex: each sensor moves along its normal by 0.2 mm * sin(2 pi f_i t + phi_i).
 #pragma once
@@ -13,12 +15,13 @@
 #include <string>
 #include <vector>
 
+#include "io/head_pos_io.h"
 #include "io/layout.h"
 
 namespace opmloc {
 
 struct MotionSpec {
-  std::string kind = "nod";            ///< nod | shake | drift
+  std::string kind = "nod";            ///< nod | shake | drift | slip
   double amplitude = 0;                ///< rad (0: the kind's default)
   double frequency = 0;                ///< Hz (0: the kind's default)
   Vec3d pivot = Vec3d(0, -0.01, -0.08);  ///< m, in the layout frame (neck)
@@ -36,6 +39,11 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t);
 /// header line) every `step` seconds from 0 to duration for every sensor.
 void write_truth_track(const std::string& path, const Layout& start, const MotionSpec& m,
                        double duration, double step);
+
+/// The true head position (device -> head, from the moved nasion, LPA and RPA head
+/// coils) every `step` seconds; empty without those three coils.
+std::vector<HeadPositionRow> truth_head_positions(const Layout& start, const MotionSpec& m, double duration,
+                                                  double step);
 
 /// One row of a track file.
 struct TrackRow {

@@ -52,8 +52,9 @@ Command register_simulate(CLI::App& app) {
   c->add_option("--bandwidth-hz", o->bandwidth, "LO,HI: a first-order low-pass per sensor, cut-off drawn in [LO, HI] Hz (default: flat)");
   c->add_option("--delay-ms", o->delay_ms, "ms, delay of the acquisition chain (default 0)");
   c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k move:A/Dmm");
-  c->add_option("--motion", o->motion, "move the sensors: nod, shake or drift (rigid head motion + small flex); "
-                "writes DIR/truth_track.tsv. With fixed sources or head coils in the layout, they emit continuously");
+  c->add_option("--motion", o->motion, "move the sensors: nod, shake or drift (rigid head motion + small flex), or slip (the head "
+                "inside a still helmet); writes DIR/truth_track.tsv (and DIR/truth_head.pos with nasion, lpa and rpa "
+                "head coils). With fixed sources or head coils in the layout, they emit continuously");
   c->add_option("--duration", o->sim.duration, "s, total duration (default with --motion: 10)");
   return {c, [o] {
             check_output(o->output, {o->layout});
@@ -87,7 +88,11 @@ Command register_simulate(CLI::App& app) {
             const SimulatedRecording R = simulate_recording(L, s);
             write_recording(o->output, R.info, R.samples);
             write_schedule(o->output + "/schedule.json", schedule_of(R.info));
-            if (!o->motion.empty()) write_truth_track(o->output + "/truth_track.tsv", L, motion, R.acquisition_time, 0.01);
+            if (!o->motion.empty()) {
+              write_truth_track(o->output + "/truth_track.tsv", L, motion, R.acquisition_time, 0.01);
+              const auto head = truth_head_positions(L, motion, R.acquisition_time, 0.01);
+              if (!head.empty()) write_head_pos(o->output + "/truth_head.pos", head);
+            }
             info("%s: %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
                  s.protocol.c_str(), R.info.schedule.size(), R.info.channels.size(), R.info.samples,
                  R.info.sample_rate, R.acquisition_time, o->output.c_str());

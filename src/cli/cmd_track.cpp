@@ -45,7 +45,7 @@ Command register_track(CLI::App& app) {
             t.progress = [](double f) { progress("track", f); };
             const TrackResult R = track_recording(L, rec, samples, t);
             write_track(o->output, L, R);
-            if (!o->head_pos.empty()) write_head_pos(o->head_pos, R);
+            if (!o->head_pos.empty()) write_head_pos(o->head_pos, R.head);
             int rejected = 0;
             for (const auto& u : R.updates) rejected += !u.accepted;
             info("tracked %d sensors (%s filters) over %d windows, %zu updates (%d rejected by the gate), "

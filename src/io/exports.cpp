@@ -1,8 +1,10 @@
 #include "io/exports.h"
 
-#include <cstdint>
-#include <cstring>
-#include <fstream>
+#include <sstream>
+
+#include "io/file_util.h"
+#include "io/json_util.h"
+#include "io/mat_file.h"
 
 namespace opmloc {
 
@@ -15,95 +17,68 @@ std::string with_suffix(const std::string& out, const std::string& from, const s
 }
 
 void write_positions_tsv(const std::string& path, const std::vector<ExportChannel>& ch) {
-  std::ofstream out(path);
-  if (!out) throw InputError(path + ": cannot open file for writing");
+  std::ostringstream out;
   out << "name\tPx\tPy\tPz\tOx\tOy\tOz\n";
-  char buf[512];
   for (const auto& c : ch) {
-    std::snprintf(buf, sizeof buf, "%s\t%.6f\t%.6f\t%.6f\t%.9f\t%.9f\t%.9f\n", c.name.c_str(),
-                  c.position(0) * 1e3, c.position(1) * 1e3, c.position(2) * 1e3, c.direction(0),
-                  c.direction(1), c.direction(2));
-    out << buf;
+    out << c.name;
+    for (int k = 0; k < 3; ++k) out << '\t' << format_number(c.position(k) * 1e3, "%.6f");
+    for (int k = 0; k < 3; ++k) out << '\t' << format_number(c.direction(k), "%.9f");
+    out << '\n';
   }
-  if (!out) throw InputError(path + ": write failed");
+  write_text_file(path, out.str());
 }
 
-// --- MATLAB level-5 MAT-file writer (just what a struct of doubles, chars and cells needs).
-enum : uint32_t { miINT8 = 1, miUINT16 = 4, miINT32 = 5, miUINT32 = 6, miDOUBLE = 9, miMATRIX = 14 };
-enum : uint32_t { mxCELL = 1, mxSTRUCT = 2, mxCHAR = 4, mxDOUBLE = 6 };
-
-struct Buf {
-  std::string b;
-  void u32(uint32_t v) { b.append(reinterpret_cast<const char*>(&v), 4); }
-  void i32(int32_t v) { b.append(reinterpret_cast<const char*>(&v), 4); }
-  void pad() { b.append((8 - b.size() % 8) % 8, '\0'); }
-  void element(uint32_t type, const void* data, size_t bytes) {
-    u32(type);
-    u32(static_cast<uint32_t>(bytes));
-    b.append(static_cast<const char*>(data), bytes);
-    pad();
+// The head coils' export names: NAS, LPA, RPA for the labelled ones, coil<k> (k from 1,
+// in layout order) for the others, as MNE-BIDS writes HeadCoilCoordinates.
+std::vector<std::pair<std::string, Vec3d>> named_head_coils(const PosesFile& poses) {
+  std::vector<std::pair<std::string, Vec3d>> out;
+  int k = 0;
+  for (const auto& h : poses.head_coils) {
+    ++k;
+    if (!h.ok()) continue;
+    const std::string name = h.label == Fiducial::kNasion ? "NAS"
+                             : h.label == Fiducial::kLpa  ? "LPA"
+                             : h.label == Fiducial::kRpa  ? "RPA"
+                                                          : "coil" + std::to_string(k);
+    out.emplace_back(name, h.position);
   }
-};
-
-std::string matrix_header(uint32_t cls, int rows, int cols, const std::string& name) {
-  Buf h;
-  const uint32_t flags[2] = {cls, 0};
-  h.element(miUINT32, flags, 8);
-  const int32_t dims[2] = {rows, cols};
-  h.element(miINT32, dims, 8);
-  h.element(miINT8, name.data(), name.size());
-  return h.b;
+  return out;
 }
 
-std::string wrap_matrix(const std::string& body) {
-  Buf m;
-  m.u32(miMATRIX);
-  m.u32(static_cast<uint32_t>(body.size()));
-  m.b += body;
-  return m.b;
-}
-
-std::string mat_double(const Eigen::MatrixXd& M, const std::string& name = "") {
-  Buf body;
-  body.b = matrix_header(mxDOUBLE, static_cast<int>(M.rows()), static_cast<int>(M.cols()), name);
-  body.element(miDOUBLE, M.data(), sizeof(double) * M.size());  // Eigen is column-major too
-  return wrap_matrix(body.b);
-}
-
-std::string mat_char(const std::string& s, const std::string& name = "") {
-  Buf body;
-  body.b = matrix_header(mxCHAR, 1, static_cast<int>(s.size()), name);
-  std::vector<uint16_t> u(s.begin(), s.end());
-  body.element(miUINT16, u.data(), 2 * u.size());
-  return wrap_matrix(body.b);
-}
-
-std::string mat_cellstr(const std::vector<std::string>& v, const std::string& name = "") {
-  Buf body;
-  body.b = matrix_header(mxCELL, static_cast<int>(v.size()), 1, name);
-  for (const auto& s : v) body.b += mat_char(s);
-  return wrap_matrix(body.b);
-}
-
-std::string mat_struct(const std::vector<std::pair<std::string, std::string>>& fields,
-                       const std::string& name) {
-  Buf body;
-  body.b = matrix_header(mxSTRUCT, 1, 1, name);
-  const int32_t len = 32;
-  body.element(miINT32, &len, 4);
-  std::string names;
-  for (const auto& [f, _] : fields) {
-    std::string n = f.substr(0, 31);
-    n.resize(32, '\0');
-    names += n;
+Json fil_coordsystem(const PosesFile& poses) {
+  const std::string frame = "opmloc " + poses.method + " estimate in the layout frame '" + poses.frame + "'";
+  Json cs{{"MEGCoordinateSystem", "Other"},
+          {"MEGCoordinateUnits", "mm"},
+          {"MEGCoordinateSystemDescription", frame + "; positions of the vapour-cell centres, orientations the sensing axes"}};
+  const auto coils = named_head_coils(poses);
+  if (coils.empty()) return cs;
+  Json hc = Json::object(), al = Json::object();
+  for (const auto& [name, p] : coils) {
+    const Json mm = {p(0) * 1e3, p(1) * 1e3, p(2) * 1e3};
+    hc[name] = mm;
+    if (name == "NAS" || name == "LPA" || name == "RPA") al[name] = mm;
   }
-  body.element(miINT8, names.data(), names.size());
-  for (const auto& [_, v] : fields) body.b += v;
-  return wrap_matrix(body.b);
+  cs["HeadCoilCoordinates"] = hc;
+  cs["HeadCoilCoordinateSystem"] = "Other";
+  cs["HeadCoilCoordinateUnits"] = "mm";
+  cs["HeadCoilCoordinateSystemDescription"] = frame + " (the MEG frame); head coils localized by the sensors";
+  if (al.size() == 3) {
+    cs["AnatomicalLandmarkCoordinates"] = al;
+    cs["AnatomicalLandmarkCoordinateSystem"] = "Other";
+    cs["AnatomicalLandmarkCoordinateUnits"] = "mm";
+    cs["AnatomicalLandmarkCoordinateSystemDescription"] = frame + " (the MEG frame); the nasion, LPA and RPA head coils";
+  }
+  if (poses.device_to_head) {
+    Json T = Json::array();
+    const SE3& D = *poses.device_to_head;
+    for (int r = 0; r < 4; ++r)
+      T.push_back(r < 3 ? Json{D.R(r, 0), D.R(r, 1), D.R(r, 2), D.t(r)} : Json{0.0, 0.0, 0.0, 1.0});
+    cs["DeviceToHeadTransform"] = T;  // extension: the Neuromag head frame, m
+  }
+  return cs;
 }
 
-void write_fieldtrip_mat(const std::string& path, const std::vector<ExportChannel>& ch,
-                         const std::string& frame) {
+void write_fieldtrip_mat(const std::string& path, const std::vector<ExportChannel>& ch, const PosesFile& poses) {
   const int n = static_cast<int>(ch.size());
   Eigen::MatrixXd pos(n, 3), ori(n, 3);
   std::vector<std::string> label, type, unit;
@@ -114,27 +89,34 @@ void write_fieldtrip_mat(const std::string& path, const std::vector<ExportChanne
     type.push_back("megmag");
     unit.push_back("T");
   }
-  const std::string grad = mat_struct({{"label", mat_cellstr(label)},
-                                       {"chanpos", mat_double(pos)},
-                                       {"chanori", mat_double(ori)},
-                                       {"coilpos", mat_double(pos)},
-                                       {"coilori", mat_double(ori)},
-                                       {"tra", mat_double(Eigen::MatrixXd::Identity(n, n))},
-                                       {"unit", mat_char("m")},
-                                       {"chantype", mat_cellstr(type)},
-                                       {"chanunit", mat_cellstr(unit)},
-                                       {"coordsys", mat_char(frame)}},
-                                      "grad");
-  std::string header = "MATLAB 5.0 MAT-file, written by opmloc (FieldTrip grad structure)";
-  header.resize(116, ' ');
-  header.append(8, '\0');  // subsystem data offset
-  const uint16_t version = 0x0100;
-  header.append(reinterpret_cast<const char*>(&version), 2);
-  header += "IM";
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw InputError(path + ": cannot open file for writing");
-  out << header << grad;
-  if (!out) throw InputError(path + ": write failed");
+  std::vector<std::pair<std::string, MatValue>> grad = {
+      {"label", MatValue::cellstr(label)},        {"chanpos", MatValue::matrix(pos)},
+      {"chanori", MatValue::matrix(ori)},         {"coilpos", MatValue::matrix(pos)},
+      {"coilori", MatValue::matrix(ori)},         {"tra", MatValue::matrix(Eigen::MatrixXd::Identity(n, n))},
+      {"unit", MatValue::text("m")},              {"chantype", MatValue::cellstr(type)},
+      {"chanunit", MatValue::cellstr(unit)},      {"coordsys", MatValue::text(poses.frame)}};
+  const auto coils = named_head_coils(poses);
+  if (!coils.empty()) {
+    // Fiducials as FieldTrip's headshape keeps them: fid.pos (K x 3), fid.label (K x 1).
+    Eigen::MatrixXd fp(coils.size(), 3);
+    std::vector<std::string> fl;
+    for (size_t k = 0; k < coils.size(); ++k) {
+      fp.row(k) = coils[k].second.transpose();
+      fl.push_back(coils[k].first);
+    }
+    grad.push_back({"fid", MatValue::structure({{"pos", MatValue::matrix(fp)},
+                                                {"label", MatValue::cellstr(fl)},
+                                                {"unit", MatValue::text("m")},
+                                                {"coordsys", MatValue::text(poses.frame)}})});
+  }
+  std::vector<std::pair<std::string, MatValue>> vars = {{"grad", MatValue::structure(grad)}};
+  if (poses.device_to_head) {
+    Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+    T.topLeftCorner<3, 3>() = poses.device_to_head->R;
+    T.topRightCorner<3, 1>() = poses.device_to_head->t;
+    vars.push_back({"device_to_head", MatValue::matrix(T)});  // Neuromag head frame, m
+  }
+  write_mat_file(path, vars);
 }
 
 }  // namespace
@@ -159,11 +141,7 @@ std::vector<std::string> export_poses(const PosesFile& poses, const Layout* layo
     const std::string tsv = with_suffix(output, "_positions.tsv", "_positions.tsv");
     const std::string cs = with_suffix(tsv, "_positions.tsv", "_coordsystem.json");
     write_positions_tsv(tsv, ch);
-    write_json_file(cs, Json{{"MEGCoordinateSystem", "Other"},
-                             {"MEGCoordinateUnits", "mm"},
-                             {"MEGCoordinateSystemDescription",
-                              "opmloc " + poses.method + " estimate in the layout frame '" + poses.frame +
-                                  "'; positions of the vapour-cell centres, orientations the sensing axes"}});
+    write_json_file(cs, fil_coordsystem(poses));
     return {tsv, cs};
   }
   if (format == "spm") {
@@ -171,7 +149,7 @@ std::vector<std::string> export_poses(const PosesFile& poses, const Layout* layo
     return {output};
   }
   if (format == "fieldtrip") {
-    write_fieldtrip_mat(output, ch, poses.frame);
+    write_fieldtrip_mat(output, ch, poses);
     return {output};
   }
   throw InputError("--format: expected fil, fieldtrip or spm, got \"" + format + "\"");

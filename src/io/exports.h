@@ -2,11 +2,15 @@
 //  - fil:       FIL/BIDS `*_positions.tsv` (tab-separated `name Px Py Pz Ox Oy Oz`, one row
 //               per sensing axis, positions in mm as the FIL readers (SPM's
 //               spm_opm_create) expect, orientations unit vectors) and the matching
-//               `*_coordsystem.json` (MEGCoordinateUnits "mm").
+//               `*_coordsystem.json` (MEGCoordinateUnits "mm"; with head coils also
+//               HeadCoilCoordinates NAS/LPA/RPA/coil<k>, AnatomicalLandmarkCoordinates
+//               and the extension DeviceToHeadTransform, 4 x 4 in m).
 //  - spm:       the positions table SPM reads (spm_opm_create's S.positions): the same
 //               table, written on its own.
 //  - fieldtrip: a MATLAB v5 .mat file holding the struct `grad` (label, chanpos, chanori,
-//               coilpos, coilori, tra, unit "m", chantype, chanunit, coordsys).
+//               coilpos, coilori, tra, unit "m", chantype, chanunit, coordsys; with head
+//               coils grad.fid.pos / .label / .unit / .coordsys, FieldTrip's fiducial
+//               layout) and, with nasion, LPA and RPA, `device_to_head` (4 x 4, m).
 // Channel names: "<sensor id>-X|Y|Z" for axes along the sensor's x, y, z, else "-A<k>".
 // Only "ok" sensors are exported; the axes come from the layout's models (n per sensor).
 #pragma once

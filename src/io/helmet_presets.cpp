@@ -1,5 +1,6 @@
 #include "io/helmet_presets.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -165,6 +166,41 @@ Layout miscalibrate(const Layout& truth, const Tolerances& t, std::uint64_t seed
   return L;
 }
 
+namespace {
+
+double nearest_sensor(const Layout& L, const Vec3d& p) {
+  double d = 1.0;
+  for (const auto& s : L.sensors()) d = std::min(d, (s.pose.position - p).norm());
+  return d;
+}
+
+Vec3d scalp_point(double polar, double azimuth) {
+  const Vec3d u(std::sin(polar) * std::cos(azimuth), std::sin(polar) * std::sin(azimuth), std::cos(polar));
+  return Vec3d(kA * u(0), kB * u(1), kC * u(2));
+}
+
+// A point of the scalp at (polar, azimuth); where `free`, moved within 8 degrees to the
+// spot farthest from the helmet's sensors (a coil is taped between the cells, and its
+// drive is limited by the nearest one).
+Vec3d scalp_spot(const Layout& helmet, double polar, double azimuth, bool free) {
+  Vec3d best = scalp_point(polar, azimuth);
+  if (!free) return best;
+  double far = nearest_sensor(helmet, best);
+  const double step = kPi / 180;
+  for (int i = -8; i <= 8; ++i)
+    for (int j = -8; j <= 8; ++j) {
+      const Vec3d p = scalp_point(polar + i * step, azimuth + j * step);
+      const double d = nearest_sensor(helmet, p);
+      if (d > far) {
+        far = d;
+        best = p;
+      }
+    }
+  return best;
+}
+
+}  // namespace
+
 void add_head_coils(Layout* nominal, Layout* truth, int k, double guess_error, std::uint64_t seed) {
   if (k < 0 || k > 8) throw InputError("head_coils: expected 0 to 8");
   // (polar angle from the vertex, azimuth from +x) of each coil on the scalp ellipsoid.
@@ -176,10 +212,9 @@ void add_head_coils(Layout* nominal, Layout* truth, int k, double guess_error, s
       {30 * deg, 270 * deg, Fiducial::kNone},   {80 * deg, 225 * deg, Fiducial::kNone}};
   std::mt19937_64 rng(seed ^ 0x68656164ULL);
   std::normal_distribution<double> g;
+  const Layout& helmet = nominal ? *nominal : *truth;
   for (int h = 0; h < k; ++h) {
-    const Vec3d u(std::sin(places[h].polar) * std::cos(places[h].azimuth),
-                  std::sin(places[h].polar) * std::sin(places[h].azimuth), std::cos(places[h].polar));
-    const Vec3d on(kA * u(0), kB * u(1), kC * u(2));
+    const Vec3d on = scalp_spot(helmet, places[h].polar, places[h].azimuth, places[h].label == Fiducial::kNone);
     const Vec3d normal = Vec3d(on(0) / (kA * kA), on(1) / (kB * kB), on(2) / (kC * kC)).normalized();
     Element e;
     e.id = "HPI";
@@ -188,12 +223,16 @@ void add_head_coils(Layout* nominal, Layout* truth, int k, double guess_error, s
     e.label = places[h].label;
     Coil c;
     c.type = CoilType::kLoop;
-    c.radius = 0.002;
-    c.turns = 1;
-    c.current = 0.0005;
+    c.radius = 0.0025;
+    c.turns = 10;
     c.axis = normal;
-    e.model.coils = {c};
     e.pose.position = on + 0.001 * normal;  // taped on the skin
+    // The strongest drive that keeps the nearest sensor within half the linear range of
+    // opmloc simulate (2 nT): a dipole estimate at the nearest cell, capped at 10 mA.
+    const double dmin = nearest_sensor(helmet, e.pose.position);
+    const double moment = 2e-9 * dmin * dmin * dmin / 2e-7;  // B ~ 2e-7 m / d^3 on the axis
+    c.current = std::clamp(moment / (c.turns * kPi * c.radius * c.radius), 1e-5, 0.01);
+    e.model.coils = {c};
     Element guess = e;
     const Vec3d err(g(rng), g(rng), g(rng));
     guess.pose.position += guess_error * err.normalized();

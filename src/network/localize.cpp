@@ -4,6 +4,7 @@
 #include <chrono>
 #include <sstream>
 
+#include "estimation/head_coils.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -177,9 +178,18 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     patent_consistency(layout, couplings, &out);
   } else {
     const MeasurementGraph graph = MeasurementGraph::build(layout, couplings);
-    const JointResult j = solve_joint(layout, graph, joint_options(layout, opt, patent));
+    JointOptions jo = joint_options(layout, opt, patent);
+    if (layout.num_head_coils() > 0) {
+      // Head coils start from a grid search with the sensors where the patent method put them.
+      std::vector<Pose> sensors;
+      for (int i = 0; i < layout.num_sensors(); ++i)
+        sensors.push_back(patent.sensors[i].ok() ? patent.sensors[i].pose : layout.sensors()[i].pose);
+      jo.initial_head = initial_head_coils(layout, graph, sensors);
+    }
+    const JointResult j = solve_joint(layout, graph, jo);
     out.sensors = j.sensors;
     out.head_coils = j.head_coils;
+    out.device_to_head = device_to_head(out.head_coils);
     out.summary = joint_summary(j.summary, patent.summary);
     out.summary["calibration"] = to_string(opt.calibration);
     if (opt.calibration != CalibrationLevel::kNone) {

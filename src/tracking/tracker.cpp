@@ -13,6 +13,7 @@
 #include "estimation/gauge.h"
 #include "io/file_util.h"
 #include "network/localize.h"
+#include "tracking/head_tracker.h"
 
 namespace opmloc {
 
@@ -147,7 +148,8 @@ void closed_loop_offsets(const Layout& L, const Filters& F, std::vector<Edge>* e
 
 // Fuses one window; appends one row per sensor.
 void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, double t, long hop,
-                 Filters* F, std::vector<Pose>* poses, std::vector<bool>* ever, TrackResult* out) {
+                 Filters* F, std::vector<Pose>* poses, std::vector<bool>* ever, HeadTracker* head,
+                 TrackResult* out) {
   const int N = L.num_sensors();
   std::vector<double> nis(N, 0.0);
   std::vector<int> dof(N, 0), acc(N, 0), rej(N, 0);
@@ -163,6 +165,7 @@ void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, dou
   for (const Measurement& m : ms) edges.push_back(MeasurementGraph::make_edge(L, m));
   if (any_closed_loop(L)) closed_loop_offsets(L, *F, &edges);
   for (const Edge& e : edges) {
+    if (e.source.is_head_coil()) continue;  // the head tracker's, below
     const int ir = e.receiver.value;
     // The other end of the measurement, if a sensor tracked by another filter.
     if (e.source.is_sensor() && F->of[e.source.index] != F->of[ir])
@@ -175,6 +178,9 @@ void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, dou
     if (e.source.is_sensor() && u.accepted) (*ever)[e.source.index] = true;
     out->updates.push_back(std::move(u));
   }
+  std::vector<Pose> now(N);
+  for (int i = 0; i < N; ++i) now[i] = F->f[F->of[i]].pose(SensorIndex(i));
+  head->update(t, edges, now);
   for (int i = 0; i < N; ++i) {
     const SensorIndex s(i);
     TrackRowOut r;
@@ -212,8 +218,9 @@ void smooth(const Layout& L, Filters* F, const std::vector<double>& dts, TrackRe
 
 // Joint network without an external reference: report in the frame of the initial
 // layout by a rigid fit of each window's constellation.
-void fit_windows_to_layout(const Layout& L, TrackResult* out) {
+std::vector<SE3> fit_windows_to_layout(const Layout& L, TrackResult* out) {
   const int N = L.num_sensors();
+  std::vector<SE3> fits;
   for (size_t k = 0; k < out->rows.size(); k += N) {
     std::vector<Vec3d> from, to;
     for (int i = 0; i < N; ++i) {
@@ -222,7 +229,9 @@ void fit_windows_to_layout(const Layout& L, TrackResult* out) {
     }
     const SE3 T = fit_rigid(from, to);
     for (int i = 0; i < N; ++i) out->rows[k + i].pose = T.apply(out->rows[k + i].pose);
+    fits.push_back(T);
   }
+  return fits;
 }
 
 }  // namespace
@@ -253,6 +262,7 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   Filters F = make_filters(L, poses, prior_cov, filter_options(o, fixed_only), fixed_only);
   std::vector<double> dts;
   std::vector<bool> ever(N, false);
+  HeadTracker head(L);
   double t_prev = windows.empty() ? 0.0 : 0.5 * (windows[0].a + windows[0].b) / fs;
   for (size_t wi = 0; wi < windows.size(); ++wi) {
     const Window& w = windows[wi];
@@ -267,7 +277,7 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
         F.Pp[f].push_back(F.f[f].P());
       }
     }
-    fuse_window(L, demod, w, t, H, &F, &poses, &ever, &out);
+    fuse_window(L, demod, w, t, H, &F, &poses, &ever, &head, &out);
     if (o.smooth)
       for (size_t f = 0; f < F.f.size(); ++f) {
         F.xf[f].push_back(F.f[f].state());
@@ -277,7 +287,8 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
     if (o.progress) o.progress(static_cast<double>(wi + 1) / windows.size());
   }
   if (o.smooth && !windows.empty()) smooth(L, &F, dts, &out);
-  if (!fixed_only) fit_windows_to_layout(L, &out);
+  const std::vector<SE3> to_layout = fixed_only ? std::vector<SE3>{} : fit_windows_to_layout(L, &out);
+  out.head = head.positions(to_layout);
   out.seconds = since(t0);
   return out;
 }
@@ -296,22 +307,6 @@ void write_track(const std::string& path, const Layout& L, const TrackResult& re
     out << buf << to_string(r.status);
     std::snprintf(buf, sizeof buf, "\t%.4g\t%.4g\t%.4g\t%d\t%d\t%d\n", std::sqrt(r.covariance.block<3, 3>(0, 0).trace()),
                   std::sqrt(r.covariance.block<3, 3>(3, 3).trace()), r.nis, r.nis_dof, r.accepted, r.rejected);
-    out << buf;
-  }
-  write_text_file(path, out.str());
-}
-
-void write_head_pos(const std::string& path, const TrackResult& res) {
-  if (res.head.empty())
-    throw InputError("--head-pos: no head position was tracked (the layout needs head coils labelled nasion, lpa and rpa)");
-  std::ostringstream out;
-  out << " Time       q1       q2       q3       q4       q5       q6       g-value  error    velocity\n";
-  char buf[256];
-  for (const auto& h : res.head) {
-    Eigen::Quaterniond q(h.device_to_head.R);
-    if (q.w() < 0) q.coeffs() *= -1;
-    std::snprintf(buf, sizeof buf, "%.3f %.8f %.8f %.8f %.8f %.8f %.8f %.8f %.8f %.8f\n", h.time, q.x(), q.y(), q.z(),
-                  h.device_to_head.t(0), h.device_to_head.t(1), h.device_to_head.t(2), h.goodness, h.error, h.velocity);
     out << buf;
   }
   write_text_file(path, out.str());

@@ -6,7 +6,8 @@
 // window at a time, in time order. With fixed external sources every sensor is tracked
 // by its own filter in the layout frame (case a); otherwise one joint filter tracks the
 // whole self-localizing network (case b) and its output is rigidly fitted to the initial
-// layout (the network's global motion is not observable).
+// layout (the network's global motion is not observable). Head coils are tracked apart
+// (tracking/head_tracker.h), with the sensors where the filters hold them.
 #pragma once
 
 #include <functional>
@@ -15,6 +16,7 @@
 
 #include "acquisition/demodulator.h"
 #include "acquisition/recording.h"
+#include "io/head_pos_io.h"
 #include "io/layout.h"
 #include "tracking/pose_ekf.h"
 
@@ -57,16 +59,6 @@ struct TrackRowOut {
   int accepted = 0, rejected = 0;
 };
 
-/// The head relative to the helmet at one time (head coils tracked): MNE's head position
-/// (device -> head transform as a quaternion and translation), goodness of fit, error.
-struct HeadPositionRow {
-  double time = 0;
-  SE3 device_to_head;
-  double goodness = 0;  ///< in [0, 1]: 1 - residual variance / signal variance of the coils' couplings
-  double error = 0;     ///< m, RMS position std of the head coils
-  double velocity = 0;  ///< m/s
-};
-
 struct TrackResult {
   std::vector<TrackRowOut> rows;  ///< one per sensor per window, time order
   std::vector<UpdateLog> updates;
@@ -75,7 +67,9 @@ struct TrackResult {
   double demod_seconds = 0;  ///< of which demodulating the windows
   double duration = 0;  ///< s of recording
   std::string mode;     ///< "independent" (fixed sources) or "joint"
-  std::vector<HeadPositionRow> head;  ///< with nasion, lpa and rpa head coils
+  /// With nasion, LPA and RPA head coils: the head relative to the helmet per window
+  /// (tracking/head_tracker.h), for io/head_pos_io.h's write_head_pos.
+  std::vector<HeadPositionRow> head;
 };
 
 TrackResult track_recording(const Layout& layout, const RecordingInfo& info,
@@ -84,10 +78,5 @@ TrackResult track_recording(const Layout& layout, const RecordingInfo& info,
 /// TSV: time id px py pz exx exy exz eyx eyy eyz ezx ezy ezz status pos_std ori_std nis
 /// nis_dof accepted rejected (exx exy exz: the sensor's x axis in the layout frame).
 void write_track(const std::string& path, const Layout& layout, const TrackResult& result);
-
-/// MNE's head position file (mne.chpi.read_head_pos): "Time q1 q2 q3 q4 q5 q6 g-value
-/// error velocity", q1..q3 the rotation's quaternion vector part (scalar part >= 0),
-/// q4..q6 the translation (m). Throws InputError when no head position was tracked.
-void write_head_pos(const std::string& path, const TrackResult& result);
 
 }  // namespace opmloc
