@@ -44,6 +44,7 @@ target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_js
 
 # acquisition: coupling-level simulator (and, later, recordings and demodulation).
 add_library(opmloc_acquisition STATIC
+  src/acquisition/faults.cpp
   src/acquisition/coupling_simulator.cpp
   src/acquisition/npy.cpp
   src/acquisition/recording.cpp
@@ -73,11 +74,22 @@ add_library(opmloc_estimation STATIC
   src/estimation/metrics.cpp)
 target_link_libraries(opmloc_estimation PUBLIC opmloc_io Ceres::ceres)
 
-# network: the patent's source rotation, averaging and chaining.
+# diagnosis: the fault tests (dead channels, polarities, swaps, moved sensors, outliers).
+add_library(opmloc_diagnosis STATIC
+  src/diagnosis/dead_channels.cpp
+  src/diagnosis/reduce.cpp
+  src/diagnosis/polarity.cpp
+  src/diagnosis/assignment.cpp
+  src/diagnosis/consistency.cpp)
+target_link_libraries(opmloc_diagnosis PUBLIC opmloc_estimation)
+
+# network: the patent's source rotation, averaging and chaining; the localization with
+# its faults repaired.
 add_library(opmloc_network STATIC
   src/network/patent_method.cpp
+  src/network/faults.cpp
   src/network/localize.cpp)
-target_link_libraries(opmloc_network PUBLIC opmloc_estimation)
+target_link_libraries(opmloc_network PUBLIC opmloc_estimation opmloc_diagnosis)
 
 # layouts: built-in helmets.
 add_library(opmloc_layouts STATIC src/io/helmet_presets.cpp)

@@ -166,7 +166,7 @@ TEST(CouplingsCommand, NoiseHasTheRequestedSigma) {
     n += static_cast<int>(a.measurements[k].coupling.size());
   }
   const double sigma = 200e-15 / std::sqrt(0.2);
-  EXPECT_NEAR(std::sqrt(s2 / n) / sigma, 1.0, 0.02);
+  EXPECT_NEAR(std::sqrt(s2 / n) / sigma, 1.0, 0.03);  // 4 sigma of the ratio for ~9000 entries
   EXPECT_DOUBLE_EQ(std::sqrt(b.measurements[0].covariance(0, 0)), sigma);
 }
 

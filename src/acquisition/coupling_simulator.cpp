@@ -27,12 +27,51 @@ std::unique_ptr<ClosedLoopNetwork> closed_loop_network(const Layout& L, FieldMod
   return std::make_unique<ClosedLoopNetwork>(coils, axes, poses, fb, model);
 }
 
+namespace {
+
+// Couplings of one source to every receiver in range, on the array `P` as it is.
+void add_source_couplings(const Layout& P, EmitterRef sr, const CouplingSimOptions& o, double sigma,
+                          std::mt19937_64& rng, CouplingSet* set) {
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  const std::unique_ptr<ClosedLoopNetwork> net = closed_loop_network(P, o.model);
+  std::vector<ReceiverAxes> axes;
+  std::vector<Pose> poses;
+  for (const auto& e : P.sensors()) {
+    axes.push_back(ReceiverAxes::of(e.model, e.gains));
+    poses.push_back(e.pose);
+  }
+  const Element* s = &P.element(sr);
+  std::vector<Eigen::MatrixXd> closed;
+  if (net) {
+    const Pose pe = sr.is_head_coil() ? Pose{s->pose.position, Mat3d::Identity()} : s->pose;
+    closed = closed_loop_readings(*net, EmitterCoils::of(s->model), pe, sr.is_sensor() ? sr.index : -1, axes, poses, o.model);
+  }
+  for (int ri = 0; ri < P.num_sensors(); ++ri) {
+    const Element& r = P.sensors()[ri];
+    if (&r == s || r.model.n() == 0) continue;
+    if ((r.pose.position - s->pose.position).norm() > o.max_distance) continue;
+    Measurement m;
+    m.source = s->id;
+    m.receiver = r.id;
+    m.source_ref = sr;
+    m.receiver_ref = SensorIndex(ri);
+    m.coupling = net ? Eigen::MatrixXd(closed[ri]) : Eigen::MatrixXd(element_coupling(*s, r, o.model));
+    if (sigma > 0) {
+      for (int i = 0; i < m.coupling.rows(); ++i)
+        for (int j = 0; j < m.coupling.cols(); ++j) m.coupling(i, j) += sigma * gauss(rng);
+      m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (sigma * sigma);
+    }
+    set->measurements.push_back(std::move(m));
+  }
+}
+
+}  // namespace
+
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o) {
   if (!(o.max_distance > 0)) throw InputError("--max-distance: must be positive");
   if (o.noise_density < 0) throw InputError("--noise-density: must be non-negative");
   if (o.noise_density > 0 && !(o.window > 0)) throw InputError("--window: must be positive");
   std::mt19937_64 rng(o.seed);
-  std::normal_distribution<double> gauss(0.0, 1.0);
   const double sigma = o.noise_density > 0 ? o.noise_density / std::sqrt(o.window) : 0.0;
 
   std::vector<EmitterRef> sources;
@@ -41,39 +80,15 @@ CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o)
   for (int k = 0; k < truth.num_sources(); ++k) sources.push_back(EmitterRef::of(SourceIndex(k)));
   for (int h = 0; h < truth.num_head_coils(); ++h) sources.push_back(EmitterRef::of(HeadCoilIndex(h)));
 
-  const std::unique_ptr<ClosedLoopNetwork> net = closed_loop_network(truth, o.model);
-  std::vector<ReceiverAxes> axes;
-  std::vector<Pose> poses;
-  for (const auto& e : truth.sensors()) {
-    axes.push_back(ReceiverAxes::of(e.model, e.gains));
-    poses.push_back(e.pose);
-  }
+  // With faults, the physical array at each source's emission: sources emit one after
+  // the other (`window` each, in the order above), a move happens half-way unless timed.
+  FaultSpec faults = o.faults;
+  for (auto& m : faults.moves)
+    if (m.time < 0) m.time = 0.5 * sources.size() * o.window;
   CouplingSet set;
-  for (const EmitterRef sr : sources) {
-    const Element* s = &truth.element(sr);
-    std::vector<Eigen::MatrixXd> closed;
-    if (net) {
-      const Pose pe = sr.is_head_coil() ? Pose{s->pose.position, Mat3d::Identity()} : s->pose;
-      closed = closed_loop_readings(*net, EmitterCoils::of(s->model), pe, sr.is_sensor() ? sr.index : -1, axes, poses, o.model);
-    }
-    for (int ri = 0; ri < truth.num_sensors(); ++ri) {
-      const Element& r = truth.sensors()[ri];
-      if (&r == s || r.model.n() == 0) continue;
-      if ((r.pose.position - s->pose.position).norm() > o.max_distance) continue;
-      Measurement m;
-      m.source = s->id;
-      m.receiver = r.id;
-      m.source_ref = sr;
-      m.receiver_ref = SensorIndex(ri);
-      m.coupling = net ? Eigen::MatrixXd(closed[ri]) : Eigen::MatrixXd(element_coupling(*s, r, o.model));
-      if (sigma > 0) {
-        for (int i = 0; i < m.coupling.rows(); ++i)
-          for (int j = 0; j < m.coupling.cols(); ++j) m.coupling(i, j) += sigma * gauss(rng);
-        m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) *
-                       (sigma * sigma);
-      }
-      set.measurements.push_back(std::move(m));
-    }
+  for (size_t k = 0; k < sources.size(); ++k) {
+    const Layout P = faults.empty() ? Layout() : apply_faults(truth, faults, (k + 0.5) * o.window, o.seed);
+    add_source_couplings(faults.empty() ? truth : P, sources[k], o, sigma, rng, &set);
   }
   return set;
 }

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 
+#include "acquisition/faults.h"
 #include "io/couplings_io.h"
 #include "io/layout.h"
 #include "physics/closed_loop.h"
@@ -20,11 +21,15 @@ struct CouplingSimOptions {
   double noise_density = 0.0;  ///< T/sqrt(Hz); 0 = noise-free, no sigma written
   double window = 1.0;         ///< s; per-entry sigma = noise_density / sqrt(window)
   std::uint64_t seed = 1;
+  /// Hardware faults (acquisition/faults.h): sources emit one after the other, `window`
+  /// each, so a move (half-way by default) splits a sensor's emission from part of its
+  /// receptions.
+  FaultSpec faults;
 };
 
 /// Sources: every sensor with coils and every fixed source; receivers: every sensor
 /// with measuring axes, other than the source, within max_distance. Order: sources in
-/// layout order (sensors, then fixed sources), receivers in layout order.
+/// layout order (sensors, then fixed sources, then head coils), receivers in layout order.
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& options);
 
 /// The closed-loop network of a layout's sensors as described (null when no sensor runs

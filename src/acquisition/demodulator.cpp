@@ -8,6 +8,8 @@
 
 #include <Eigen/Dense>
 
+#include "io/file_util.h"
+
 namespace opmloc {
 
 namespace {
@@ -438,6 +440,27 @@ void Demodulator::identify(DemodReport* rep) {
   }
 }
 
+Json flag_diagnostics(const RecordingInfo& info) {
+  std::map<std::pair<int, std::string>, long> count;  // (channel, kind) -> samples
+  for (const SampleFlag& f : info.flags)
+    if (f.kind == "saturated" || f.kind == "nonlinear") count[{f.channel, f.kind}] += f.stop - f.start;
+  Json out = Json::array();
+  for (const auto& [key, n] : count) {
+    const RecChannel& ch = info.channels[key.first];
+    const double fraction = static_cast<double>(n) / std::max<long>(1, info.samples);
+    out.push_back(Json{{"kind", key.second},
+                       {"sensors", {ch.sensor}},
+                       {"axis", ch.axis},
+                       {"statistic", static_cast<double>(n)},
+                       {"threshold", 0.0},
+                       {"repaired", true},
+                       {"evidence", std::to_string(n) + " samples (" + format_number(100 * fraction, "%.2g") + " %) " +
+                                        (key.second == "saturated" ? "clipped" : "beyond the linear range") +
+                                        ", left out of the demodulation"}});
+  }
+  return out;
+}
+
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, const DemodOptions& opt,
                        DemodReport* report) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -468,6 +491,7 @@ CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, 
   rep.pairs = static_cast<int>(out.measurements.size());
   rep.settle_s = settle / info.sample_rate;
   if (demod.response().estimated) out.receivers = demod.response().to_json();
+  out.diagnostics = flag_diagnostics(info);
   if (opt.progress) opt.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (report) *report = rep;

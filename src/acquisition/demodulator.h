@@ -130,6 +130,10 @@ class Demodulator {
   std::unique_ptr<NoiseShape> noise_;
 };
 
+/// The recording's saturated and nonlinear channels (its flags) as diagnostics (JSON, the
+/// poses file's form): one per channel and kind, the flagged samples as the statistic.
+Json flag_diagnostics(const RecordingInfo& info);
+
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& samples,
                        const DemodOptions& options = {}, DemodReport* report = nullptr);
 

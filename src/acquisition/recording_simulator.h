@@ -21,11 +21,8 @@
 // what separates a sensor's bandwidth from its delay (docs/acquisition.md). cdm cycles
 // one carrier per source through {18, 30, 42, 54, 78, 90} Hz for the same reason.
 //
-// Faults (`faults`, the `simulate --faults` syntax) are injected at the raw level, so
-// that recordings exercise the whole chain: swap:A,B (the two sensors' cables exchanged:
-// A's channels and drives are B's), polarity:A/k (coil k wired reversed), dead-axis:A/k
-// (axis k reads noise only), dead-coil:A/k (coil k never driven), move:A/Dmm (A slips by
-// D mm, along a random tangent, half-way through the acquisition).
+// Faults (`faults`, acquisition/faults.h) are injected at the raw level, so that
+// recordings exercise the whole chain.
 #pragma once
 
 #include <cstdint>
@@ -33,6 +30,7 @@
 #include <string>
 #include <vector>
 
+#include "acquisition/faults.h"
 #include "acquisition/recording.h"
 #include "io/layout.h"
 #include "physics/coupling.h"
@@ -52,26 +50,6 @@ struct AmbientModel {
 /// room: ~100x less), or "none". Throws InputError for another name.
 AmbientModel ambient_preset(const std::string& name);
 
-/// Hardware faults to inject (see the header comment).
-struct FaultSpec {
-  std::vector<std::pair<std::string, std::string>> swaps;
-  std::vector<std::pair<std::string, int>> polarity, dead_axis, dead_coil;
-  struct Move {
-    std::string id;
-    double distance = 0;  ///< m
-    double time = -1;     ///< s (negative: half-way)
-  };
-  std::vector<Move> moves;
-  bool empty() const {
-    return swaps.empty() && polarity.empty() && dead_axis.empty() && dead_coil.empty() && moves.empty();
-  }
-};
-
-/// Parses "swap:S003,S017 polarity:S008/1 dead-axis:S012/2 dead-coil:S021/1 move:S030/2mm"
-/// (space- or semicolon-separated items); validates ids, coils and axes against the layout.
-FaultSpec parse_faults(const std::vector<std::string>& items, const Layout& layout);
-/// The faults as JSON (the recording's simulation.faults).
-Json faults_to_json(const FaultSpec& f);
 
 struct RecordingSimOptions {
   std::string protocol = "fdm";

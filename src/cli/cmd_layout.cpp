@@ -63,6 +63,7 @@ Command register_layout(CLI::App& app) {
 Command register_couplings(CLI::App& app) {
   struct Opt {
     std::string layout, output, model = "exact";
+    std::vector<std::string> faults;
     CouplingSimOptions sim;
   };
   auto o = std::make_shared<Opt>();
@@ -75,10 +76,13 @@ Command register_couplings(CLI::App& app) {
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz): add white noise sigma = RHO/sqrt(T) per entry");
   c->add_option("--window", o->sim.window, "s, acquisition window per coupling")->capture_default_str();
   c->add_option("--seed", o->sim.seed, "random seed of the noise")->capture_default_str();
+  c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k "
+                "move:A/Dmm (sources emit one after the other, a move happens half-way)");
   return {c, [o] {
             check_output(o->output, {o->layout});
             const Layout L = read_layout(o->layout);
             o->sim.model = field_model(o->model);
+            o->sim.faults = parse_faults(o->faults, L);
             const CouplingSet set = simulate_couplings(L, o->sim);
             write_couplings(o->output, set);
             info("wrote %zu couplings to %s\n", set.measurements.size(), o->output.c_str());

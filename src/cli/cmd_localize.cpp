@@ -28,11 +28,12 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
   }
   if (P.summary.value("model_mismatch", false)) {
     std::string worst;
-    for (const auto& w : P.summary["worst_sensors"]) worst += (worst.empty() ? "" : ", ") + w["id"].get<std::string>();
+    for (const auto& w : P.summary.value("worst_sensors", Json::array()))
+      worst += (worst.empty() ? "" : ", ") + w.value("id", std::string("?"));
     info("model mismatch: chi2/dof %.3g is beyond its 99.9 %% quantile; the reported uncertainties are inflated "
          "(x%.3g, %s). Worst sensors: %s.%s\n",
-         P.summary["chi2_per_dof"].get<double>(), std::sqrt(P.summary["covariance_inflation"].get<double>()),
-         P.summary["model_error"].get<std::string>().c_str(), worst.c_str(),
+         P.summary.value("chi2_per_dof", 0.0), std::sqrt(P.summary.value("covariance_inflation", 1.0)),
+         P.summary.value("model_error", std::string("chi2")).c_str(), worst.empty() ? "-" : worst.c_str(),
          P.summary.value("calibration", std::string("none")) == "none"
              ? " The sensors may not match their model: try --calibrate gains or --calibrate full."
              : "");

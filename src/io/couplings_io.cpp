@@ -106,6 +106,8 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
   }
   if (root.has("receivers") && root.at("receivers").json().is_object())
     set.receivers = root.at("receivers").json();
+  if (root.has("diagnostics") && root.at("diagnostics").json().is_array())
+    set.diagnostics = root.at("diagnostics").json();
   return set;
 }
 
@@ -139,6 +141,7 @@ Json couplings_to_json(const CouplingSet& set) {
     j["measurements"].push_back(e);
   }
   if (!set.receivers.empty()) j["receivers"] = set.receivers;
+  if (!set.diagnostics.empty()) j["diagnostics"] = set.diagnostics;
   return j;
 }
 

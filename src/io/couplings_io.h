@@ -32,6 +32,9 @@ struct Measurement {
 struct CouplingSet {
   std::vector<Measurement> measurements;
   Json receivers = Json::object();  ///< per receiver id: demodulator estimates (delay_s, ...)
+  /// Faults the acquisition saw (the demodulator's saturated / nonlinear channels), as
+  /// the poses file's diagnostics; localize passes them on.
+  Json diagnostics = Json::array();
 };
 
 /// Row-major flattening of an n x m matrix (the order of `covariance`).

@@ -173,6 +173,10 @@ Status status_from_string(const std::string& s) {
   return Status::kOther;
 }
 
+Diagnostic diagnostic_from_json(const Json& j, const std::string& what) {
+  return parse_diagnostic(JsonCursor(j, what));
+}
+
 Json diagnostic_to_json(const Diagnostic& d) {
   Json j{{"kind", d.kind}, {"sensors", d.sensors}, {"evidence", d.evidence},
          {"statistic", d.statistic}, {"threshold", d.threshold}, {"repaired", d.repaired}};

@@ -88,6 +88,8 @@ struct PosesFile {
 };
 
 Json diagnostic_to_json(const Diagnostic& d);
+/// Throws InputError "what: key: reason" for a malformed diagnostic.
+Diagnostic diagnostic_from_json(const Json& j, const std::string& what);
 Json poses_to_json(const PosesFile& p);
 void write_poses(const std::string& path, const PosesFile& p);
 PosesFile parse_poses(const Json& j, const std::string& file);

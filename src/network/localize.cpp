@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <limits>
 #include <sstream>
 
 #include "estimation/head_coils.h"
+#include "network/faults.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -97,12 +99,14 @@ JointOptions joint_options(const Layout& L, const LocalizeOptions& opt, const Pa
   return jo;
 }
 
-// A sensor estimated far from its nominal place (after the fit) is not believable.
+// A sensor estimated far from every nominal place (after the fit) is not believable (a
+// swapped sensor sits at another's place).
 void flag_implausible(const Layout& L, std::vector<PoseEstimate>* est) {
   for (size_t i = 0; i < est->size(); ++i) {
     PoseEstimate& e = (*est)[i];
     if (!e.ok()) continue;
-    const double d = (e.pose.position - L.sensors()[i].pose.position).norm();
+    double d = std::numeric_limits<double>::infinity();
+    for (const auto& s : L.sensors()) d = std::min(d, (e.pose.position - s.pose.position).norm());
     if (!std::isfinite(d) || !e.covariance.allFinite()) {
       e.status = Status::kNonFinite;
     } else if (d > kImplausibleDistance) {
@@ -141,6 +145,37 @@ void patent_consistency(const Layout& L, const CouplingSet& couplings, PosesFile
     for (auto& e : out->sensors) e.covariance *= per_dof;
 }
 
+JointOptions joint_start(const Layout& L, const MeasurementGraph& graph, const PatentResult& patent,
+                         const LocalizeOptions& opt) {
+  JointOptions jo = joint_options(L, opt, patent);
+  if (L.num_head_coils() > 0) {
+    // Head coils start from a grid search with the sensors where the patent method put them.
+    std::vector<Pose> sensors;
+    for (int i = 0; i < L.num_sensors(); ++i)
+      sensors.push_back(patent.sensors[i].ok() ? patent.sensors[i].pose : L.sensors()[i].pose);
+    jo.initial_head = initial_head_coils(L, graph, sensors);
+  }
+  return jo;
+}
+
+// The joint estimate with its faults found (network/faults.h); repaired unless
+// opt.repair is off, then the raw data's estimate with the same diagnostics.
+JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const ChannelRepair& repair,
+                           const PatentResult& patent, const LocalizeOptions& opt, std::vector<Diagnostic>* diags) {
+  const MeasurementGraph graph = MeasurementGraph::build(repair.start, repair.couplings, repair.mask);
+  JointResult j =
+      solve_with_diagnosis(L, repair, joint_start(repair.start, graph, patent, opt), opt.diagnosis, diags);
+  if (opt.repair) return j;
+  for (auto& d : *diags) d.repaired = false;
+  PatentOptions po = opt.patent;
+  po.model = opt.model;
+  po.reference = opt.reference;
+  if (po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
+  const PatentResult p0 = localize_patent(L, raw, po);
+  const MeasurementGraph g0 = MeasurementGraph::build(L, raw);
+  return solve_joint(L, g0, joint_start(L, g0, p0, opt));
+}
+
 }  // namespace
 
 void LocalizeOptions::validate() const {
@@ -169,7 +204,12 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   po.reference = opt.reference;
   if (opt.method == "joint" && po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   if (opt.progress) opt.progress("patent", 0.0);
-  const PatentResult patent = localize_patent(layout, couplings, po);
+  const DiagnosisOptions dopt = opt.diagnosis;
+  const ChannelRepair repair = repair_channels(layout, couplings, dopt);
+  const PatentResult patent = patent_start(repair, po);
+  for (size_t k = 0; k < couplings.diagnostics.size(); ++k)  // what the acquisition saw
+    out.diagnostics.push_back(diagnostic_from_json(couplings.diagnostics[k], "couplings: diagnostics[" + std::to_string(k) + "]"));
+  out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
   if (opt.method == "patent") {
     out.sensors = patent.sensors;
     out.summary = patent_summary(patent.summary);
@@ -177,16 +217,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.summary["time_s"] = patent.summary.seconds;
     patent_consistency(layout, couplings, &out);
   } else {
-    const MeasurementGraph graph = MeasurementGraph::build(layout, couplings);
-    JointOptions jo = joint_options(layout, opt, patent);
-    if (layout.num_head_coils() > 0) {
-      // Head coils start from a grid search with the sensors where the patent method put them.
-      std::vector<Pose> sensors;
-      for (int i = 0; i < layout.num_sensors(); ++i)
-        sensors.push_back(patent.sensors[i].ok() ? patent.sensors[i].pose : layout.sensors()[i].pose);
-      jo.initial_head = initial_head_coils(layout, graph, sensors);
-    }
-    const JointResult j = solve_joint(layout, graph, jo);
+    const JointResult j = joint_estimate(layout, couplings, repair, patent, opt, &out.diagnostics);
     out.sensors = j.sensors;
     out.head_coils = j.head_coils;
     out.device_to_head = device_to_head(out.head_coils);

@@ -17,6 +17,7 @@
 #include "io/couplings_io.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
+#include "diagnosis/options.h"
 #include "network/patent_method.h"
 
 namespace opmloc {
@@ -36,7 +37,8 @@ struct LocalizeOptions {
   /// or "ID1,ID2=DIST" (a known distance in m between two sensors).
   std::vector<std::string> scale_references;
   PatentOptions patent;          ///< zone settings of --method patent
-  bool repair = true;            ///< repair swaps and polarities (false: report only)
+  bool repair = true;            ///< repair the faults found (false: report only; network/faults.h)
+  DiagnosisOptions diagnosis;    ///< thresholds of the fault tests
   /// The joint method is initialised by the patent method restricted to the nearest
   /// receivers (they carry most of the information and make the start cheap).
   double init_zone_radius = 0.08;

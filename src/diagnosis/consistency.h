@@ -1,0 +1,56 @@
+// opmloc/diagnosis/consistency.h — sensors whose data disagree with themselves (moved),
+// and single couplings no model explains (outlier), after the network is estimated.
+//
+// Moved: a sensor that slipped sits at one pose for part of the acquisition and at
+// another for the rest. With every other sensor held at the estimate, its pose is fitted
+// to all its edges and to the two sides of a split, and the likelihood ratio
+// D = chi2_all - chi2_one - chi2_two is chi^2(6) for a sensor that stayed put. Splits
+// tried: its emissions against its receptions (threshold: the chi^2(6) quantile at
+// 1 - false_alarm), and every change point of the acquisition order (the couplings'
+// order, the schedule's; Bonferroni over the change points). The best is screened to
+// first order (one linearization) and refitted exactly when near its threshold. It is
+// declared moved when D / inflation exceeds the threshold and the two poses differ by
+// min_move_distance (a model error of real hardware also splits them, by less). A model error of the whole array
+// splits every sensor: when more than systematic_fraction of them pass, or the largest
+// is not relative_factor x the median, none is blamed.
+//
+// Outlier: an edge whose whitened residual norm^2 exceeds the chi^2(residuals)
+// quantile at 1 - false_alarm / (edges per sensor): no pose of its two ends explains it
+// (none, when more than systematic_fraction of the edges do: a model error).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "diagnosis/options.h"
+#include "estimation/measurement_graph.h"
+#include "estimation/network_state.h"
+#include "io/layout.h"
+#include "io/poses_io.h"
+
+namespace opmloc {
+
+struct SplitTest {
+  double statistic = 0;  ///< D (inflation removed)
+  double threshold = 0;
+  double separation = 0;  ///< m, between the emission and reception poses
+  Pose all, emit, receive;  ///< emit / receive: the two sides of the split
+  int emissions = 0, receptions = 0;
+  std::string what;         ///< the split, in words
+};
+
+/// The split test of sensor s (its edges in `graph`), the others held at x; `inflation`
+/// >= 1 divides the statistic (model error of the whole fit).
+SplitTest split_test(const Layout& layout, const MeasurementGraph& graph, const NetworkState& x, SensorIndex s,
+                     double inflation, const DiagnosisOptions& options);
+
+/// The sensor with the largest significant split, as a `moved` diagnostic (sensors[0]),
+/// or none. `skip[s]`: not tested.
+bool find_moved(const Layout& layout, const MeasurementGraph& graph, const NetworkState& x, double inflation,
+                const std::vector<bool>& skip, const DiagnosisOptions& options, Diagnostic* found, SplitTest* test);
+
+/// Edges beyond their outlier threshold (indices into graph.edges()), with diagnostics.
+std::vector<int> find_outliers(const Layout& layout, const MeasurementGraph& graph, const NetworkState& x,
+                               double inflation, const DiagnosisOptions& options, std::vector<Diagnostic>* found);
+
+}  // namespace opmloc

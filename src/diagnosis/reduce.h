@@ -1,0 +1,30 @@
+// opmloc/diagnosis/reduce.h — a layout and couplings without their dead channels: the
+// dead axes and coils of an EntryMask removed from the sensor models and from every
+// coupling (rows, columns and the covariance's entries), for the estimators that take
+// whole matrices (the pair estimator, the patent method). The joint solver takes the
+// mask itself (MeasurementGraph::build).
+#pragma once
+
+#include <vector>
+
+#include "estimation/measurement_graph.h"
+#include "io/couplings_io.h"
+#include "io/layout.h"
+
+namespace opmloc {
+
+/// The live rows (receiver axes) and columns (source coils) of a measurement.
+struct LiveEntries {
+  std::vector<int> rows, cols;
+};
+LiveEntries live_entries(const Layout& layout, const Measurement& m, const EntryMask& mask);
+
+/// The coupling, covariance (if any) and quadrature restricted to `live`.
+Measurement restrict_measurement(const Measurement& m, const LiveEntries& live);
+
+/// Sensors keep only their live axes (and gains) and coils; measurements only their live
+/// entries (those left with none are dropped).
+Layout reduced_layout(const Layout& layout, const EntryMask& mask);
+CouplingSet reduced_couplings(const Layout& layout, const CouplingSet& couplings, const EntryMask& mask);
+
+}  // namespace opmloc

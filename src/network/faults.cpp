@@ -1,0 +1,162 @@
+#include "network/faults.h"
+
+#include <algorithm>
+
+#include "diagnosis/assignment.h"
+#include "diagnosis/consistency.h"
+#include "diagnosis/dead_channels.h"
+#include "diagnosis/polarity.h"
+#include "diagnosis/reduce.h"
+#include "estimation/edge_model.h"
+#include "estimation/gauge.h"
+#include "math/statistics.h"
+
+namespace opmloc {
+
+ChannelRepair repair_channels(const Layout& L, const CouplingSet& C, const DiagnosisOptions& o) {
+  ChannelRepair r;
+  DeadChannels dead = find_dead_channels(L, C, o);
+  r.mask = std::move(dead.mask);
+  r.diagnostics = dead.found;
+  ReversedChannels rev = find_reversed_channels(L, C, r.mask, o);
+  for (auto& d : r.diagnostics) d.repaired = true;  // left out
+  for (auto& d : rev.found) d.repaired = true;      // negated back
+  r.couplings = C;
+  undo_reversals(rev.found, L, &r.couplings);
+  r.diagnostics.insert(r.diagnostics.end(), rev.found.begin(), rev.found.end());
+  Swaps sw = find_swaps_from_distances(L, r.couplings, r.mask, o);
+  for (auto& d : sw.found) d.repaired = true;
+  r.place = std::move(sw.place);
+  r.start = with_places(L, r.place);
+  r.diagnostics.insert(r.diagnostics.end(), sw.found.begin(), sw.found.end());
+  return r;
+}
+
+PatentResult patent_start(const ChannelRepair& r, const PatentOptions& po) {
+  const bool masked = std::any_of(r.mask.dead_axis.begin(), r.mask.dead_axis.end(),
+                                  [](const auto& v) { return std::find(v.begin(), v.end(), true) != v.end(); }) ||
+                      std::any_of(r.mask.dead_coil.begin(), r.mask.dead_coil.end(),
+                                  [](const auto& v) { return std::find(v.begin(), v.end(), true) != v.end(); });
+  if (!masked) return localize_patent(r.start, r.couplings, po);
+  const Layout reduced = reduced_layout(r.start, r.mask);
+  CouplingSet c = reduced_couplings(r.start, r.couplings, r.mask);
+  return localize_patent(reduced, c, po);
+}
+
+namespace {
+
+// Robust scale of the whitened residuals: the median over edges of r^2 / its chi^2
+// median, at least 1 (a few faulty edges do not move it; a model error of the whole
+// array does).
+double robust_inflation(const Layout& L, const MeasurementGraph& G, const NetworkState& x) {
+  std::vector<double> v;
+  EdgeLinearization lin;
+  for (const Edge& e : G.edges()) {
+    if (e.residuals() == 0) continue;
+    linearize_edge(L, x, e, FieldModel::kExact, EdgeJacobians::kNone, &lin);
+    v.push_back(lin.residual.squaredNorm() / chi2_quantile(0.5, e.residuals()));
+  }
+  if (v.empty()) return 1.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return std::max(1.0, v[v.size() / 2]);
+}
+
+struct Work {
+  const Layout& L;
+  const ChannelRepair& repair;
+  std::vector<bool> keep;   // per measurement
+  std::vector<int> moved;   // sensors
+  std::vector<PoseEstimate> moved_estimate;
+};
+
+JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) {
+  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+  if (previous) {
+    jo.initial = previous->state.pose;
+    jo.initial_valid.assign(w.L.num_sensors(), true);
+    jo.initial_head = previous->state.head;
+  }
+  return solve_joint(w.L, G, jo);
+}
+
+// Step 4: one moved sensor at a time.
+void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointResult* j,
+                  std::vector<Diagnostic>* diags) {
+  for (int round = 0; round < o.max_moved; ++round) {
+    const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+    std::vector<bool> skip(w.L.num_sensors(), false);
+    for (int s : w.moved) skip[s] = true;
+    Diagnostic d;
+    SplitTest t;
+    if (!find_moved(w.L, G, j->state, robust_inflation(w.L, G, j->state), skip, o, &d, &t)) return;
+    const int s = w.L.sensor_index(d.sensors[0], "moved").value;
+    w.moved.push_back(s);
+    w.moved_estimate.push_back(j->sensors[s]);
+    for (size_t k = 0; k < w.repair.couplings.measurements.size(); ++k) {
+      const Measurement& m = w.repair.couplings.measurements[k];
+      if (m.receiver_ref.value == s || (m.source_ref.is_sensor() && m.source_ref.index == s)) w.keep[k] = false;
+    }
+    d.repaired = true;
+    diags->push_back(d);
+    *j = solve(w, jo, j);
+  }
+}
+
+// Step 5: outlier couplings, left out once.
+void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointResult* j,
+                     std::vector<Diagnostic>* diags) {
+  for (int round = 0; round < o.max_outlier_rounds; ++round) {
+    const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+    std::vector<Diagnostic> found;
+    const std::vector<int> edges = find_outliers(w.L, G, j->state, robust_inflation(w.L, G, j->state), o, &found);
+    if (edges.empty()) return;
+    for (int k : edges) w.keep[G.edges()[k].measurement] = false;
+    for (auto& d : found) d.repaired = true;
+    diags->insert(diags->end(), found.begin(), found.end());
+    *j = solve(w, jo, j);
+  }
+}
+
+// Step 6: swaps; the output frame refitted on the assigned places.
+void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, std::vector<Diagnostic>* diags) {
+  const Swaps sw = find_swaps(L, j->sensors, o);
+  if (sw.found.empty()) return;
+  const SE3 T = fit_to_layout(j->sensors, L, &sw.place);
+  transform_estimates(T, &j->sensors);
+  for (auto& h : j->head_coils) {
+    h.position = T.apply(h.position);
+    h.axis = T.rotate(h.axis);
+    h.position_covariance = T.R * h.position_covariance * T.R.transpose();
+  }
+  j->to_output = T.compose(j->to_output);
+  for (auto d : sw.found) {
+    d.repaired = true;
+    diags->push_back(d);
+  }
+}
+
+}  // namespace
+
+JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
+                                 const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
+  Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}};
+  JointResult j = solve(w, jo, nullptr);
+  remove_moved(w, jo, o, &j, diags);
+  remove_outliers(w, jo, o, &j, diags);
+  const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == "swapped"; });
+  if (!swapped) repair_swaps(L, o, &j, diags);
+  for (size_t k = 0; k < w.moved.size(); ++k) {
+    PoseEstimate& e = j.sensors[w.moved[k]];
+    e = w.moved_estimate[k];
+    e.status = Status::kMoved;
+  }
+  for (int s = 0; s < L.num_sensors(); ++s) {  // nothing live left
+    const auto& a = repair.mask.dead_axis, &c = repair.mask.dead_coil;
+    const bool no_axis = s < static_cast<int>(a.size()) && std::all_of(a[s].begin(), a[s].end(), [](bool b) { return b; });
+    const bool no_coil = s < static_cast<int>(c.size()) && std::all_of(c[s].begin(), c[s].end(), [](bool b) { return b; });
+    if (no_axis && no_coil) j.sensors[s].status = Status::kDead;
+  }
+  return j;
+}
+
+}  // namespace opmloc
