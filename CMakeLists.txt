@@ -39,7 +39,9 @@ add_library(opmloc_io STATIC
   src/io/poses_io.cpp
   src/io/exports.cpp
   src/io/head_pos_io.cpp
-  src/io/mat_file.cpp)
+  src/io/mat_file.cpp
+  src/io/fif_reader.cpp
+  src/io/fil_reader.cpp)
 target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_json PRIVATE PkgConfig::MATIO)
 
 # acquisition: coupling-level simulator (and, later, recordings and demodulation).

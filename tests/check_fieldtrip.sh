@@ -5,7 +5,14 @@
 set -euo pipefail
 bin="$1"; dir="$(mktemp -d)"
 trap 'rm -rf "$dir"' EXIT
-"$bin" layout --preset adult16 --head-coils 4 --output "$dir/nom.json" --truth "$dir/truth.json" -q
+"$bin" layout --preset adult16 --head-coils 4 --output "$dir/nom0.json" --truth "$dir/truth.json" -q
+/usr/bin/python3 - "$dir" <<'PY'  # the vendor's channel names, with dashes
+import json, sys
+L = json.load(open(sys.argv[1] + "/nom0.json"))
+for s in L["sensors"]:
+    s["channels"] = ["FL-" + s["id"][1:] + "-b" + a for a in "xyz"]
+json.dump(L, open(sys.argv[1] + "/nom.json", "w"))
+PY
 "$bin" couplings --layout "$dir/truth.json" --output "$dir/c.json" -q
 "$bin" localize --layout "$dir/nom.json" --couplings "$dir/c.json" --output "$dir/p.json" -q
 "$bin" export --poses "$dir/p.json" --layout "$dir/nom.json" --format fieldtrip --output "$dir/grad.mat" -q
@@ -28,7 +35,8 @@ check(isequal(size(grad.chanpos), [nchan 3]) && isequal(size(grad.chanori), [nch
 check(max(abs(sqrt(sum(grad.chanori.^2, 2)) - 1)) < 1e-9, 'unit orientations');
 check(isequal(size(grad.tra), [nchan nchan]) && strcmp(grad.unit, 'm'), 'tra / unit');
 check(max(abs(grad.chanpos(1, :) - first)) < 1e-9, 'first position');
-check(strcmp(grad.label{1}(end-1:end), '-X'), 'channel name');
+check(strcmp(grad.label{1}, 'FL-001-bx') && strcmp(grad.label{3}, 'FL-001-bz'), 'vendor channel names');
+check(iscellstr(grad.status) && numel(grad.pos_std) == nchan, 'status / pos_std');
 check(isequal(grad.fid.label(1:3)', {'NAS', 'LPA', 'RPA'}) && isequal(size(grad.fid.pos), [4 3]), 'fid');
 check(max(abs(grad.fid.pos(1, :) - nas)) < 1e-9, 'nasion position');
 R = device_to_head(1:3, 1:3);

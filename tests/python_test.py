@@ -199,5 +199,153 @@ class HeadFrame(unittest.TestCase):
         self.assertTrue(np.all(pos[:, 7] > 0.99))  # goodness of fit
 
 
+class VendorFiles(unittest.TestCase):
+    """FIF written by MNE in its four sample formats and a FIL _meg.bin, read natively;
+    a vendor FIF (the way a lab gets one) demodulated like the program's own recording;
+    the exports loaded by MNE, scipy and the FIF's own info."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.mkdtemp()
+        cls.bin = os.environ.get("OPMLOC_BINARY", "opmloc")
+
+    def _raw(self, n_ch=7, n=3000, seed=0):
+        import mne
+        rng = np.random.default_rng(seed)
+        names = [f"FL-{k:02d}-bz" for k in range(n_ch - 2)] + ["a-very-long-channel-name-x", "STI101"]
+        info = mne.create_info(names, 1000.0, ["mag"] * (n_ch - 1) + ["stim"])
+        data = rng.normal(scale=1e-12, size=(n_ch, n))
+        data[-1] = (np.arange(n) > 700) * 5.0
+        return mne.io.RawArray(data, info, verbose="error")
+
+    def test_fif_in_all_four_formats_reads_back_bit_exact_against_mne(self):
+        import mne
+        raw = self._raw()
+        for fmt in ("single", "double", "int", "short"):
+            fname = os.path.join(self.tmp, f"f_{fmt}_raw.fif")
+            raw.save(fname, fmt=fmt, buffer_size_sec=0.25, overwrite=True, verbose="error")
+            want = mne.io.read_raw_fif(fname, verbose="error")
+            got, meta = opmloc.read_raw(fname)
+            self.assertEqual(meta["format"], fmt)
+            self.assertEqual(meta["names"], want.ch_names)  # long names too
+            self.assertEqual(meta["sample_rate"], want.info["sfreq"])
+            self.assertTrue(np.array_equal(got, want.get_data().T), fmt)
+
+    def test_fif_skips_read_as_mne_reads_them(self):
+        import mne
+        raw = self._raw(seed=1)
+        raw.set_annotations(mne.Annotations([1.0], [0.5], ["BAD_ACQ_SKIP"]))
+        fname = os.path.join(self.tmp, "skip_raw.fif")
+        raw.save(fname, buffer_size_sec=0.25, overwrite=True, verbose="error")
+        want = mne.io.read_raw_fif(fname, verbose="error").get_data().T
+        got, meta = opmloc.read_raw(fname)
+        self.assertEqual(got.shape, want.shape)
+        self.assertTrue(np.array_equal(got, want))
+        self.assertEqual(meta["skips"], [[1000, 1500]])
+
+    def test_bad_fif_raises_input_error(self):
+        fname = os.path.join(self.tmp, "bad_raw.fif")
+        raw = self._raw(seed=2)
+        raw.save(fname, overwrite=True, verbose="error")
+        with open(fname, "rb") as f:
+            b = f.read()
+        for cut in (10, len(b) // 2):
+            with open(fname, "wb") as f:
+                f.write(b[:cut])
+            with self.assertRaises(opmloc.InputError):
+                opmloc.read_raw(fname)
+
+    def test_fil_bin_round_trip(self):
+        rng = np.random.default_rng(3)
+        x = rng.normal(scale=1e-12, size=(500, 4))
+        root = os.path.join(self.tmp, "sub-01_task-x")
+        (x * 1e15).astype(">f4").tofile(root + "_meg.bin")  # fT, big-endian float32, sample-major
+        with open(root + "_channels.tsv", "w") as f:
+            f.write("name\ttype\tunits\tstatus\n")
+            for k in range(4):
+                f.write(f"G2-A{k}-RAD\tMEGMAG\tfT\tgood\n")
+        with open(root + "_meg.json", "w") as f:
+            json.dump({"SamplingFrequency": 1200, "PowerLineFrequency": 50}, f)
+        got, meta = opmloc.read_raw(root + "_meg.bin")
+        self.assertEqual(meta["names"][1], "G2-A1-RAD")
+        self.assertEqual(meta["sample_rate"], 1200)
+        np.testing.assert_allclose(got, (x * 1e15).astype(">f4").astype(float) * 1e-15, rtol=0, atol=1e-27)
+
+    def test_vendor_fif_demodulates_as_the_own_recording(self):
+        import subprocess
+        import mne
+        import scipy.io
+        t = lambda name: os.path.join(self.tmp, name)
+        run = lambda *a: subprocess.run([self.bin, *a, "-q"], check=True)
+        run("layout", "--preset", "adult32", "--output", t("v_nom.json"), "--truth", t("v_truth.json"), "--seed", "4")
+        run("simulate", "--layout", t("v_truth.json"), "--output", t("v_rec"), "--seed", "9")
+        # Rewritten as a lab gets it: vendor names with dashes, zero locations, float32,
+        # 2 s before a trigger on STI101, the emitters' own channels at the rail.
+        lay = _load(t("v_nom.json"))
+        names = {}
+        for s in lay["sensors"]:
+            s["channels"] = [f"FL{s['id'][1:]}-b{a}" for a in "xyz"]
+            names.update({(s["id"], k): n for k, n in enumerate(s["channels"])})
+        with open(t("v_nom_vendor.json"), "w") as f:
+            json.dump(lay, f)
+        x = np.load(t("v_rec/samples.npy"))
+        meta = _load(t("v_rec/recording.json"))
+        fs, pre = meta["sample_rate"], int(2 * meta["sample_rate"])
+        data = np.nan_to_num(x, nan=6e-9).T
+        data = np.concatenate([np.zeros((data.shape[0], pre)), data], axis=1)
+        stim = (np.arange(data.shape[1]) >= pre)[None, :] * 5.0
+        ch = [names[(c["sensor"], c["axis"])] for c in meta["channels"]]
+        info = mne.create_info(ch + ["STI101"], fs, ["mag"] * len(ch) + ["stim"])
+        mne.io.RawArray(np.concatenate([data, stim]), info, verbose="error").save(
+            t("v_raw.fif"), fmt="single", overwrite=True, verbose="error")
+        run("demodulate", t("v_raw.fif"), "--layout", t("v_nom_vendor.json"), "--schedule", t("v_rec/schedule.json"),
+            "--trigger", "STI101", "--output", t("v_c_fif.json"))
+        run("demodulate", t("v_rec"), "--output", t("v_c_dir.json"))
+        a, b = _load(t("v_c_dir.json")), _load(t("v_c_fif.json"))
+        A = {(m["source"], m["receiver"]): m for m in a["measurements"]}
+        self.assertEqual(len(a["measurements"]), len(b["measurements"]))
+        z = np.concatenate([((np.array(m["coupling"]) - A[(m["source"], m["receiver"])]["coupling"]) /
+                             np.array(m["sigma"])).ravel() for m in b["measurements"]])
+        self.assertLess(np.sqrt(np.mean(z * z)), 0.05)
+        run("localize", "--layout", t("v_nom_vendor.json"), "--couplings", t("v_c_fif.json"), "--output", t("v_p.json"))
+        run("localize", "--layout", t("v_nom.json"), "--couplings", t("v_c_dir.json"), "--output", t("v_p0.json"))
+        p, p0 = _load(t("v_p.json")), _load(t("v_p0.json"))
+        for s, s0 in zip(p["sensors"], p0["sensors"]):
+            self.assertLess(np.linalg.norm(np.subtract(s["position"], s0["position"])), 1e-4)
+        self.assertEqual(p["sensors"][0]["channels"], ["FL001-bx", "FL001-by", "FL001-bz"])
+        # the Python entry point gives the same couplings from the mne.io.Raw
+        raw = mne.io.read_raw_fif(t("v_raw.fif"), verbose="error")
+        c = opmloc.mne.demodulate(raw, t("v_nom_vendor.json"), t("v_rec/schedule.json"), trigger="STI101")
+        np.testing.assert_allclose(c["coupling"], np.array([m["coupling"] for m in b["measurements"]]), rtol=1e-12,
+                                   atol=1e-20)
+        # apply_poses fills every OPM channel of the FIF's own info, by vendor name
+        updated = opmloc.mne.apply_poses(raw.info, t("v_p.json"), layout=t("v_nom_vendor.json"))
+        self.assertEqual(len(updated), 96)
+        self.assertTrue(all(np.isfinite(raw.info["chs"][k]["loc"][:3]).all() for k in range(96)))
+        with self.assertRaises(opmloc.InputError):
+            opmloc.mne.apply_poses(raw.info, t("v_p0.json"))  # S001-X...: not this file's names
+        # the exports load: FieldTrip .mat in scipy with the vendor labels; FIL tables
+        run("export", "--poses", t("v_p.json"), "--layout", t("v_nom_vendor.json"), "--format", "fieldtrip",
+            "--output", t("v_grad.mat"))
+        g = scipy.io.loadmat(t("v_grad.mat"), simplify_cells=True)["grad"]
+        self.assertEqual(list(g["label"][:3]), ["FL001-bx", "FL001-by", "FL001-bz"])
+        self.assertEqual(g["chanpos"].shape, (96, 3))
+        run("export", "--poses", t("v_p.json"), "--layout", t("v_nom_vendor.json"), "--format", "fil",
+            "--output", t("v_sub"))
+        with open(t("v_sub_channels.tsv")) as f:
+            rows = [line.rstrip("\n").split("\t") for line in f]
+        self.assertEqual(rows[0][:4], ["name", "type", "units", "status"])
+        self.assertEqual(len(rows), 97)
+        self.assertFalse(os.path.exists(t("v_sub_coordsystem.json")))  # no fiducials: no file MNE would stop on
+
+    def test_not_ok_sensors_are_bad_not_dropped(self):
+        lay = _load(NOMINAL)
+        p = opmloc.localize(NOMINAL, NOISY)["document"]
+        p["sensors"][2]["status"] = "moved"
+        info = opmloc.mne.make_info(p, 1000.0, layout=lay)
+        self.assertEqual(len(info["ch_names"]), 24)
+        self.assertEqual(info["bads"], ["S003-X", "S003-Y", "S003-Z"])
+
+
 if __name__ == "__main__":
     unittest.main(verbosity=2)

@@ -21,7 +21,7 @@ import numpy as np
 from . import _core
 from ._core import InputError
 
-__all__ = ["couplings", "localize", "crb", "simulate", "demodulate", "InputError"]
+__all__ = ["couplings", "localize", "crb", "simulate", "demodulate", "read_raw", "InputError"]
 
 
 def _document(obj, what):
@@ -63,6 +63,7 @@ def _couplings_arrays(doc):
     stack = (lambda v: np.array(v, dtype=float)) if len(shapes) == 1 else (lambda v: [np.array(x, float) for x in v])
     out["coupling"] = stack([m["coupling"] for m in ms])
     out["sigma"] = stack([m["sigma"] for m in ms]) if ms and all("sigma" in m for m in ms) else None
+    out["document"] = doc
     return out
 
 
@@ -125,3 +126,15 @@ def demodulate(samples, info):
     """Couplings (as couplings() returns) from a recording's samples and info dict."""
     doc = _core.demodulate(np.ascontiguousarray(samples, dtype=float), json.dumps(info))
     return _couplings_arrays(json.loads(doc))
+
+
+def read_raw(path):
+    """A vendor recording read natively (what `opmloc demodulate` reads): a FIF raw file
+    or a FIL/BIDS _meg.bin. Returns (samples (S, C) float64 in SI units, calibrated as MNE
+    calibrates them; meta dict with names, sample_rate and, for FIF, format and skips)."""
+    path = os.fspath(path)
+    if path.endswith("_meg.bin"):
+        samples, meta = _core.read_fil(path)
+    else:
+        samples, meta = _core.read_fif(path)
+    return samples, json.loads(meta)

@@ -1,8 +1,12 @@
-"""opmloc.mne — sensor poses into MNE-Python's measurement info.
+"""opmloc.mne — sensor poses into MNE-Python's measurement info, and any mne.io.Raw into
+opmloc's couplings.
 
-One MEG channel per sensing axis, named "<sensor id>-X|Y|Z" (as `opmloc export`), with an
-OPM coil type, in the device coordinate frame, `loc` from the poses: loc[0:3] the cell
-centre (m) and loc[3:12] the channel's coil frame, whose z (loc[9:12]) is the sensing axis.
+One MEG channel per sensing axis, named as the recording names it (the layout's
+`channels`, copied into the poses file; else "<sensor id>-X|Y|Z", as `opmloc export`),
+with an OPM coil type, in the device coordinate frame, `loc` from the poses: loc[0:3] the
+cell centre (m) and loc[3:12] the channel's coil frame, whose z (loc[9:12]) is the
+sensing axis. A sensor that is not "ok" keeps its channels, at its nominal pose when the
+layout gives it, and they go into info["bads"]: never silently dropped.
 
 With head coils in the poses file, the head frame comes too: `info["dev_head_t"]` is the
 poses' `device_to_head` (Neuromag convention: x toward RPA, y toward the nasion), and
@@ -14,7 +18,10 @@ import json
 
 import numpy as np
 
-__all__ = ["make_info", "apply_poses", "COIL_TYPES"]
+from . import InputError, _couplings_arrays, _document
+from . import _core
+
+__all__ = ["make_info", "apply_poses", "demodulate", "COIL_TYPES", "InputError"]
 
 # MNE's OPM coil types (mne.io.constants.FIFF).
 COIL_TYPES = {
@@ -41,7 +48,8 @@ def _axis_label(a, k):
 
 
 def _models(layout):
-    """Per sensor id: (measure axes in the sensor frame, coil type)."""
+    """Per sensor id: (measure axes in the sensor frame, coil type, channel names or None,
+    nominal position, nominal axes)."""
     if layout is None:
         return {}
     doc = _load(layout)
@@ -51,9 +59,10 @@ def _models(layout):
         model = s.get("model", default)
         coil = int(model.get("coil_type", default.get("coil_type", _DEFAULT_COIL)))
         if coil not in COIL_TYPES:
-            raise ValueError(f"layout: sensors[{s['id']}].model.coil_type: {coil} is not an OPM "
+            raise InputError(f"layout: sensors[{s['id']}].model.coil_type: {coil} is not an OPM "
                              f"coil type ({', '.join(map(str, COIL_TYPES))})")
-        out[s["id"]] = (np.asarray(model["measure_axes"], float), coil)
+        out[s["id"]] = (np.asarray(model["measure_axes"], float), coil, s.get("channels"),
+                        np.asarray(s["position"], float), np.asarray(s["axes"], float).T)
     return out
 
 
@@ -72,19 +81,26 @@ def _coil_frame(R, a):
 
 
 def _channels(poses, layout, coil_type):
+    """(name, loc, coil type, good) per sensing axis of every sensor of the poses."""
     models = _models(layout)
     chans = []
     for s in poses["sensors"]:
-        if s["status"] != "ok":
-            continue
-        R = np.array(s["axes"], float).T  # columns = the sensor's axes
-        axes, coil = models.get(s["id"], (np.eye(3), _DEFAULT_COIL))
+        ok = s["status"] == "ok"
+        axes, coil, names, nominal_p, nominal_R = models.get(s["id"], (np.eye(3), _DEFAULT_COIL, None, None, None))
+        if "position" in s and "axes" in s:
+            p, R = np.asarray(s["position"], float), np.array(s["axes"], float).T  # columns = the sensor's axes
+        elif nominal_p is not None:
+            p, R = nominal_p, nominal_R
+        else:
+            p, R = np.zeros(3), np.eye(3)
+        names = s.get("channels") or names
         if coil_type is not None:
             coil = int(coil_type)
         for k, a in enumerate(axes):
             F = _coil_frame(R, a)
-            loc = np.concatenate([np.asarray(s["position"], float), F[:, 0], F[:, 1], F[:, 2]])
-            chans.append((f"{s['id']}-{_axis_label(a, k)}", loc, coil))
+            loc = np.concatenate([p, F[:, 0], F[:, 1], F[:, 2]])
+            name = names[k] if names and k < len(names) else f"{s['id']}-{_axis_label(a, k)}"
+            chans.append((name, loc, coil, ok))
     return chans
 
 
@@ -92,18 +108,19 @@ def make_info(poses_path, sfreq, layout=None, coil_type=None):
     """mne.Info with one magnetometer channel per sensing axis of every "ok" sensor.
 
     poses_path: opmloc.poses/1 file (or its dict); sfreq: Hz; layout: optional layout
-    file giving each sensor's measuring axes and `coil_type` (an extension key of the
-    sensor model: 8001, 8002, 8101 or 8201; default 8001); coil_type overrides it.
+    file giving each sensor's measuring axes, channel names and `coil_type` (an
+    extension key of the sensor model: 8001, 8002, 8101 or 8201; default 8001);
+    coil_type overrides it. Channels of sensors that are not "ok" are in info["bads"].
     """
     import mne
     from mne.io.constants import FIFF
 
     poses = _load(poses_path)
     chans = _channels(poses, layout, coil_type)
-    if not chans:
-        raise ValueError(f"{poses_path}: no sensor with status \"ok\"")
+    if not any(c[3] for c in chans):
+        raise InputError(f"{poses_path}: no sensor with status \"ok\"")
     info = mne.create_info([c[0] for c in chans], float(sfreq), ch_types="mag")
-    for ch, (_, loc, coil) in zip(info["chs"], chans):
+    for ch, (_, loc, coil, _ok) in zip(info["chs"], chans):
         ch["coil_type"] = getattr(FIFF, COIL_TYPES[coil])
         ch["loc"][:] = loc
         ch["coord_frame"] = FIFF.FIFFV_COORD_DEVICE
@@ -113,6 +130,7 @@ def make_info(poses_path, sfreq, layout=None, coil_type=None):
         info["dev_head_t"] = mne.transforms.Transform("meg", "head", dev_head)
         if dig:
             info["dig"] = dig
+        info["bads"] = [c[0] for c in chans if not c[3]]
     return info
 
 
@@ -139,13 +157,53 @@ def _head_frame(poses):
 
 
 def apply_poses(info, poses_path, layout=None):
-    """Update, in place, the `loc` of the channels of `info` named as make_info names them
-    from the poses; returns the list of channel names that were updated."""
+    """Update, in place, the channels of `info` (e.g. a vendor FIF's raw.info) from the
+    poses: `loc`, the coil type (from the layout, default QuSpin 8001) and the device
+    frame; the channels of sensors that are not "ok" are added to info["bads"]. Channels
+    are matched by name (the layout's `channels`, as the recording names them). Raises
+    InputError naming the channels of the poses that `info` does not have. Returns the
+    list of channel names updated."""
+    from mne.io.constants import FIFF
+
     poses = _load(poses_path)
-    by_name = {name: loc for name, loc, _ in _channels(poses, layout, None)}
+    chans = _channels(poses, layout, None)
+    have = set(info["ch_names"])
+    missing = [c[0] for c in chans if c[0] not in have]
+    if missing:
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise InputError(f"{poses_path}: {len(missing)} channels are not in the info: "
+                         f"{', '.join(missing[:5])}{more} (give the layout's sensors the recording's "
+                         f"channel names in \"channels\")")
+    by_name = {c[0]: c for c in chans}
     updated = []
     for ch in info["chs"]:
-        if ch["ch_name"] in by_name:
-            ch["loc"][:] = by_name[ch["ch_name"]]
-            updated.append(ch["ch_name"])
+        c = by_name.get(ch["ch_name"])
+        if c is None:
+            continue
+        ch["loc"][:] = c[1]
+        ch["coil_type"] = getattr(FIFF, COIL_TYPES[c[2]])
+        ch["coord_frame"] = FIFF.FIFFV_COORD_DEVICE
+        ch["kind"] = FIFF.FIFFV_MEG_CH
+        ch["unit"] = FIFF.FIFF_UNIT_T
+        updated.append(ch["ch_name"])
+    bads = [c[0] for c in chans if not c[3]]
+    with info._unlock():
+        info["bads"] = list(dict.fromkeys(list(info["bads"]) + bads))
     return updated
+
+
+def demodulate(raw, layout, schedule, *, trigger=None, t0=None):
+    """Couplings (as opmloc.couplings() returns) from any mne.io.Raw recorded while the
+    schedule played: the layout's channels picked by name, time 0 at the trigger
+    channel's first rising edge (or t0 seconds after the first sample), a source's own
+    channels left out during its spans, samples beyond the linear range left out.
+
+    raw: mne.io.Raw (data in T); layout, schedule: paths or dicts (opmloc.layout/1,
+    opmloc.schedule/1); trigger: channel name, e.g. "STI101"."""
+    if trigger is None and t0 is None:
+        raise InputError("demodulate: give trigger= (a channel name) or t0= (seconds): where time 0 of the schedule is")
+    data = np.ascontiguousarray(raw.get_data().T, dtype=float)
+    doc = _core.demodulate_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
+                                  _document(schedule, "schedule"), str(trigger or ""),
+                                  float("nan") if t0 is None else float(t0), float(raw.info.get("line_freq") or 0.0))
+    return _couplings_arrays(json.loads(doc))

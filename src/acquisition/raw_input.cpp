@@ -1,8 +1,139 @@
 #include "acquisition/raw_input.h"
 
+#include <algorithm>
 #include <filesystem>
+#include <map>
+
+#include "acquisition/schedule.h"
+#include "io/fif_reader.h"
+#include "io/fil_reader.h"
 
 namespace opmloc {
+
+namespace {
+
+bool ends_with(const std::string& s, const std::string& t) {
+  return s.size() >= t.size() && s.compare(s.size() - t.size(), t.size(), t) == 0;
+}
+
+// Runs of samples to leave out of channel c: where `bad(n)` holds.
+template <class Bad>
+void flag_runs(int c, long samples, const std::string& kind, Bad bad, std::vector<SampleFlag>* flags) {
+  for (long n = 0; n < samples;) {
+    if (!bad(n)) {
+      ++n;
+      continue;
+    }
+    long e = n;
+    while (e < samples && bad(e)) ++e;
+    flags->push_back({c, n, e, kind});
+    n = e;
+  }
+}
+
+std::string infer_protocol(const std::vector<Span>& spans) {
+  for (const Span& s : spans)
+    for (const Drive& d : s.drives)
+      if (!d.code.empty()) return "cdm";
+  for (const Span& s : spans)
+    if (s.drives.size() > 1 && s.drives[0].start == s.drives[1].start) return "fdm";
+  return "tdm";
+}
+
+double linear_range_of(const Layout& L, const RawInputOptions& o) {
+  if (o.linear_range > 0) return o.linear_range;
+  const auto r = L.sensors().empty() ? std::nullopt : L.sensors().front().model.linear_range;
+  return r && *r > 0 ? *r : kDefaultLinearRange;
+}
+
+// Layout channels found in the file: (sensor, axis) -> column.
+std::vector<std::pair<RecChannel, size_t>> match_channels(const VendorSamples& v, const Layout& L, const std::string& what,
+                                                          std::vector<std::string>* warnings) {
+  std::map<std::string, size_t> col;
+  for (size_t c = 0; c < v.names.size(); ++c) col.emplace(v.names[c], c);
+  std::vector<std::pair<RecChannel, size_t>> out;
+  std::string missing;
+  int n_missing = 0;
+  for (int s = 0; s < L.num_sensors(); ++s)
+    for (int a = 0; a < L.sensors()[s].model.n(); ++a) {
+      const std::string name = L.channel_name(SensorIndex(s), a);
+      const auto it = col.find(name);
+      if (it == col.end()) {
+        if (n_missing++ < 5) missing += (missing.empty() ? "" : ", ") + name;
+        continue;
+      }
+      out.push_back({RecChannel{L.sensors()[s].id, a}, it->second});
+    }
+  if (out.empty())
+    throw InputError(what + ": none of the layout's channels is in the file (first missing: " + missing +
+                     "); give each sensor its \"channels\" names in the layout");
+  if (n_missing > 0 && warnings)
+    warnings->push_back(std::to_string(n_missing) + " layout channels are not in " + what + " (" + missing +
+                        (n_missing > 5 ? ", ..." : "") + "): their sensors are measured on fewer axes");
+  return out;
+}
+
+long time_zero(const VendorSamples& v, const RawInputOptions& o, const std::string& what) {
+  if (std::isfinite(o.t0)) {
+    if (o.t0 < 0) throw InputError("--t0: must be non-negative");
+    return std::lround(o.t0 * v.sample_rate);
+  }
+  if (o.trigger.empty()) throw InputError(what + ": give --trigger CHANNEL or --t0 SECONDS: where time 0 of the schedule is");
+  const auto it = std::find(v.names.begin(), v.names.end(), o.trigger);
+  if (it == v.names.end()) throw InputError("--trigger: no channel \"" + o.trigger + "\" in " + what);
+  return first_rising_edge(*v.data, v.samples, v.names.size(), static_cast<size_t>(it - v.names.begin()),
+                           what + ": trigger " + o.trigger);
+}
+
+}  // namespace
+
+long first_rising_edge(const std::vector<double>& d, long samples, size_t C, size_t c, const std::string& what) {
+  double peak = 0;
+  for (long n = 0; n < samples; ++n) peak = std::max(peak, std::abs(d[n * C + c]));
+  if (!(peak > 0)) throw InputError(what + ": the channel is flat: no rising edge");
+  const double thr = 0.5 * peak;
+  for (long n = 1; n < samples; ++n)
+    if (d[(n - 1) * C + c] < thr && d[n * C + c] >= thr) return n;
+  throw InputError(what + ": no rising edge (the channel never goes from below to above half its peak)");
+}
+
+RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const std::string& schedule_path,
+                               const RawInputOptions& o, const std::string& what, std::vector<double>* samples) {
+  if (schedule_path.empty()) throw InputError(what + ": --schedule: a vendor file needs the drive program (opmloc.schedule/1)");
+  return vendor_recording(v, L, read_schedule(schedule_path, L), o, what, schedule_path, samples);
+}
+
+RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const ScheduleFile& sched,
+                               const RawInputOptions& o, const std::string& what, const std::string& schedule_path,
+                               std::vector<double>* samples) {
+  const auto matched = match_channels(v, L, what, o.warnings);
+  const long t0 = time_zero(v, o, what);
+  RecordingInfo info;
+  info.sample_rate = v.sample_rate;
+  info.samples = v.samples;
+  info.frame = L.frame;
+  info.line_frequency = v.line_frequency;
+  info.schedule = to_recording_schedule(sched, L, v.sample_rate, static_cast<double>(t0), v.samples, schedule_path);
+  info.protocol = infer_protocol(info.schedule);
+  const size_t C = v.names.size(), M = matched.size();
+  samples->assign(static_cast<size_t>(v.samples) * M, 0.0);
+  for (size_t k = 0; k < M; ++k) {
+    info.channels.push_back(matched[k].first);
+    const size_t c = matched[k].second;
+    for (long n = 0; n < v.samples; ++n) (*samples)[n * M + k] = (*v.data)[n * C + c];
+  }
+  const double range = linear_range_of(L, o);
+  for (size_t k = 0; k < M; ++k) {
+    const int ch = static_cast<int>(k);
+    auto at = [&](long n) { return (*samples)[n * M + k]; };
+    flag_runs(ch, v.samples, "nonlinear", [&](long n) { return !(std::abs(at(n)) < range); }, &info.flags);
+    for (const auto& [a, b] : v.gaps) info.flags.push_back({ch, a, b, "dead"});
+    for (const Span& s : info.schedule)  // an emitter does not measure while it emits
+      if (s.source == info.channels[k].sensor) info.flags.push_back({ch, s.start, s.stop, "blind"});
+  }
+  validate_recording(info, L, what);
+  return info;
+}
 
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& o, std::vector<double>* samples) {
   std::error_code ec;
@@ -11,7 +142,31 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
       throw InputError("--schedule/--trigger/--t0: a recording directory carries its own schedule");
     return read_recording(path, samples);
   }
-  throw InputError(path + ": not a recording directory");
+  const bool fif = ends_with(path, ".fif") || ends_with(path, ".fif.gz");
+  const bool fil = ends_with(path, "_meg.bin");
+  if (!fif && !fil) throw InputError(path + ": expected a recording directory, a .fif file or a FIL _meg.bin");
+  if (o.layout.empty()) throw InputError(path + ": --layout: a vendor file needs the layout (its channel names)");
+  const Layout L = read_layout(o.layout);
+  VendorSamples v;
+  FifRaw F;
+  FilRaw B;
+  if (fif) {
+    if (ends_with(path, ".gz")) throw InputError(path + ": compressed FIF: decompress it first (gunzip)");
+    F = read_fif_raw(path);
+    for (const auto& c : F.channels) v.names.push_back(c.name);
+    v.sample_rate = F.sample_rate;
+    v.samples = F.samples;
+    v.data = &F.data;
+    v.gaps = F.skips;
+  } else {
+    B = read_fil_raw(path);
+    v.names = B.names;
+    v.sample_rate = B.sample_rate;
+    v.line_frequency = B.line_frequency;
+    v.samples = B.samples;
+    v.data = &B.data;
+  }
+  return vendor_recording(v, L, o.schedule, o, path, samples);
 }
 
 }  // namespace opmloc

@@ -16,6 +16,8 @@
 #include <vector>
 
 #include "acquisition/recording.h"
+#include "acquisition/schedule.h"
+#include "io/layout.h"
 
 namespace opmloc {
 
@@ -35,5 +37,31 @@ struct RawInputOptions {
 /// Reads a recording directory, a .fif or a _meg.bin. Throws InputError "file: key: reason".
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& options,
                                  std::vector<double>* samples);
+
+/// A vendor recording as read from its file: channel names and samples in SI.
+struct VendorSamples {
+  std::vector<std::string> names;
+  double sample_rate = 0, line_frequency = 0;
+  long samples = 0;
+  const std::vector<double>* data = nullptr;  ///< [samples, names], T for magnetometers
+  std::vector<std::pair<long, long>> gaps;    ///< sample ranges with no data (FIF skips)
+};
+
+/// The recording the demodulator needs from a vendor's samples: the layout's channels
+/// picked by name (missing ones reported in `warnings`), the schedule placed at time 0
+/// (the trigger's first rising edge, or t0 seconds), a source's own channels left out
+/// during its spans, samples at or beyond the linear range and gaps left out. `what`
+/// names the input in errors.
+RecordingInfo vendor_recording(const VendorSamples& v, const Layout& layout, const std::string& schedule_path,
+                               const RawInputOptions& options, const std::string& what, std::vector<double>* samples);
+/// The same with the schedule already read (`schedule_what` names it in errors).
+RecordingInfo vendor_recording(const VendorSamples& v, const Layout& layout, const ScheduleFile& schedule,
+                               const RawInputOptions& options, const std::string& what,
+                               const std::string& schedule_what, std::vector<double>* samples);
+
+/// The first rising edge of a trigger channel (sample index): the first sample at or
+/// above half the channel's peak after one below it. Throws InputError when it never rises.
+long first_rising_edge(const std::vector<double>& data, long samples, size_t channels, size_t channel,
+                       const std::string& what);
 
 }  // namespace opmloc

@@ -131,8 +131,11 @@ Command register_demodulate(CLI::App& app) {
             ri.trigger = o->trigger;
             ri.t0 = o->t0;
             ri.linear_range = o->linear_range;
+            std::vector<std::string> input_warnings;
+            ri.warnings = &input_warnings;
             std::vector<double> samples;
             const RecordingInfo rec = read_any_recording(o->input, ri, &samples);
+            for (const auto& w : input_warnings) info("warning: %s\n", w.c_str());
             DemodReport rep;
             DemodOptions d = o->demod;
             d.progress = [](double f) { progress("demodulate", f); };

@@ -7,8 +7,11 @@
 
 #include "acquisition/coupling_simulator.h"
 #include "acquisition/demodulator.h"
+#include "acquisition/raw_input.h"
 #include "acquisition/recording_simulator.h"
 #include "estimation/crb.h"
+#include "io/fif_reader.h"
+#include "io/fil_reader.h"
 #include "network/localize.h"
 
 namespace py = pybind11;
@@ -101,6 +104,54 @@ std::string demodulate_(py::array_t<double, py::array::c_style | py::array::forc
   return couplings_to_json(demodulate(info, y)).dump();
 }
 
+py::array_t<double> samples_array(const std::vector<double>& d, long rows, long cols) {
+  py::array_t<double> a({rows, cols});
+  std::copy(d.begin(), d.end(), a.mutable_data());
+  return a;
+}
+
+py::tuple read_fif_(const std::string& path) {
+  FifRaw r;
+  {
+    py::gil_scoped_release release;
+    r = read_fif_raw(path);
+  }
+  Json meta{{"sample_rate", r.sample_rate}, {"format", r.format}, {"first_sample", r.first_sample}};
+  meta["names"] = Json::array();
+  for (const auto& c : r.channels) meta["names"].push_back(c.name);
+  meta["skips"] = Json::array();
+  for (const auto& [a, b] : r.skips) meta["skips"].push_back({a, b});
+  return py::make_tuple(samples_array(r.data, r.samples, static_cast<long>(r.channels.size())), meta.dump());
+}
+
+py::tuple read_fil_(const std::string& bin) {
+  const FilRaw r = read_fil_raw(bin);
+  const Json meta{{"sample_rate", r.sample_rate}, {"names", r.names}, {"types", r.types}, {"status", r.status}};
+  return py::make_tuple(samples_array(r.data, r.samples, static_cast<long>(r.names.size())), meta.dump());
+}
+
+// Any vendor's samples (e.g. an mne.io.Raw's get_data().T) with their channel names.
+std::string demodulate_vendor_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
+                               const std::vector<std::string>& names, double sample_rate, const std::string& layout,
+                               const std::string& schedule, const std::string& trigger, double t0, double line_frequency) {
+  if (samples.ndim() != 2 || samples.shape(1) != static_cast<long>(names.size()))
+    throw InputError("samples: expected shape (samples, " + std::to_string(names.size()) + ")");
+  const Layout L = layout_of(layout);
+  const ScheduleFile S = parse_schedule(parse(schedule, "schedule"), "schedule", L);
+  std::vector<double> y(samples.data(), samples.data() + samples.size()), picked;
+  VendorSamples v;
+  v.names = names;
+  v.sample_rate = sample_rate;
+  v.line_frequency = line_frequency;
+  v.samples = samples.shape(0);
+  v.data = &y;
+  RawInputOptions o;
+  o.trigger = trigger;
+  o.t0 = t0;
+  const RecordingInfo info = vendor_recording(v, L, S, o, "raw", "schedule", &picked);
+  return couplings_to_json(demodulate(info, picked)).dump();
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -118,4 +169,7 @@ PYBIND11_MODULE(_core, m) {
   m.def("crb", &crb_);
   m.def("simulate", &simulate_);
   m.def("demodulate", &demodulate_);
+  m.def("read_fif", &read_fif_);
+  m.def("read_fil", &read_fil_);
+  m.def("demodulate_vendor", &demodulate_vendor_);
 }
