@@ -107,12 +107,12 @@ TEST(LayoutParser, RejectsLeftHandedAxes) {
 
 TEST(LayoutParser, RejectsNonPositiveRadius) {
   const std::string e = error_after(R"("radius": 0.005, "turns": 2)", R"("radius": 0, "turns": 2)");
-  EXPECT_NE(e.find("L.json: sensor_model.coils[1].radius: must be positive"), std::string::npos) << e;
+  EXPECT_NE(e.find("L.json: sensor_model.coils[1].radius: 0 m is out of range (0, 1] m"), std::string::npos) << e;
 }
 
 TEST(LayoutParser, RejectsNonPositiveTurns) {
   const std::string e = error_after(R"("turns": 10)", R"("turns": -1)");
-  EXPECT_NE(e.find("L.json: sources[0].coils[0].turns: must be positive"), std::string::npos) << e;
+  EXPECT_NE(e.find("L.json: sources[0].coils[0].turns: -1 turns is out of range (0, 1e+06] turns"), std::string::npos) << e;
 }
 
 TEST(LayoutParser, RejectsUnknownCoilType) {

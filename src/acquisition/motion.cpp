@@ -60,14 +60,14 @@ void write_truth_track(const std::string& path, const Layout& start, const Motio
                        double duration, double step) {
   std::ostringstream out;
   out << "time\tid\tpx\tpy\tpz\texx\texy\texz\teyx\teyy\teyz\tezx\tezy\tezz\n";
-  char buf[512];
+  std::string buf;
   const long n = std::lround(duration / step);
   for (long k = 0; k <= n; ++k) {
     const double t = k * step;
     const Layout L = moved_layout(start, m, t);
     for (const auto& e : L.sensors()) {
       const Mat3d& R = e.pose.R;
-      std::snprintf(buf, sizeof buf, "\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\n",
+      buf = strformat("\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\n",
                     e.pose.position(0), e.pose.position(1), e.pose.position(2), R(0, 0), R(1, 0), R(2, 0),
                     R(0, 1), R(1, 1), R(2, 1), R(0, 2), R(1, 2), R(2, 2));
       out << format_number(t, "%.4f") << '\t' << e.id << buf;

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <regex>
 
+#include "io/file_util.h"
 #include "io/json_util.h"
 
 namespace opmloc {
@@ -16,16 +17,13 @@ void write_npy(const std::string& path, const double* data, long rows, long cols
   const size_t unpadded = 10 + header.size() + 1;
   header.append((64 - unpadded % 64) % 64, ' ');
   header.push_back('\n');
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw InputError(path + ": cannot open file for writing");
-  const char magic[8] = {'\x93', 'N', 'U', 'M', 'P', 'Y', 1, 0};
-  out.write(magic, 8);
+  std::string head("\x93NUMPY\x01\x00", 8);
   const uint16_t len = static_cast<uint16_t>(header.size());
-  const char l[2] = {static_cast<char>(len & 0xff), static_cast<char>(len >> 8)};
-  out.write(l, 2);
-  out.write(header.data(), static_cast<std::streamsize>(header.size()));
-  out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(sizeof(double) * rows * cols));
-  if (!out) throw InputError(path + ": write failed");
+  head.push_back(static_cast<char>(len & 0xff));
+  head.push_back(static_cast<char>(len >> 8));
+  head += header;
+  const std::string_view body(reinterpret_cast<const char*>(data), sizeof(double) * static_cast<size_t>(rows * cols));
+  write_file_parts(path, {head, body});
 }
 
 NpyArray read_npy(const std::string& path) {

@@ -140,7 +140,9 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
   if (std::filesystem::is_directory(path, ec)) {
     if (!o.schedule.empty() || !o.trigger.empty() || std::isfinite(o.t0))
       throw InputError("--schedule/--trigger/--t0: a recording directory carries its own schedule");
-    return read_recording(path, samples);
+    RecordingInfo info = read_recording(path, samples);
+    if (!o.layout.empty()) validate_recording(info, read_layout(o.layout), path + "/recording.json");
+    return info;
   }
   const bool fif = ends_with(path, ".fif") || ends_with(path, ".fif.gz");
   const bool fil = ends_with(path, "_meg.bin");

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <set>
 
+#include "io/file_util.h"
 #include "io/layout.h"
 
 #include "acquisition/npy.h"
@@ -100,7 +101,7 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
   if (root.at("format").string() != "opmloc.recording/1")
     root.at("format").fail("expected \"opmloc.recording/1\"");
   RecordingInfo r;
-  r.sample_rate = root.at("sample_rate").positive_number();
+  r.sample_rate = root.at("sample_rate").number_in(1.0, 1e7, "Hz");
   r.samples = index_in(root.at("samples"), 0, 1L << 40);
   r.protocol = root.at("protocol").string();
   if (root.has("frame")) r.frame = root.at("frame").string();
@@ -118,22 +119,29 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
     const JsonCursor rc = s.at("receivers");
     for (size_t k = 0; k < rc.array_size(); ++k) sp.receivers.push_back(rc.at(k).string());
     const JsonCursor dc = s.at("drives");
+    if (dc.array_size() == 0) dc.fail("no drive");
+    std::set<int> driven;
     for (size_t k = 0; k < dc.array_size(); ++k) {
       const JsonCursor d = dc.at(k);
       Drive dr;
       dr.coil = static_cast<int>(index_in(d.at("coil"), 0, 2));
+      if (!driven.insert(dr.coil).second) d.at("coil").fail("the same coil driven twice in one span");
       if (d.has("waveform") && d.at("waveform").string() != "sine")
         d.at("waveform").fail("only \"sine\" is supported");
-      dr.frequency = d.at("frequency").number();
-      dr.phase = d.at("phase").number();
-      dr.amplitude = d.at("amplitude").number();
-      dr.nominal_current = d.at("nominal_current").number();
+      dr.frequency = d.at("frequency").number_in(0, 0.5 * r.sample_rate, "Hz (Nyquist)");
+      dr.phase = d.at("phase").number_in(-1e3, 1e3, "rad");
+      dr.amplitude = d.at("amplitude").number_in(-100, 100, "A");
+      dr.nominal_current = d.at("nominal_current").number_in(-100, 100, "A");
       if (dr.nominal_current == 0) d.at("nominal_current").fail("must be non-zero");
       dr.start = index_in(d.at("start"), sp.start, sp.stop);
       dr.stop = index_in(d.at("stop"), dr.start, sp.stop);
       if (d.has("code")) {
         const JsonCursor cc = d.at("code");
-        for (size_t q = 0; q < cc.array_size(); ++q) dr.code.push_back(static_cast<int>(cc.at(q).number()));
+        for (size_t q = 0; q < cc.array_size(); ++q) {
+          const double v = cc.at(q).number();
+          if (v != 1.0 && v != -1.0) cc.at(q).fail("a code chip is +1 or -1");
+          dr.code.push_back(static_cast<int>(v));
+        }
         dr.chip = index_in(d.at("chip"), 1, N);
       }
       sp.drives.push_back(dr);
@@ -164,7 +172,7 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
     const JsonCursor sim = root.at("simulation");
     if (!sim.json().is_object()) sim.fail("expected an object");
     r.simulation = sim.json();
-    if (sim.has("line_frequency")) r.line_frequency = sim.at("line_frequency").positive_number();
+    if (sim.has("line_frequency")) r.line_frequency = sim.at("line_frequency").number_in(0, 1e4, "Hz", true);
   }
   return r;
 }
@@ -212,9 +220,14 @@ void write_recording(const std::string& dir, const RecordingInfo& info,
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw InputError(dir + ": cannot create directory: " + ec.message());
-  write_json_file(dir + "/recording.json", recording_to_json(info));
+  // Samples first: a failed write (full disk) then leaves no recording.json that
+  // announces samples which are not there.
   write_npy(dir + "/samples.npy", samples.data(), info.samples, static_cast<long>(info.channels.size()));
+  write_json_file(dir + "/recording.json", recording_to_json(info));
 }
+
+// A reading beyond 10 mT is not an OPM's (they saturate at nanotesla): corrupt data.
+constexpr double kMaxSample = 1e-2;
 
 RecordingInfo read_recording(const std::string& dir, std::vector<double>* samples) {
   const std::string meta = dir + "/recording.json";
@@ -224,6 +237,11 @@ RecordingInfo read_recording(const std::string& dir, std::vector<double>* sample
     throw InputError(dir + "/samples.npy: shape (" + std::to_string(a.rows) + ", " +
                      std::to_string(a.cols) + ") does not match recording.json (" +
                      std::to_string(info.samples) + ", " + std::to_string(info.channels.size()) + ")");
+  for (size_t k = 0; k < a.data.size(); ++k)  // NaN marks a sample with no reading (flagged)
+    if (!std::isnan(a.data[k]) && !(std::abs(a.data[k]) <= kMaxSample))
+      throw InputError(dir + "/samples.npy: sample " + std::to_string(k / std::max<size_t>(1, info.channels.size())) +
+                       ", channel " + std::to_string(k % std::max<size_t>(1, info.channels.size())) + ": " +
+                       format_number(a.data[k], "%g") + " T is not a magnetometer reading (beyond 0.01 T)");
   *samples = std::move(a.data);
   return info;
 }

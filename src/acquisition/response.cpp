@@ -1,4 +1,5 @@
 #include "acquisition/response.h"
+#include "io/file_util.h"
 
 #include <ceres/ceres.h>
 
@@ -307,21 +308,21 @@ ResponseEstimate estimate_response(const std::map<std::string, std::map<double, 
     bad += !rr.fits;
     out.receivers[ids[r]] = rr;
   }
-  char buf[320];
+  std::string buf;
   if (one_frequency) {
-    std::snprintf(buf, sizeof buf, "one drive frequency: bandwidth and delay cannot be separated; the phase is "
+    buf = strformat("one drive frequency: bandwidth and delay cannot be separated; the phase is "
                                    "corrected as a delay (up to %.3g ms), amplitudes are not corrected", 1e3 * out.settle_time(0));
     out.warnings.push_back(buf);
   } else {
     std::vector<double> stds;
     for (const auto& [id, rr] : out.receivers) stds.push_back(rr.delay_std);
     std::nth_element(stds.begin(), stds.begin() + stds.size() / 2, stds.end());
-    std::snprintf(buf, sizeof buf, "delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %d "
+    buf = strformat("delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %d "
                   "receivers, %zu drive frequencies", 1e3 * tau, 1e3 * stds[stds.size() / 2], detected, R, all_f.size());
   }
   out.summary = buf;
   if (bad > 0) {
-    std::snprintf(buf, sizeof buf, "%d receiver(s) whose phases do not fit a low-pass plus delay (see receivers.*.fits)", bad);
+    buf = strformat("%d receiver(s) whose phases do not fit a low-pass plus delay (see receivers.*.fits)", bad);
     out.warnings.push_back(buf);
   }
   return out;

@@ -85,10 +85,10 @@ Command register_localize(CLI::App& app) {
             const PosesFile P = localize(L, C, lo, o->write_layout.empty() ? nullptr : &calibrated);
             write_poses(o->output, P);
             if (!o->write_layout.empty()) write_layout(o->write_layout, calibrated);
-            print_summary(lo.method, P, o->output);
             int ok = 0;
             for (const auto& e : P.sensors) ok += e.ok();
             if (ok == 0) throw InputError(o->couplings + ": no sensor could be localized (see the statuses in " + o->output + ")");
+            print_summary(lo.method, P, o->output);
             return 0;
           }};
 }

@@ -31,7 +31,9 @@ Command register_track(CLI::App& app) {
             if (!o->head_pos.empty()) check_output(o->head_pos, {o->layout, o->recording, o->output});
             const Layout L = read_layout(o->layout);
             std::vector<double> samples;
-            const RecordingInfo rec = read_any_recording(o->recording, RawInputOptions{}, &samples);
+            RawInputOptions ri;
+            ri.layout = o->layout;
+            const RecordingInfo rec = read_any_recording(o->recording, ri, &samples);
             TrackerOptions t = o->t;
             if (o->qp >= 0 || o->qr >= 0) {
               if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)

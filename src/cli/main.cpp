@@ -5,6 +5,7 @@
 
 #include <glog/logging.h>
 
+#include <csignal>
 #include <cstdarg>
 #include <cstdio>
 #include <iostream>
@@ -86,6 +87,8 @@ void silence_ceres_logging() {
 int main(int argc, char** argv) {
   using namespace opmloc;
   using namespace opmloc::cli;
+  // Beyond a file-size limit a write fails (EFBIG, reported) instead of killing us.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{
       "opmloc — localize every sensor of a wearable OPM array with the sensors' own coils "
       "(EP 3343240).\nAll quantities in SI units (m, T, A, A m^2, s, rad). Every command has --help."};

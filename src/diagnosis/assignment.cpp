@@ -1,4 +1,5 @@
 #include "diagnosis/assignment.h"
+#include "io/file_util.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -80,8 +81,8 @@ Diagnostic swap_diagnostic(const Layout& L, const std::vector<PoseEstimate>& est
     const double own = (p - L.sensors()[i].pose.position).norm(), there = (p - L.sensors()[perm[i]].pose.position).norm();
     gain += own * own - there * there;
     d.sensors.push_back(L.sensors()[i].id);
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "%s%s is %.1f mm from its place, %.1f mm from %s's", detail.empty() ? "" : "; ",
+    std::string buf;
+    buf = strformat("%s%s is %.1f mm from its place, %.1f mm from %s's", detail.empty() ? "" : "; ",
                   L.sensors()[i].id.c_str(), own * 1e3, there * 1e3, L.sensors()[perm[i]].id.c_str());
     detail += buf;
   }
@@ -208,8 +209,8 @@ Swaps find_swaps_from_distances(const Layout& L, const CouplingSet& C, const Ent
       seen[k] = true;
       clear = clear && own[k] > o.min_swap_distance && cost(k, perm[k]) < 0.25 * cost(k, k);
       least = std::min(least, own[k]);
-      char buf[160];
-      std::snprintf(buf, sizeof buf, "%s%s's distances to its partners differ from its place's by %.1f mm (median), "
+      std::string buf;
+      buf = strformat("%s%s's distances to its partners differ from its place's by %.1f mm (median), "
                     "fit %s's place", detail.empty() ? "" : "; ", L.sensors()[k].id.c_str(), own[k] * 1e3,
                     L.sensors()[perm[k]].id.c_str());
       detail += buf;

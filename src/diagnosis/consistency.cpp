@@ -1,4 +1,5 @@
 #include "diagnosis/consistency.h"
+#include "io/file_util.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -181,9 +182,8 @@ bool find_moved(const Layout& L, const MeasurementGraph& G, const NetworkState& 
   found->sensors = {L.sensors()[who].id};
   found->statistic = best->statistic;
   found->threshold = best->threshold;
-  char buf[320];
-  std::snprintf(buf, sizeof buf,
-                "%s place it at poses %.2f mm apart (likelihood ratio %.1f, threshold %.1f for chi2(6) at false alarm "
+  std::string buf;
+  buf = strformat("%s place it at poses %.2f mm apart (likelihood ratio %.1f, threshold %.1f for chi2(6) at false alarm "
                 "%.0e; sensors' median %.1f)",
                 best->what.c_str(), best->separation * 1e3, best->statistic, best->threshold, o.false_alarm, typical);
   found->evidence = buf;
@@ -209,8 +209,8 @@ std::vector<int> find_outliers(const Layout& L, const MeasurementGraph& G, const
     d.sensors = {L.element(e.source).id, L.sensor(e.receiver).id};
     d.statistic = r2;
     d.threshold = q;
-    char buf[200];
-    std::snprintf(buf, sizeof buf, "coupling %s -> %s: whitened residual norm^2 %.1f over %d entries (threshold %.1f)",
+    std::string buf;
+    buf = strformat("coupling %s -> %s: whitened residual norm^2 %.1f over %d entries (threshold %.1f)",
                   d.sensors[0].c_str(), d.sensors[1].c_str(), r2, e.residuals(), q);
     d.evidence = buf;
     found->push_back(d);

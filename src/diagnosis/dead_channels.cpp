@@ -1,4 +1,5 @@
 #include "diagnosis/dead_channels.h"
+#include "io/file_util.h"
 
 #include <cmath>
 #include <cstdio>
@@ -55,19 +56,18 @@ Energies channel_energies(const Layout& L, const CouplingSet& C) {
 // Whether a channel is dead; fills the diagnostic's evidence.
 bool dead(const Energy& e, bool unit, const DiagnosisOptions& o, Diagnostic* d) {
   if (e.dof == 0) return false;
-  char buf[256];
+  std::string buf;
   if (unit) {
     d->statistic = e.measured / std::max(e.expected, 1e-300);
     d->threshold = 1e-4;
-    std::snprintf(buf, sizeof buf, "energy %.3g of the %.3g expected (no sigma given: threshold 1e-4 of it)",
+    buf = strformat("energy %.3g of the %.3g expected (no sigma given: threshold 1e-4 of it)",
                   e.measured, e.expected);
     d->evidence = buf;
     return e.expected > 0 && d->statistic < d->threshold;
   }
   d->statistic = e.measured;
   d->threshold = chi2_quantile(1.0 - o.false_alarm, e.dof);
-  std::snprintf(buf, sizeof buf,
-                "whitened energy %.1f over %d entries: noise only (below %.1f, the chi2 quantile at false alarm %.0e; "
+  buf = strformat("whitened energy %.1f over %d entries: noise only (below %.1f, the chi2 quantile at false alarm %.0e; "
                 "the nominal layout expects %.3g)",
                 e.measured, e.dof, d->threshold, o.false_alarm, e.expected);
   d->evidence = buf;

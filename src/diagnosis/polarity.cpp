@@ -1,4 +1,5 @@
 #include "diagnosis/polarity.h"
+#include "io/file_util.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -137,8 +138,8 @@ void test_sensor(const Layout& L, const CouplingSet& C, const EntryMask& mask, c
     (columns ? d.coil : d.axis) = b;
     d.statistic = before;
     d.threshold = o.suspect_pair_chi2;
-    char buf[256];
-    std::snprintf(buf, sizeof buf, "median pair chi2/dof %.1f over %zu pairs (threshold %.1f), %.2f with %s %d reversed",
+    std::string buf;
+    buf = strformat("median pair chi2/dof %.1f over %zu pairs (threshold %.1f), %.2f with %s %d reversed",
                   before, edges.size(), o.suspect_pair_chi2, best.chi2, columns ? "coil" : "axis", b);
     d.evidence = buf;
     out->push_back(d);

@@ -7,9 +7,11 @@
 namespace opmloc {
 
 void CrbOptions::validate() const {
-  if (!(noise_density > 0) || !std::isfinite(noise_density)) throw InputError("noise_density: must be positive and finite");
-  if (!(window > 0) || !std::isfinite(window)) throw InputError("window: must be positive and finite");
-  if (!(max_distance > 0) || !std::isfinite(max_distance)) throw InputError("max_distance: must be positive and finite");
+  // Beyond these bounds the numbers are no longer a magnetometer array's (and the
+  // information matrix under- or overflows).
+  if (!(noise_density > 0) || !(noise_density <= 1e-9)) throw InputError("noise_density: expected (0, 1e-9] T/sqrt(Hz)");
+  if (!(window > 0) || !(window <= 1e5)) throw InputError("window: expected (0, 1e5] s");
+  if (!(max_distance > 0) || !(max_distance <= 10)) throw InputError("max_distance: expected (0, 10] m");
 }
 
 MeasurementGraph design_graph(const Layout& truth, double variance, double max_distance) {

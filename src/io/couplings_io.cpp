@@ -6,6 +6,16 @@ namespace opmloc {
 
 namespace {
 constexpr double kSymmetryTolerance = 1e-9;  // relative, of a given covariance
+// A coupling is the field of a nominal drive at a magnetometer (T): far beyond 10 mT it
+// is not a reading (an OPM saturates at nanotesla), and sigma likewise.
+constexpr double kMaxCoupling = 1e-2;
+
+void check_bounded(const JsonCursor& c, const Eigen::MatrixXd& M, double bound, const char* what) {
+  for (int r = 0; r < M.rows(); ++r)
+    for (int k = 0; k < M.cols(); ++k)
+      if (!(std::abs(M(r, k)) <= bound))
+        c.at(r).at(k).fail(std::string(what) + " beyond 0.01 T is not a magnetometer reading");
+}
 
 // Resolves one measurement's ends; returns the reason it is invalid ("" when fine).
 std::string resolve_one(Measurement* m, const Layout& layout, bool* source_bad) {
@@ -74,7 +84,11 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
     const int n = layout.sensor(m.receiver_ref).model.n();
     const int mm = layout.element(m.source_ref).model.m();
     m.coupling = mc.at("coupling").matrix(n, mm);
-    if (mc.has("quadrature")) m.quadrature = mc.at("quadrature").matrix(n, mm);
+    check_bounded(mc.at("coupling"), m.coupling, kMaxCoupling, "coupling");
+    if (mc.has("quadrature")) {
+      m.quadrature = mc.at("quadrature").matrix(n, mm);
+      check_bounded(mc.at("quadrature"), m.quadrature, kMaxCoupling, "quadrature");
+    }
     if (mc.has("frequency")) {
       const JsonCursor fc = mc.at("frequency");
       fc.array_size(mm, mm);
@@ -93,12 +107,14 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
         mc.at("covariance").fail("not symmetric");
       Eigen::LLT<Eigen::MatrixXd> llt(m.covariance);
       if (llt.info() != Eigen::Success) mc.at("covariance").fail("not positive definite");
+      if (!(m.covariance.diagonal().maxCoeff() <= kMaxCoupling * kMaxCoupling))
+        mc.at("covariance").fail("variances beyond (0.01 T)^2");
     } else if (mc.has("sigma")) {
       const JsonCursor sc = mc.at("sigma");
       const Eigen::MatrixXd s = sc.matrix(n, mm);
       for (int r = 0; r < n; ++r)
         for (int c = 0; c < mm; ++c)
-          if (!(s(r, c) > 0)) sc.at(r).at(c).fail("sigma must be positive");
+          if (!(s(r, c) > 0) || !(s(r, c) <= kMaxCoupling)) sc.at(r).at(c).fail("sigma must be in (0, 0.01] T");
       m.covariance = flatten_row_major(s).array().square().matrix().asDiagonal();
       if (!m.covariance.allFinite()) sc.fail("sigma too large (its square overflows)");
     }

@@ -6,6 +6,7 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <cstdarg>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -33,7 +34,17 @@ bool write_all(int fd, const char* p, size_t n) {
 }
 }  // namespace
 
-void write_text_file(const std::string& path, const std::string& content) {
+void write_text_file(const std::string& path, const std::string& content) { write_file_parts(path, {content}); }
+
+namespace {
+bool write_parts(int fd, const std::vector<std::string_view>& parts) {
+  for (const auto& p : parts)
+    if (!write_all(fd, p.data(), p.size())) return false;
+  return true;
+}
+}  // namespace
+
+void write_file_parts(const std::string& path, const std::vector<std::string_view>& parts) {
   if (path.empty()) throw InputError("output: empty file name");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw InputError(path + ": is a directory, not a file");
@@ -44,7 +55,7 @@ void write_text_file(const std::string& path, const std::string& content) {
   if (::stat(path.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) {
     const int fd = ::open(path.c_str(), O_WRONLY);
     if (fd < 0) throw InputError(path + ": cannot open for writing: " + reason());
-    const bool ok = write_all(fd, content.data(), content.size());
+    const bool ok = write_parts(fd, parts);
     const int e = errno;
     if (::close(fd) != 0 || !ok) {
       errno = ok ? errno : e;
@@ -60,7 +71,7 @@ void write_text_file(const std::string& path, const std::string& content) {
   const std::string tmp = (dir / name).string();
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL, 0644);
   if (fd < 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
-  const bool ok = write_all(fd, content.data(), content.size());
+  const bool ok = write_parts(fd, parts);
   const int write_errno = errno;
   const bool closed = ::close(fd) == 0;
   if (!ok || !closed) {
@@ -103,12 +114,22 @@ void refuse_overwriting_inputs(const std::string& output, const std::vector<std:
   }
 }
 
-std::string format_number(double v, const char* fmt) {
-  const int n = std::snprintf(nullptr, 0, fmt, v);
+std::string strformat(const char* fmt, ...) {
+  va_list a, b;
+  va_start(a, fmt);
+  va_copy(b, a);
+  const int n = std::vsnprintf(nullptr, 0, fmt, a);
+  va_end(a);
   std::string s(static_cast<size_t>(std::max(n, 0)) + 1, '\0');
-  std::snprintf(s.data(), s.size(), fmt, v);
+  std::vsnprintf(s.data(), s.size(), fmt, b);
+  va_end(b);
   s.resize(static_cast<size_t>(std::max(n, 0)));
   return s;
 }
+
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wformat-nonliteral"
+std::string format_number(double v, const char* fmt) { return strformat(fmt, v); }
+#pragma GCC diagnostic pop
 
 }  // namespace opmloc

@@ -1,5 +1,7 @@
 #include "io/json_util.h"
 
+#include <cstdio>
+
 #include "io/file_util.h"
 
 #include <cmath>
@@ -26,7 +28,28 @@ Json read_json_file(const std::string& path) {
   }
 }
 
+namespace {
+// The key path of the first non-finite number in j ("" when none): JSON has no NaN, and
+// a null where a number belongs is a silently wrong output.
+std::string first_non_finite(const Json& j, const std::string& at) {
+  if (j.is_number_float()) return std::isfinite(j.get<double>()) ? "" : (at.empty() ? "(root)" : at);
+  if (j.is_array())
+    for (size_t k = 0; k < j.size(); ++k) {
+      const std::string p = first_non_finite(j[k], at + "[" + std::to_string(k) + "]");
+      if (!p.empty()) return p;
+    }
+  if (j.is_object())
+    for (auto it = j.begin(); it != j.end(); ++it) {
+      const std::string p = first_non_finite(it.value(), at.empty() ? it.key() : at + "." + it.key());
+      if (!p.empty()) return p;
+    }
+  return "";
+}
+}  // namespace
+
 void write_json_file(const std::string& path, const Json& j, int indent) {
+  const std::string bad = first_non_finite(j, "");
+  if (!bad.empty()) throw InputError(path + ": " + bad + ": the result is not finite; nothing written");
   write_text_file(path, j.dump(indent) + "\n");
 }
 
@@ -91,6 +114,16 @@ double JsonCursor::number() const {
 double JsonCursor::positive_number() const {
   const double v = number();
   if (!(v > 0.0)) fail("must be positive, got " + std::to_string(v));
+  return v;
+}
+
+double JsonCursor::number_in(double lo, double hi, const char* unit, bool lo_open) const {
+  const double v = number();
+  if ((lo_open ? !(v > lo) : !(v >= lo)) || !(v <= hi)) {
+    std::string buf;
+    buf = strformat("%g %s is out of range %s%g, %g] %s", v, unit, lo_open ? "(" : "[", lo, hi, unit);
+    fail(buf);
+  }
   return v;
 }
 

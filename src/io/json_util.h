@@ -46,6 +46,9 @@ class JsonCursor {
 
   double number() const;           ///< finite number
   double positive_number() const;  ///< finite, > 0
+  /// finite, in [lo, hi] (`lo_open`: > lo); `unit` names the unit in the error: what a
+  /// physical quantity may be, so that 1e308 is an input error, not a NaN downstream.
+  double number_in(double lo, double hi, const char* unit, bool lo_open = false) const;
   std::string string() const;
   Vec3d vec3() const;
   std::vector<double> numbers() const;

@@ -12,6 +12,20 @@ namespace {
 
 constexpr double kUnitTolerance = 1e-6;  // unit vectors and orthonormal axes
 constexpr size_t kMaxIdLength = 256;      // ids and channel names (TSV, MAT and FIF writers)
+// What a physical quantity of a layout may be (beyond: an input error, not a NaN later).
+constexpr double kMaxCoilRadius = 1.0;    // m
+constexpr double kMaxMoment = 1e3;        // A m^2
+constexpr double kMaxTurns = 1e6;
+constexpr double kMaxCurrent = 100.0;     // A
+constexpr double kMaxPosition = 10.0;     // m from the frame's origin
+constexpr double kMaxGain = 1e6;
+constexpr double kMaxLinearRange = 1.0;   // T
+
+Vec3d bounded_position(const JsonCursor& c) {
+  const Vec3d p = c.vec3();
+  if (p.norm() > kMaxPosition) c.fail("a position more than 10 m from the frame's origin");
+  return p;
+}
 
 Vec3d unit_vec3(const JsonCursor& c) {
   const Vec3d v = c.vec3();
@@ -29,8 +43,10 @@ std::string parse_name(const JsonCursor& c, const char* what) {
   if (s.empty()) c.fail(std::string("empty ") + what);
   if (s.size() > kMaxIdLength)
     c.fail(std::string(what) + " longer than " + std::to_string(kMaxIdLength) + " characters");
-  for (unsigned char ch : s)
+  for (unsigned char ch : s) {
     if (ch < 0x20 || ch == 0x7f) c.fail(std::string(what) + " contains a control character (tab, newline, ...)");
+    if (ch >= 0x80) c.fail(std::string(what) + " contains a non-ASCII character (the MAT and FIF writers take ASCII names)");
+  }
   return s;
 }
 
@@ -40,19 +56,22 @@ Coil parse_coil(const JsonCursor& c, bool axis_required) {
   const std::string type = c.at("type").string();
   if (type == "dipole") {
     coil.type = CoilType::kDipole;
-    coil.moment = c.at("moment").positive_number();
+    coil.moment = c.at("moment").number_in(0, kMaxMoment, "A m^2", true);
   } else if (type == "loop" || type == "helmholtz") {
     coil.type = type == "loop" ? CoilType::kLoop : CoilType::kHelmholtz;
-    coil.radius = c.at("radius").positive_number();
+    coil.radius = c.at("radius").number_in(0, kMaxCoilRadius, "m", true);
   } else {
     c.at("type").fail("unknown coil type \"" + type + "\" (expected dipole, loop or helmholtz)");
   }
-  if (c.has("turns")) coil.turns = c.at("turns").positive_number();
+  if (c.has("turns")) coil.turns = c.at("turns").number_in(0, kMaxTurns, "turns", true);
   if (c.has("current")) {
-    coil.current = c.at("current").number();
+    coil.current = c.at("current").number_in(-kMaxCurrent, kMaxCurrent, "A");
     if (coil.current == 0.0) c.at("current").fail("must be non-zero");
   }
-  if (c.has("offset")) coil.offset = c.at("offset").vec3();
+  if (c.has("offset")) {
+    coil.offset = c.at("offset").vec3();
+    if (coil.offset.norm() > kMaxCoilRadius) c.at("offset").fail("a coil more than 1 m from its sensor's centre");
+  }
   return coil;
 }
 
@@ -88,7 +107,7 @@ void parse_model_extras(const JsonCursor& c, SensorModel* m) {
     if (v != std::floor(v) || v < 0 || v > 1e6) c.at("coil_type").fail("expected an integer");
     m->coil_type = static_cast<int>(v);
   }
-  if (c.has("linear_range")) m->linear_range = c.at("linear_range").positive_number();
+  if (c.has("linear_range")) m->linear_range = c.at("linear_range").number_in(0, kMaxLinearRange, "T", true);
 }
 
 void check_closed_loop(const JsonCursor& c, const SensorModel& m) {
@@ -121,7 +140,7 @@ SensorModel parse_model(const JsonCursor& c, bool need_axes, const SensorModel* 
 
 Pose parse_pose(const JsonCursor& c) {
   Pose p;
-  p.position = c.at("position").vec3();
+  p.position = bounded_position(c.at("position"));
   const JsonCursor axes = c.at("axes");
   axes.array_size(3, 3);
   for (int i = 0; i < 3; ++i) p.R.col(i) = axes.at(i).vec3();
@@ -154,7 +173,7 @@ Element parse_sensor(const JsonCursor& s, const SensorModel& def, std::set<std::
   if (s.has("gains")) {
     const JsonCursor g = s.at("gains");
     g.array_size(e.model.n(), e.model.n());
-    for (int a = 0; a < e.model.n(); ++a) e.gains[a] = g.at(a).positive_number();
+    for (int a = 0; a < e.model.n(); ++a) e.gains[a] = g.at(a).number_in(0, kMaxGain, "", true);
   }
   if (s.has("channels")) {
     const JsonCursor ch = s.at("channels");
@@ -182,7 +201,7 @@ Element parse_head_coil(const JsonCursor& s, std::set<std::string>* seen) {
   Element e;
   e.kind = ElementKind::kHeadCoil;
   e.id = parse_id(s, seen);
-  e.pose.position = s.at("position").vec3();
+  e.pose.position = bounded_position(s.at("position"));
   const JsonCursor coils = s.at("coils");
   coils.array_size(1, 1);
   e.model.coils.push_back(parse_coil(coils.at(0), false));

@@ -30,8 +30,8 @@ void replace_all(std::string* s, const std::string& from, const std::string& to)
     s->replace(pos, from.size(), to);
 }
 std::string number(double v, int prec) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*g", prec, v);
+  std::string buf;
+  buf = strformat("%.*g", prec, v);
   return buf;
 }
 }  // namespace

@@ -296,16 +296,15 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
 void write_track(const std::string& path, const Layout& L, const TrackResult& res) {
   std::ostringstream out;
   out << "time\tid\tpx\tpy\tpz\texx\texy\texz\teyx\teyy\teyz\tezx\tezy\tezz\tstatus\tpos_std\tori_std\tnis\tnis_dof\taccepted\trejected\n";
-  char buf[512];
+  std::string buf;
   for (const auto& r : res.rows) {
     const Mat3d& R = r.pose.R;
     out << format_number(r.time, "%.4f") << '\t' << L.sensor(r.sensor).id;
-    std::snprintf(buf, sizeof buf,
-                  "\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t",
+    buf = strformat("\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t",
                   r.pose.position(0), r.pose.position(1), r.pose.position(2), R(0, 0), R(1, 0), R(2, 0),
                   R(0, 1), R(1, 1), R(2, 1), R(0, 2), R(1, 2), R(2, 2));
     out << buf << to_string(r.status);
-    std::snprintf(buf, sizeof buf, "\t%.4g\t%.4g\t%.4g\t%d\t%d\t%d\n", std::sqrt(r.covariance.block<3, 3>(0, 0).trace()),
+    buf = strformat("\t%.4g\t%.4g\t%.4g\t%d\t%d\t%d\n", std::sqrt(r.covariance.block<3, 3>(0, 0).trace()),
                   std::sqrt(r.covariance.block<3, 3>(3, 3).trace()), r.nis, r.nis_dof, r.accepted, r.rejected);
     out << buf;
   }
