@@ -63,6 +63,31 @@ class Bindings(unittest.TestCase):
         with self.assertRaises(ValueError):
             opmloc.couplings("/nonexistent.json")
 
+    def test_every_kind_of_bad_argument_raises_input_error_only(self):
+        layout = _load(NOMINAL)
+        c = opmloc.couplings(TRUE)
+        bad = [None, "abc", -1, 1e308, float("nan"), [], {}, {"format": 3}, b"x", 3 + 4j, "/nonexistent", "/tmp"]
+        calls = [
+            lambda a: opmloc.couplings(a), lambda a: opmloc.couplings(layout, noise_density=a),
+            lambda a: opmloc.couplings(layout, window=a), lambda a: opmloc.couplings(layout, model=a),
+            lambda a: opmloc.couplings(layout, seed=a), lambda a: opmloc.localize(a, layout),
+            lambda a: opmloc.localize(layout, a), lambda a: opmloc.localize(layout, c, method=a),
+            lambda a: opmloc.localize(layout, c, calibrate=a), lambda a: opmloc.crb(layout, window=a),
+            lambda a: opmloc.simulate(layout, protocol=a), lambda a: opmloc.demodulate(np.zeros((10, 3)), a),
+            lambda a: opmloc.demodulate(a, {}), lambda a: opmloc.read_raw(a),
+            lambda a: opmloc.mne.make_info(a, 1000.0), lambda a: opmloc.mne.apply_poses(a, "/nonexistent"),
+        ]
+        leaks = []
+        for k, call in enumerate(calls):
+            for a in bad:
+                try:
+                    call(a)
+                except opmloc.InputError:
+                    pass
+                except Exception as e:  # noqa: BLE001 - the test is that nothing else escapes
+                    leaks.append((k, repr(a), type(e).__name__))
+        self.assertEqual(leaks, [])
+
     def test_crb_and_simulate_demodulate(self):
         b = opmloc.crb(TRUE, noise_density=200e-15, window=0.2)
         self.assertTrue(np.all(b["position_std"] > 0))

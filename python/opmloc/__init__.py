@@ -13,6 +13,7 @@ Example::
     p["axes"]            # (N, 3, 3): axes[i, k] is sensor i's k-th axis (x, y, z)
     p["covariance"]      # (N, 6, 6): (px, py, pz, rx, ry, rz), rotations about outer axes
 """
+import functools
 import json
 import os
 
@@ -20,6 +21,22 @@ import numpy as np
 
 from . import _core
 from ._core import InputError
+
+
+def _input_errors(fn):
+    """Bad input raises InputError only: a TypeError, KeyError, IndexError, MemoryError,
+    OverflowError or OSError from argument conversion or a malformed dict is re-raised as
+    InputError naming the function (the original stays chained as __cause__)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except InputError:
+            raise
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError, MemoryError, OverflowError,
+                OSError, RuntimeError) as e:
+            raise InputError(f"opmloc.{fn.__name__}: {type(e).__name__}: {e}") from e
+    return wrapper
 
 __all__ = ["couplings", "localize", "crb", "simulate", "demodulate", "read_raw", "InputError"]
 
@@ -85,6 +102,7 @@ def _poses_arrays(doc):
             "summary": doc.get("summary", {}), "document": doc}
 
 
+@_input_errors
 def couplings(layout, *, model="exact", max_distance=0.20, noise_density=0.0, window=1.0, seed=1):
     """Couplings of every source->receiver pair of `layout` taken as truth.
 
@@ -96,6 +114,7 @@ def couplings(layout, *, model="exact", max_distance=0.20, noise_density=0.0, wi
     return _couplings_arrays(json.loads(doc))
 
 
+@_input_errors
 def localize(layout, couplings, *, method="joint", reference=None, calibrate="none"):
     """Estimate every sensor pose. Returns id, status, position (N, 3), axes (N, 3, 3),
     covariance (N, 6, 6), position_std, orientation_std, summary and the poses document.
@@ -105,6 +124,7 @@ def localize(layout, couplings, *, method="joint", reference=None, calibrate="no
     return _poses_arrays(json.loads(doc))
 
 
+@_input_errors
 def crb(layout, *, noise_density=200e-15, window=1.0, max_distance=0.20, calibrate="none"):
     """Cramér-Rao bound of every sensor pose for `layout` taken as truth (Bayesian with
     calibrate="gains"|"full")."""
@@ -113,6 +133,7 @@ def crb(layout, *, noise_density=200e-15, window=1.0, max_distance=0.20, calibra
     return _poses_arrays(json.loads(doc))
 
 
+@_input_errors
 def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_source=0.5, seed=1,
              noise_density=200e-15, sample_rate=2000.0, zone=0.20):
     """Simulated recording. Returns (samples (S, C) float64 in T, info dict = recording.json)."""
@@ -122,12 +143,14 @@ def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_sourc
     return samples, json.loads(info)
 
 
+@_input_errors
 def demodulate(samples, info):
     """Couplings (as couplings() returns) from a recording's samples and info dict."""
     doc = _core.demodulate(np.ascontiguousarray(samples, dtype=float), json.dumps(info))
     return _couplings_arrays(json.loads(doc))
 
 
+@_input_errors
 def read_raw(path):
     """A vendor recording read natively (what `opmloc demodulate` reads): a FIF raw file
     or a FIL/BIDS _meg.bin. Returns (samples (S, C) float64 in SI units, calibrated as MNE

@@ -18,7 +18,7 @@ import json
 
 import numpy as np
 
-from . import InputError, _couplings_arrays, _document
+from . import InputError, _couplings_arrays, _document, _input_errors
 from . import _core
 
 __all__ = ["make_info", "apply_poses", "demodulate", "COIL_TYPES", "InputError"]
@@ -104,6 +104,7 @@ def _channels(poses, layout, coil_type):
     return chans
 
 
+@_input_errors
 def make_info(poses_path, sfreq, layout=None, coil_type=None):
     """mne.Info with one magnetometer channel per sensing axis of every "ok" sensor.
 
@@ -156,6 +157,7 @@ def _head_frame(poses):
     return T, list(montage.dig)
 
 
+@_input_errors
 def apply_poses(info, poses_path, layout=None):
     """Update, in place, the channels of `info` (e.g. a vendor FIF's raw.info) from the
     poses: `loc`, the coil type (from the layout, default QuSpin 8001) and the device
@@ -192,6 +194,7 @@ def apply_poses(info, poses_path, layout=None):
     return updated
 
 
+@_input_errors
 def demodulate(raw, layout, schedule, *, trigger=None, t0=None):
     """Couplings (as opmloc.couplings() returns) from any mne.io.Raw recorded while the
     schedule played: the layout's channels picked by name, time 0 at the trigger

@@ -182,7 +182,7 @@ void LocalizeOptions::validate() const {
   if (method != "joint" && method != "patent")
     throw InputError("method: unknown method \"" + method + "\" (expected joint or patent)");
   if (!(huber_delta >= 0) || !std::isfinite(huber_delta)) throw InputError("huber: must be non-negative");
-  if (max_iterations < 0 || max_iterations > 10000) throw InputError("max_iterations: expected 0 to 10000");
+  if (max_iterations < 1 || max_iterations > 10000) throw InputError("max_iterations: expected 1 to 10000");
   if (!(patent.zone_radius > 0) || !std::isfinite(patent.zone_radius)) throw InputError("zone_radius: must be positive");
   if (patent.zone_hops < 0 || patent.zone_hops > 1000) throw InputError("zone_hops: expected 0 to 1000");
   if (method == "patent" && calibration != CalibrationLevel::kNone)
