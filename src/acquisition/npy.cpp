@@ -26,41 +26,48 @@ void write_npy(const std::string& path, const double* data, long rows, long cols
   write_file_parts(path, {head, body});
 }
 
-NpyArray read_npy(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path + ": cannot open file for reading");
-  char magic[8];
-  in.read(magic, 8);
-  if (!in || std::memcmp(magic, "\x93NUMPY", 6) != 0) throw InputError(path + ": not a .npy file");
-  uint32_t hlen = 0;
-  if (magic[6] == 1) {
-    unsigned char l[2];
-    in.read(reinterpret_cast<char*>(l), 2);
-    hlen = l[0] | (l[1] << 8);
-  } else {
-    unsigned char l[4];
-    in.read(reinterpret_cast<char*>(l), 4);
-    hlen = l[0] | (l[1] << 8) | (l[2] << 16) | (static_cast<uint32_t>(l[3]) << 24);
-  }
-  if (hlen > (1u << 20)) throw InputError(path + ": implausible .npy header");
-  std::string header(hlen, '\0');
-  in.read(header.data(), hlen);
-  if (!in) throw InputError(path + ": truncated .npy header");
+namespace {
+// A shape dimension: digits only, at most kMaxNpyDim (no std::stol overflow).
+long npy_dim(const std::string& digits, const std::string& what) {
+  if (digits.size() > 12) throw InputError(what + ": shape: dimension " + digits.substr(0, 16) + "... is too large");
+  const long v = std::stol(digits);
+  if (v > kMaxNpyDim) throw InputError(what + ": shape: dimension " + digits + " is too large");
+  return v;
+}
+}  // namespace
+
+NpyArray parse_npy(const std::string& bytes, const std::string& what) {
+  if (bytes.size() < 10 || std::memcmp(bytes.data(), "\x93NUMPY", 6) != 0) throw InputError(what + ": not a .npy file");
+  const auto u8 = [&](size_t k) { return static_cast<uint32_t>(static_cast<unsigned char>(bytes[k])); };
+  const int major = static_cast<unsigned char>(bytes[6]);
+  if (major < 1 || major > 3) throw InputError(what + ": unknown .npy version " + std::to_string(major));
+  const size_t lenbytes = major == 1 ? 2 : 4;
+  if (bytes.size() < 8 + lenbytes) throw InputError(what + ": truncated .npy header");
+  uint32_t hlen = u8(8) | (u8(9) << 8);
+  if (lenbytes == 4) hlen |= (u8(10) << 16) | (u8(11) << 24);
+  if (hlen > (1u << 20)) throw InputError(what + ": implausible .npy header");
+  const size_t start = 8 + lenbytes + hlen;
+  if (bytes.size() < start) throw InputError(what + ": truncated .npy header");
+  const std::string header = bytes.substr(8 + lenbytes, hlen);
   if (header.find("'<f8'") == std::string::npos)
-    throw InputError(path + ": descr: expected little-endian float64 ('<f8')");
+    throw InputError(what + ": descr: expected little-endian float64 ('<f8')");
   if (header.find("'fortran_order': False") == std::string::npos)
-    throw InputError(path + ": fortran_order: expected C order");
+    throw InputError(what + ": fortran_order: expected C order");
   std::smatch m;
   if (!std::regex_search(header, m, std::regex(R"('shape':\s*\((\d+),\s*(\d+)\s*\))")))
-    throw InputError(path + ": shape: expected a 2-D array");
+    throw InputError(what + ": shape: expected a 2-D array");
   NpyArray a;
-  a.rows = std::stol(m[1]);
-  a.cols = std::stol(m[2]);
-  a.data.resize(static_cast<size_t>(a.rows) * a.cols);
-  in.read(reinterpret_cast<char*>(a.data.data()), static_cast<std::streamsize>(sizeof(double) * a.data.size()));
-  if (!in) throw InputError(path + ": truncated data (expected " + std::to_string(a.rows) + " x " +
-                            std::to_string(a.cols) + " float64)");
+  a.rows = npy_dim(m[1], what);
+  a.cols = npy_dim(m[2], what);
+  const size_t n = static_cast<size_t>(a.rows) * static_cast<size_t>(a.cols);  // < 2^62: no overflow
+  if ((bytes.size() - start) / sizeof(double) < n)
+    throw InputError(what + ": truncated data (expected " + std::to_string(a.rows) + " x " + std::to_string(a.cols) +
+                     " float64, the file holds " + std::to_string((bytes.size() - start) / sizeof(double)) + ")");
+  a.data.resize(n);
+  if (n) std::memcpy(a.data.data(), bytes.data() + start, n * sizeof(double));
   return a;
 }
+
+NpyArray read_npy(const std::string& path) { return parse_npy(read_file(path), path); }
 
 }  // namespace opmloc

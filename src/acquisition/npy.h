@@ -12,9 +12,15 @@ struct NpyArray {
   long rows = 0, cols = 0;
 };
 
+/// Largest dimension accepted (the product of two stays far below 2^64; the file's size
+/// bounds the allocation in any case).
+constexpr long kMaxNpyDim = 1000000000L;
+
 /// Throws InputError "path: reason" on I/O failure.
 void write_npy(const std::string& path, const double* data, long rows, long cols);
 /// Throws InputError "path: reason" if not a little-endian float64 C-ordered 2-D array.
 NpyArray read_npy(const std::string& path);
+/// The same from the file's bytes (`what` names it in errors): the parser the fuzzer drives.
+NpyArray parse_npy(const std::string& bytes, const std::string& what);
 
 }  // namespace opmloc

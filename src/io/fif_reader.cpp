@@ -239,7 +239,7 @@ FifRaw parse_fif_raw(const std::string& bytes, const std::string& what) {
   }
   if (!info_read || out.channels.empty()) r.fail(0, "no measurement info with channels");
   if (!raw_read || B.tags.empty()) r.fail(0, "no raw data buffers (an evoked or epochs file?)");
-  if (!(out.sample_rate > 0) || !std::isfinite(out.sample_rate)) r.fail(0, "FIFF_SFREQ: missing or not positive");
+  if (!(out.sample_rate > 0) || !(out.sample_rate <= 1e7)) r.fail(0, "FIFF_SFREQ: missing, not positive or beyond 10 MHz");
   if (full_names.size() == out.channels.size())
     for (size_t k = 0; k < full_names.size(); ++k)
       if (!full_names[k].empty()) out.channels[k].name = full_names[k];

@@ -31,8 +31,8 @@ double unit_scale(const std::string& u, const std::string& where) {
 }
 
 // The channels table: one row per channel, columns by header name.
-void read_channels(const std::string& path, FilRaw* out, std::vector<double>* scale) {
-  std::istringstream in(read_file(path));
+void parse_channels(const std::string& text, const std::string& path, FilRaw* out, std::vector<double>* scale) {
+  std::istringstream in(text);
   std::string line;
   if (!std::getline(in, line)) throw InputError(path + ": empty");
   std::vector<std::string> head;
@@ -64,18 +64,22 @@ void read_channels(const std::string& path, FilRaw* out, std::vector<double>* sc
 
 FilRaw read_fil_raw(const std::string& bin, const std::string& precision) {
   const std::string root = root_of(bin);
+  return parse_fil_raw(read_file(bin), read_file(root + "_channels.tsv"), read_file(root + "_meg.json"), root, precision);
+}
+
+FilRaw parse_fil_raw(const std::string& b, const std::string& channels_tsv, const std::string& meg_json,
+                     const std::string& root, const std::string& precision) {
+  const std::string bin = root + "_meg.bin";
   FilRaw out;
   std::vector<double> scale;
-  read_channels(root + "_channels.tsv", &out, &scale);
-  const Json meg = read_json_file(root + "_meg.json");
+  parse_channels(channels_tsv, root + "_channels.tsv", &out, &scale);
+  const Json meg = parse_json_text(meg_json, root + "_meg.json");
   const JsonCursor mc(meg, root + "_meg.json");
-  out.sample_rate = mc.at("SamplingFrequency").number();
-  if (!(out.sample_rate > 0) || !std::isfinite(out.sample_rate)) mc.at("SamplingFrequency").fail("must be positive");
+  out.sample_rate = mc.at("SamplingFrequency").number_in(0, 1e7, "Hz", true);
   if (mc.has("PowerLineFrequency") && mc.at("PowerLineFrequency").json().is_number())
-    out.line_frequency = mc.at("PowerLineFrequency").number();
+    out.line_frequency = mc.at("PowerLineFrequency").number_in(0, 1e4, "Hz");
   if (precision != "single" && precision != "double") throw InputError("precision: expected single or double");
   const int bytes = precision == "single" ? 4 : 8;
-  const std::string b = read_file(bin);
   const size_t C = out.names.size();
   if (b.size() % (C * bytes) != 0)
     throw InputError(bin + ": " + std::to_string(b.size()) + " bytes is not a whole number of samples of " +

@@ -21,6 +21,10 @@ struct FilRaw {
 /// `bin` must end in `_meg.bin`; the sidecars are found beside it. Throws InputError
 /// naming the file and key.
 FilRaw read_fil_raw(const std::string& bin, const std::string& precision = "single");
+/// The same from the three files' contents; `root` is the path without `_meg.bin` (errors
+/// name root + suffix). The parser the fuzzer drives.
+FilRaw parse_fil_raw(const std::string& bin_bytes, const std::string& channels_tsv, const std::string& meg_json,
+                     const std::string& root, const std::string& precision = "single");
 
 /// Writes a FIL/BIDS recording (float32, fT for magnetometers): the round trip of the
 /// tests and the format of `opmloc export --format fil` data users may want.

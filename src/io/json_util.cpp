@@ -10,8 +10,9 @@
 
 namespace opmloc {
 
-Json read_json_file(const std::string& path) {
-  const std::string text = read_file(path);
+Json read_json_file(const std::string& path) { return parse_json_text(read_file(path), path); }
+
+Json parse_json_text(const std::string& text, const std::string& path) {
   try {
     return Json::parse(text);
   } catch (const Json::out_of_range& e) {  // e.g. a number that overflows a double

@@ -22,6 +22,8 @@ using Json = nlohmann::json;
 
 /// Reads and parses a JSON file; throws InputError if it is missing or not JSON.
 Json read_json_file(const std::string& path);
+/// Parses JSON text; InputError "path: not valid JSON: ..." (also for numbers that overflow).
+Json parse_json_text(const std::string& text, const std::string& path);
 
 /// Writes JSON with full double precision; throws InputError if the file can't be
 /// written.
