@@ -24,6 +24,22 @@ pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)  # libmatio-dev: MAT fil
 
 add_compile_options(-Wall -Wextra)
 
+# Sanitizers (scripts/check_sanitizers.sh): OPMLOC_SANITIZE=address,undefined builds
+# everything instrumented; any finding aborts the test that hit it.
+set(OPMLOC_SANITIZE "" CACHE STRING "comma-separated -fsanitize= list (e.g. address,undefined)")
+if(OPMLOC_SANITIZE)
+  add_compile_options(-fsanitize=${OPMLOC_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all
+                      -Wno-maybe-uninitialized)  # GCC 12 false positives in std::regex under ASan
+  add_link_options(-fsanitize=${OPMLOC_SANITIZE})
+endif()
+# libFuzzer targets (clang only; tests/fuzz, scripts/fuzz.sh): the libraries are built
+# with coverage instrumentation, each target links -fsanitize=fuzzer.
+option(OPMLOC_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+if(OPMLOC_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 # physics: the forward model, templated on the scalar type (headers), and the closed-loop
 # network solve.
 add_library(opmloc_physics STATIC src/physics/closed_loop.cpp src/math/statistics.cpp src/math/dense.cpp)
@@ -146,8 +162,28 @@ if(OPMLOC_BUILD_TESTS)
     set_tests_properties(Python.BindingsAndMneExport PROPERTIES
       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MPLBACKEND=Agg;OPMLOC_BINARY=$<TARGET_FILE:opmloc>")
   endif()
+  # The fuzz targets outside libFuzzer: the seed corpus and every kept reproducer.
+  foreach(t layout couplings poses schedule npy recording fif fil)
+    add_executable(replay_${t} tests/fuzz/fuzz_${t}.cpp tests/fuzz/replay_main.cpp)
+    target_link_libraries(replay_${t} PRIVATE opmloc_acquisition)
+    target_compile_definitions(replay_${t} PRIVATE OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+    set_target_properties(replay_${t} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz_replay)
+    add_test(NAME Fuzz.${t}_CorpusAndRegressionsReplayWithoutFindings
+             COMMAND replay_${t} ${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/corpus/${t}
+                     ${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/regressions/${t})
+  endforeach()
   add_test(NAME Report.RendersInHeadlessChromiumWithoutErrors
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_report.sh $<TARGET_FILE:opmloc>)
+endif()
+
+if(OPMLOC_FUZZ)
+  foreach(t layout couplings poses schedule npy recording fif fil)
+    add_executable(fuzz_${t} tests/fuzz/fuzz_${t}.cpp)
+    target_link_libraries(fuzz_${t} PRIVATE opmloc_acquisition)
+    target_compile_definitions(fuzz_${t} PRIVATE OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+    target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+    set_target_properties(fuzz_${t} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+  endforeach()
 endif()
 
 if(OPMLOC_BUILD_BENCH)

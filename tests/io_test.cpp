@@ -170,19 +170,7 @@ TEST(CouplingsCommand, NoiseHasTheRequestedSigma) {
   EXPECT_DOUBLE_EQ(std::sqrt(b.measurements[0].covariance(0, 0)), sigma);
 }
 
-namespace {
-// Runs the CLI; returns exit status and stderr.
-int run_cli(const std::string& args, std::string* err) {
-  // One file per test: ctest runs tests in parallel processes.
-  const std::string errfile = testing::TempDir() + "/cli_err_" +
-                              testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
-  const std::string cmd = std::string(OPMLOC_BINARY) + " " + args + " 2>" + errfile + " >/dev/null";
-  const int rc = std::system(cmd.c_str());
-  std::ifstream in(errfile);
-  err->assign(std::istreambuf_iterator<char>(in), {});
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
-}  // namespace
+using opmloc::test::run_cli;
 
 TEST(Cli, BadLayoutGivesOneLineAndNonZeroExit) {
   const std::string path = testing::TempDir() + "/bad_layout.json";

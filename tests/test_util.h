@@ -1,6 +1,12 @@
 // Shared helpers for the tests: a seeded RNG, random rotations, numerical Biot–Savart.
 #pragma once
 
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <iterator>
 #include <random>
 #include <string>
 
@@ -66,6 +72,19 @@ inline std::string source_path(const std::string& rel) {
 /// tests/data so the suite does not depend on what lies beside the checkout).
 inline std::string shared_examples(const std::string& file) {
   return std::string(OPMLOC_SOURCE_DIR) + "/tests/data/" + file;
+}
+
+/// Runs the CLI (`args` after the binary; may use shell syntax); returns the exit status
+/// (-1 when killed by a signal) and stderr.
+inline int run_cli(const std::string& args, std::string* err, const std::string& prefix = "") {
+  // One file per test: ctest runs tests in parallel processes.
+  const std::string errfile = testing::TempDir() + "/cli_err_" +
+                              testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
+  const std::string cmd = prefix + std::string(OPMLOC_BINARY) + " " + args + " 2>" + errfile + " >/dev/null";
+  const int rc = std::system(cmd.c_str());  // /bin/sh: `prefix` may be "ulimit -f 8; "
+  std::ifstream in(errfile);
+  err->assign(std::istreambuf_iterator<char>(in), {});
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
 }
 
 }  // namespace opmloc::test

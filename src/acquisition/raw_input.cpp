@@ -1,6 +1,7 @@
 #include "acquisition/raw_input.h"
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <map>
 
@@ -136,6 +137,8 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
 }
 
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& o, std::vector<double>* samples) {
+  if (!(o.linear_range >= 0 && o.linear_range <= 1)) throw InputError("linear_range: expected 0 (the layout's) to 1 T");
+  if (!std::isnan(o.t0) && !(o.t0 >= 0 && o.t0 <= 1e6)) throw InputError("t0: expected 0 to 1e6 s");
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
     if (!o.schedule.empty() || !o.trigger.empty() || std::isfinite(o.t0))

@@ -90,9 +90,58 @@ Json recording_to_json(const RecordingInfo& r) {
 namespace {
 long index_in(const JsonCursor& c, long lo, long hi) {
   const double v = c.number();
-  if (v != static_cast<double>(static_cast<long>(v)) || v < lo || v > hi)
+  // (range first: casting an out-of-range double to long is undefined)
+  if (!(v >= static_cast<double>(lo) && v <= static_cast<double>(hi)) || v != std::floor(v))
     c.fail("expected an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
   return static_cast<long>(v);
+}
+
+Drive drive_from_json(const JsonCursor& d, const Span& sp, double sample_rate, long N) {
+  Drive dr;
+  dr.coil = static_cast<int>(index_in(d.at("coil"), 0, 2));
+  if (d.has("waveform") && d.at("waveform").string() != "sine") d.at("waveform").fail("only \"sine\" is supported");
+  dr.frequency = d.at("frequency").number_in(0, 0.5 * sample_rate, "Hz (Nyquist)");
+  dr.phase = d.at("phase").number_in(-1e3, 1e3, "rad");
+  dr.amplitude = d.at("amplitude").number_in(-100, 100, "A");
+  dr.nominal_current = d.at("nominal_current").number_in(-100, 100, "A");
+  if (dr.nominal_current == 0) d.at("nominal_current").fail("must be non-zero");
+  dr.start = index_in(d.at("start"), sp.start, sp.stop);
+  dr.stop = index_in(d.at("stop"), dr.start, sp.stop);
+  if (d.has("code")) {
+    const JsonCursor cc = d.at("code");
+    if (cc.array_size() > 4096) cc.fail("more than 4096 chips");
+    for (size_t q = 0; q < cc.array_size(); ++q) {
+      const double v = cc.at(q).number();
+      if (v != 1.0 && v != -1.0) cc.at(q).fail("a code chip is +1 or -1");
+      dr.code.push_back(static_cast<int>(v));
+    }
+    dr.chip = index_in(d.at("chip"), 1, N);
+  }
+  return dr;
+}
+
+Span span_from_json(const JsonCursor& s, double sample_rate, long N) {
+  Span sp;
+  sp.source = s.at("source").string();
+  sp.start = index_in(s.at("start"), 0, N);
+  sp.stop = index_in(s.at("stop"), sp.start, N);
+  const JsonCursor rc = s.at("receivers");
+  for (size_t k = 0; k < rc.array_size(); ++k) sp.receivers.push_back(rc.at(k).string());
+  const JsonCursor dc = s.at("drives");
+  if (dc.array_size() == 0) dc.fail("no drive");
+  std::set<int> driven;
+  for (size_t k = 0; k < dc.array_size(); ++k) {
+    sp.drives.push_back(drive_from_json(dc.at(k), sp, sample_rate, N));
+    if (!driven.insert(sp.drives.back().coil).second) dc.at(k).at("coil").fail("the same coil driven twice in one span");
+  }
+  if (s.has("off_slots")) {
+    const JsonCursor oc = s.at("off_slots");
+    for (size_t k = 0; k < oc.array_size(); ++k) {
+      const long a = index_in(oc.at(k).at(0), sp.start, sp.stop);
+      sp.off_slots.emplace_back(a, index_in(oc.at(k).at(1), a, sp.stop));
+    }
+  }
+  return sp;
 }
 }  // namespace
 
@@ -110,51 +159,7 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
     r.channels.push_back({ch.at(i).at("sensor").string(), static_cast<int>(index_in(ch.at(i).at("axis"), 0, 2))});
   const long N = r.samples;
   const JsonCursor sc = root.at("schedule");
-  for (size_t i = 0; i < sc.array_size(); ++i) {
-    const JsonCursor s = sc.at(i);
-    Span sp;
-    sp.source = s.at("source").string();
-    sp.start = index_in(s.at("start"), 0, N);
-    sp.stop = index_in(s.at("stop"), sp.start, N);
-    const JsonCursor rc = s.at("receivers");
-    for (size_t k = 0; k < rc.array_size(); ++k) sp.receivers.push_back(rc.at(k).string());
-    const JsonCursor dc = s.at("drives");
-    if (dc.array_size() == 0) dc.fail("no drive");
-    std::set<int> driven;
-    for (size_t k = 0; k < dc.array_size(); ++k) {
-      const JsonCursor d = dc.at(k);
-      Drive dr;
-      dr.coil = static_cast<int>(index_in(d.at("coil"), 0, 2));
-      if (!driven.insert(dr.coil).second) d.at("coil").fail("the same coil driven twice in one span");
-      if (d.has("waveform") && d.at("waveform").string() != "sine")
-        d.at("waveform").fail("only \"sine\" is supported");
-      dr.frequency = d.at("frequency").number_in(0, 0.5 * r.sample_rate, "Hz (Nyquist)");
-      dr.phase = d.at("phase").number_in(-1e3, 1e3, "rad");
-      dr.amplitude = d.at("amplitude").number_in(-100, 100, "A");
-      dr.nominal_current = d.at("nominal_current").number_in(-100, 100, "A");
-      if (dr.nominal_current == 0) d.at("nominal_current").fail("must be non-zero");
-      dr.start = index_in(d.at("start"), sp.start, sp.stop);
-      dr.stop = index_in(d.at("stop"), dr.start, sp.stop);
-      if (d.has("code")) {
-        const JsonCursor cc = d.at("code");
-        for (size_t q = 0; q < cc.array_size(); ++q) {
-          const double v = cc.at(q).number();
-          if (v != 1.0 && v != -1.0) cc.at(q).fail("a code chip is +1 or -1");
-          dr.code.push_back(static_cast<int>(v));
-        }
-        dr.chip = index_in(d.at("chip"), 1, N);
-      }
-      sp.drives.push_back(dr);
-    }
-    if (s.has("off_slots")) {
-      const JsonCursor oc = s.at("off_slots");
-      for (size_t k = 0; k < oc.array_size(); ++k) {
-        const long a = index_in(oc.at(k).at(0), sp.start, sp.stop);
-        sp.off_slots.emplace_back(a, index_in(oc.at(k).at(1), a, sp.stop));
-      }
-    }
-    r.schedule.push_back(std::move(sp));
-  }
+  for (size_t i = 0; i < sc.array_size(); ++i) r.schedule.push_back(span_from_json(sc.at(i), r.sample_rate, N));
   if (root.has("flags")) {
     const JsonCursor fc = root.at("flags");
     const long C = static_cast<long>(r.channels.size());

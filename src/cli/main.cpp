@@ -101,6 +101,15 @@ int main(int argc, char** argv) {
                                    register_crb(app),      register_track(app),     register_report(app),
                                    register_export(app),   register_demo(app)};
   const CLI::App* active = nullptr;
+  if (argc > 1 && argv[1][0] != '-') {
+    std::string names;
+    bool known = false;
+    for (const Command& c : commands) {
+      known = known || c.app->get_name() == argv[1];
+      names += (names.empty() ? "" : ", ") + c.app->get_name();
+    }
+    if (!known) return fail(std::string("command line: unknown command \"") + argv[1] + "\" (expected " + names + ")");
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

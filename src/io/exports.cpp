@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <sstream>
 
 #include "io/file_util.h"
@@ -11,6 +12,13 @@
 namespace opmloc {
 
 namespace {
+
+bool is_special_file(const std::string& path) {
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  return !ec && std::filesystem::exists(st) && !std::filesystem::is_regular_file(st) &&
+         !std::filesystem::is_directory(st);
+}
 
 std::string with_suffix(const std::string& out, const std::string& from, const std::string& to) {
   if (out.size() >= from.size() && out.compare(out.size() - from.size(), from.size(), from) == 0)
@@ -165,6 +173,10 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
 std::vector<std::string> export_poses(const PosesFile& poses, const Layout* layout,
                                       const std::string& format, const std::string& output) {
   const std::vector<ExportChannel> ch = export_channels(poses, layout);
+  if (format == "fil" && is_special_file(output)) {  // /dev/stdout, a FIFO, /dev/full: the table alone
+    write_positions_tsv(output, ch);
+    return {output};
+  }
   if (format == "fil") {
     const std::string tsv = with_suffix(output, "_positions.tsv", "_positions.tsv");
     const std::string channels = with_suffix(tsv, "_positions.tsv", "_channels.tsv");

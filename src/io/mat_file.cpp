@@ -1,8 +1,13 @@
 #include "io/mat_file.h"
 
-#include <cstdio>
 #include <matio.h>
+#include <unistd.h>
 
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+
+#include "io/file_util.h"
 #include "io/json_util.h"
 
 namespace opmloc {
@@ -75,9 +80,18 @@ matvar_t* make_var(const char* name, const MatValue& v) {
 }  // namespace
 
 void write_mat_file(const std::string& path, const std::vector<std::pair<std::string, MatValue>>& variables) {
-  const std::string tmp = path + ".tmp";
+  // libmatio writes to a file name of its own: a private temporary file, whose bytes then
+  // go through write_binary_file (atomic for a regular file, checked in place for a
+  // device such as /dev/full, which a rename would replace).
+  std::string tmp = (std::filesystem::temp_directory_path() / "opmloc-mat-XXXXXX").string();
+  const int fd = ::mkstemp(tmp.data());
+  if (fd < 0) throw InputError(path + ": cannot create a temporary file");
+  ::close(fd);
   mat_t* mat = Mat_CreateVer(tmp.c_str(), "MATLAB 5.0 MAT-file, written by opmloc", MAT_FT_MAT5);
-  if (!mat) throw InputError(path + ": cannot open file for writing");
+  if (!mat) {
+    std::remove(tmp.c_str());
+    throw InputError(path + ": cannot write the MAT file");
+  }
   bool ok = true;
   for (const auto& [name, value] : variables) {
     matvar_t* var = make_var(name.c_str(), value);
@@ -85,10 +99,16 @@ void write_mat_file(const std::string& path, const std::vector<std::pair<std::st
     Mat_VarFree(var);
   }
   Mat_Close(mat);
-  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw InputError(path + ": write failed");
+  std::string bytes;
+  try {
+    bytes = read_file(tmp);
+  } catch (const InputError&) {
+    ok = false;
   }
+  std::remove(tmp.c_str());
+  if (!ok) throw InputError(path + ": write failed (the MAT writer failed; no space in " +
+                            std::filesystem::temp_directory_path().string() + "?)");
+  write_binary_file(path, bytes);
 }
 
 }  // namespace opmloc
