@@ -466,88 +466,29 @@ Eigen::VectorXd NetworkProblem::prior_information() const {
   return p;
 }
 
-SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
-  const ParameterIndex& ix = index_;
-  const int N = L_.num_sensors(), H = L_.num_head_coils();
+struct NetworkProblem::SolveBlocks {
+  explicit SolveBlocks(const ceres::Problem::Options& o) : problem(o) {}
+  // (declared before the problem: destroyed after it)
   Params p;
-  for (int i = 0; i < N; ++i) p.pose.push_back(pose_params(x->pose[i]));
-  p.calib = x->calib;
-  Eigen::VectorXd chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
-  Eigen::VectorXd rcurv = x->receiver_curvature.size() == N ? x->receiver_curvature : Eigen::VectorXd::Zero(N);
-  const int nchain = ix.num_chain();
-  for (int h = 0; h < H; ++h) {
-    const HeadCoilState& s = x->head[h];
-    p.head.push_back({s.position(0), s.position(1), s.position(2), s.axis(0), s.axis(1), s.axis(2)});
-    p.head_moment.push_back(s.moment_error);
-  }
-  ceres::Problem::Options popt;
-  popt.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  popt.disable_all_safety_checks = true;  // the blocks are built right here
-  ceres::Problem problem(popt);
+  Eigen::VectorXd chain, rcurv;
+  std::vector<bool> calib_free;
   PoseManifold pose_manifold;
   HeadCoilManifold head_manifold;
   std::vector<std::unique_ptr<ceres::Manifold>> subset_manifolds;
-  std::vector<bool> calib_free(N, false);
-  for (int i = 0; i < N; ++i) calib_free[i] = active(SensorIndex(i)) && any_free(ix.calib_components(SensorIndex(i)));
   int residual_blocks = 0;
-  NetworkState xc = *x;  // the values of the ends that are not parameters of a cost
-  xc.chain = chain;
-  xc.receiver_curvature = rcurv;
-  for (const Edge& e : G_.edges()) {
-    if (!uses(e)) continue;
-    const bool head = e.source.is_head_coil();
-    const bool src_geom = e.source.is_sensor() || (head && ix.head(e.source.head_coil()) >= 0);
-    const bool src_calib = (e.source.is_sensor() && calib_free[e.source.index]) ||
-                           (head && ix.head_moment(e.source.head_coil()) >= 0);
-    const bool rcv_calib = calib_free[e.receiver.value];
-    std::vector<double*> blocks;
-    if (src_geom) blocks.push_back(head ? p.head[e.source.index].data() : p.pose[e.source.index].data());
-    blocks.push_back(p.pose[e.receiver.value].data());
-    if (src_calib) blocks.push_back(head ? &p.head_moment[e.source.index] : p.calib[e.source.index].data());
-    if (rcv_calib) blocks.push_back(p.calib[e.receiver.value].data());
-    const bool use_chain = nchain > 0 && (e.frequency[0] > 0 || e.frequency[1] > 0 || e.frequency[2] > 0);
-    if (use_chain) blocks.push_back(chain.data());
-    const bool use_curv = use_chain && ix.receiver_curvature(e.receiver) >= 0;
-    if (use_curv) blocks.push_back(&rcurv[e.receiver.value]);
-    ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
-    problem.AddResidualBlock(
-        new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, use_curv, xc), loss, blocks);
-    ++residual_blocks;
-  }
-  if (residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
-  for (int i = 0; i < N; ++i) {
-    double* b = p.pose[i].data();
-    if (!problem.HasParameterBlock(b)) continue;
-    problem.SetManifold(b, &pose_manifold);
-    if (ix.pose(SensorIndex(i)) < 0) problem.SetParameterBlockConstant(b);
-  }
-  for (int h = 0; h < H; ++h)
-    if (problem.HasParameterBlock(p.head[h].data())) problem.SetManifold(p.head[h].data(), &head_manifold);
-  for (int i = 0; i < N; ++i) {
-    if (!calib_free[i] || !problem.HasParameterBlock(p.calib[i].data())) continue;
-    std::vector<int> held;
-    const auto& comp = ix.calib_components(SensorIndex(i));
-    for (size_t k = 0; k < comp.size(); ++k)
-      if (comp[k] < 0) held.push_back(static_cast<int>(k));
-    if (!held.empty()) {
-      subset_manifolds.push_back(std::make_unique<ceres::SubsetManifold>(static_cast<int>(comp.size()), held));
-      problem.SetManifold(p.calib[i].data(), subset_manifolds.back().get());
-    }
-    problem.AddResidualBlock(new ZeroPriorCost(prior_[i]), nullptr, p.calib[i].data());
-  }
-  for (int h = 0; h < H; ++h)
-    if (ix.head_moment(HeadCoilIndex(h)) >= 0 && problem.HasParameterBlock(&p.head_moment[h]))
-      problem.AddResidualBlock(new ZeroPriorCost({head_prior_[h]}), nullptr, &p.head_moment[h]);
-  if (nchain > 0 && problem.HasParameterBlock(chain.data())) {
-    problem.AddResidualBlock(new ZeroPriorCost({kChainCurvaturePrior}), nullptr, chain.data());
-  }
-  for (int i = 0; i < N; ++i)
-    if (ix.receiver_curvature(SensorIndex(i)) >= 0 && problem.HasParameterBlock(&rcurv[i]))
-      problem.AddResidualBlock(new ZeroPriorCost({G_.receiver_curvature_prior()[i]}), nullptr, &rcurv[i]);
-  for (const DistancePrior& d : opt_.distances)
-    if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
-      problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
+  ceres::Problem problem;
+};
 
+namespace {
+
+ceres::Problem::Options problem_options() {
+  ceres::Problem::Options popt;
+  popt.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  popt.disable_all_safety_checks = true;  // the blocks are built right here
+  return popt;
+}
+
+ceres::Solver::Options solver_options(const SolveOptions& so) {
   ceres::Solver::Options o;
   o.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
   o.max_num_iterations = std::max(0, so.max_iterations);
@@ -561,20 +502,125 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   // region would crawl along.
   o.initial_trust_region_radius = 1e10;
   o.logging_type = ceres::SILENT;
-  ProgressCallback cb(so.progress);
-  if (so.progress) o.callbacks.push_back(&cb);
-  ceres::Solver::Summary sum;
-  ceres::Solve(o, &problem, &sum);
+  return o;
+}
 
-  for (int i = 0; i < N; ++i) x->pose[i] = pose_of(p.pose[i].data());
+Params params_of(const NetworkState& x) {
+  Params p;
+  for (const Pose& pose : x.pose) p.pose.push_back(pose_params(pose));
+  p.calib = x.calib;
+  for (const HeadCoilState& s : x.head) {
+    p.head.push_back({s.position(0), s.position(1), s.position(2), s.axis(0), s.axis(1), s.axis(2)});
+    p.head_moment.push_back(s.moment_error);
+  }
+  return p;
+}
+
+void store(const Params& p, NetworkState* x) {
+  for (size_t i = 0; i < x->pose.size(); ++i) x->pose[i] = pose_of(p.pose[i].data());
   x->calib = p.calib;
-  x->chain = chain;
-  x->receiver_curvature = rcurv;
-  for (int h = 0; h < H; ++h) {
+  for (size_t h = 0; h < x->head.size(); ++h) {
     x->head[h].position = Vec3d(p.head[h][0], p.head[h][1], p.head[h][2]);
     x->head[h].axis = Vec3d(p.head[h][3], p.head[h][4], p.head[h][5]).normalized();
     x->head[h].moment_error = p.head_moment[h];
   }
+}
+
+}  // namespace
+
+// One residual block per used edge: [source geometry?] [receiver pose] [source calibration?]
+// [receiver calibration?] [chain curvature?] [receiver curvature?].
+void NetworkProblem::add_edge_costs(SolveBlocks* b, const NetworkState& x, const SolveOptions& so) const {
+  const ParameterIndex& ix = index_;
+  const int nchain = ix.num_chain();
+  Params& p = b->p;
+  NetworkState xc = x;  // the values of the ends that are not parameters of a cost
+  xc.chain = b->chain;
+  xc.receiver_curvature = b->rcurv;
+  for (const Edge& e : G_.edges()) {
+    if (!uses(e)) continue;
+    const bool head = e.source.is_head_coil();
+    const bool src_geom = e.source.is_sensor() || (head && ix.head(e.source.head_coil()) >= 0);
+    const bool src_calib = (e.source.is_sensor() && b->calib_free[e.source.index]) ||
+                           (head && ix.head_moment(e.source.head_coil()) >= 0);
+    const bool rcv_calib = b->calib_free[e.receiver.value];
+    std::vector<double*> blocks;
+    if (src_geom) blocks.push_back(head ? p.head[e.source.index].data() : p.pose[e.source.index].data());
+    blocks.push_back(p.pose[e.receiver.value].data());
+    if (src_calib) blocks.push_back(head ? &p.head_moment[e.source.index] : p.calib[e.source.index].data());
+    if (rcv_calib) blocks.push_back(p.calib[e.receiver.value].data());
+    const bool use_chain = nchain > 0 && (e.frequency[0] > 0 || e.frequency[1] > 0 || e.frequency[2] > 0);
+    if (use_chain) blocks.push_back(b->chain.data());
+    const bool use_curv = use_chain && ix.receiver_curvature(e.receiver) >= 0;
+    if (use_curv) blocks.push_back(&b->rcurv[e.receiver.value]);
+    ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
+    b->problem.AddResidualBlock(
+        new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, use_curv, xc), loss, blocks);
+    ++b->residual_blocks;
+  }
+}
+
+// Manifolds (poses, head coils, calibrations with held components), the gauge (held
+// poses) and every prior as a residual block.
+void NetworkProblem::add_manifolds_and_priors(SolveBlocks* b) const {
+  const ParameterIndex& ix = index_;
+  ceres::Problem& problem = b->problem;
+  Params& p = b->p;
+  const int N = L_.num_sensors(), H = L_.num_head_coils();
+  for (int i = 0; i < N; ++i) {
+    double* blk = p.pose[i].data();
+    if (!problem.HasParameterBlock(blk)) continue;
+    problem.SetManifold(blk, &b->pose_manifold);
+    if (ix.pose(SensorIndex(i)) < 0) problem.SetParameterBlockConstant(blk);
+  }
+  for (int h = 0; h < H; ++h)
+    if (problem.HasParameterBlock(p.head[h].data())) problem.SetManifold(p.head[h].data(), &b->head_manifold);
+  for (int i = 0; i < N; ++i) {
+    if (!b->calib_free[i] || !problem.HasParameterBlock(p.calib[i].data())) continue;
+    std::vector<int> held;
+    const auto& comp = ix.calib_components(SensorIndex(i));
+    for (size_t k = 0; k < comp.size(); ++k)
+      if (comp[k] < 0) held.push_back(static_cast<int>(k));
+    if (!held.empty()) {
+      b->subset_manifolds.push_back(std::make_unique<ceres::SubsetManifold>(static_cast<int>(comp.size()), held));
+      problem.SetManifold(p.calib[i].data(), b->subset_manifolds.back().get());
+    }
+    problem.AddResidualBlock(new ZeroPriorCost(prior_[i]), nullptr, p.calib[i].data());
+  }
+  for (int h = 0; h < H; ++h)
+    if (ix.head_moment(HeadCoilIndex(h)) >= 0 && problem.HasParameterBlock(&p.head_moment[h]))
+      problem.AddResidualBlock(new ZeroPriorCost({head_prior_[h]}), nullptr, &p.head_moment[h]);
+  if (ix.num_chain() > 0 && problem.HasParameterBlock(b->chain.data()))
+    problem.AddResidualBlock(new ZeroPriorCost({kChainCurvaturePrior}), nullptr, b->chain.data());
+  for (int i = 0; i < N; ++i)
+    if (ix.receiver_curvature(SensorIndex(i)) >= 0 && problem.HasParameterBlock(&b->rcurv[i]))
+      problem.AddResidualBlock(new ZeroPriorCost({G_.receiver_curvature_prior()[i]}), nullptr, &b->rcurv[i]);
+  for (const DistancePrior& d : opt_.distances)
+    if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
+      problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
+}
+
+SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
+  const int N = L_.num_sensors();
+  SolveBlocks b(problem_options());
+  b.p = params_of(*x);
+  b.chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
+  b.rcurv = x->receiver_curvature.size() == N ? x->receiver_curvature : Eigen::VectorXd::Zero(N);
+  b.calib_free.assign(N, false);
+  for (int i = 0; i < N; ++i) b.calib_free[i] = active(SensorIndex(i)) && any_free(index_.calib_components(SensorIndex(i)));
+  add_edge_costs(&b, *x, so);
+  if (b.residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
+  add_manifolds_and_priors(&b);
+
+  ceres::Solver::Options o = solver_options(so);
+  ProgressCallback cb(so.progress);
+  if (so.progress) o.callbacks.push_back(&cb);
+  ceres::Solver::Summary sum;
+  ceres::Solve(o, &b.problem, &sum);
+
+  store(b.p, x);
+  x->chain = b.chain;
+  x->receiver_curvature = b.rcurv;
   SolveReport r;
   r.termination = std::string(ceres::TerminationTypeToString(sum.termination_type)) + ": " + sum.message;
   r.usable = sum.IsSolutionUsable() && std::isfinite(sum.final_cost);

@@ -121,7 +121,10 @@ class NetworkProblem {
   SolveReport solve(NetworkState* x, const SolveOptions& options) const;
 
  private:
+  struct SolveBlocks;  // the Ceres problem of one solve and the storage its blocks point into
   void build_index();
+  void add_edge_costs(SolveBlocks* b, const NetworkState& x, const SolveOptions& so) const;
+  void add_manifolds_and_priors(SolveBlocks* b) const;
   const Layout& L_;
   const MeasurementGraph& G_;
   ProblemOptions opt_;
