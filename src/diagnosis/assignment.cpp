@@ -140,13 +140,7 @@ Eigen::MatrixXd pair_distances(const Layout& L, const CouplingSet& C, const Entr
     if (!m.source_ref.is_sensor()) continue;
     const LiveEntries live = live_entries(L, m, mask);
     if (live.rows.size() != 3 || live.cols.size() != 3) continue;
-    const Element& src = L.element(m.source_ref);
-    const Element& rcv = L.sensor(m.receiver_ref);
-    PairProblem P;
-    P.src = &src.model;
-    P.rcv = &rcv.model;
-    P.gains = rcv.gains;
-    P.couplings = {m.coupling};
+    const PairProblem P = pair_problem(L, m);
     const auto g = closed_form_pair_guess(P);
     if (!g) continue;
     const int a = m.source_ref.index, b = m.receiver_ref.value;

@@ -263,4 +263,15 @@ Mat6d pair_fisher(const SensorModel& src, const SensorModel& rcv,
   return F;
 }
 
+PairProblem pair_problem(const Layout& layout, const Measurement& m) {
+  const Element& rcv = layout.sensor(m.receiver_ref);
+  PairProblem P;
+  P.src = &layout.element(m.source_ref).model;
+  P.rcv = &rcv.model;
+  P.gains = rcv.gains;
+  P.couplings = {m.coupling};
+  if (m.covariance.size() > 0) P.covariances = {m.covariance};
+  return P;
+}
+
 }  // namespace opmloc

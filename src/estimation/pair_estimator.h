@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "io/couplings_io.h"
 #include "io/poses_io.h"
 #include "physics/coupling.h"
 
@@ -37,6 +38,10 @@ struct PairProblem {
   std::vector<Eigen::MatrixXd> covariances;  ///< K covariances (nm x nm, T^2), or empty
   FieldModel model = FieldModel::kExact;
 };
+
+/// The pair problem of one measurement, with the layout's models and receiver gains
+/// (and the measurement's covariance, when it has one).
+PairProblem pair_problem(const Layout& layout, const Measurement& m);
 
 struct PairOptions {
   std::optional<Vec3d> prior_position;  ///< receiver position in the source frame (m)

@@ -84,12 +84,7 @@ Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const Paten
     if (m.source_ref.is_head_coil() || !in_zone(L, opt, zone, m)) continue;
     const Element& src = L.element(m.source_ref);
     const Element& rcv = L.sensor(m.receiver_ref);
-    PairProblem P;
-    P.src = &src.model;
-    P.rcv = &rcv.model;
-    P.gains = rcv.gains;
-    P.couplings = {m.coupling};
-    if (m.covariance.size() > 0) P.covariances = {m.covariance};
+    PairProblem P = pair_problem(L, m);
     P.model = opt.model;
     PairOptions po;
     po.prior_position = src.pose.R.transpose() * (rcv.pose.position - src.pose.position);
