@@ -72,6 +72,8 @@ struct Demodulator::Design {
   Eigen::MatrixXd Xs, XstX;
   Eigen::VectorXd expect;
   std::vector<double> side_target;  // per sideband column: the carrier it measures
+  std::vector<const Drive*> others;  // drives of other spans active in [a, b): nuisance columns
+  int others_col0 = 0, base = 0;     // first column of the others, of the drift polynomial
   bool ok = false;
 };
 
@@ -122,84 +124,102 @@ Demodulator::Design Demodulator::design(long a, long b, const std::vector<size_t
   Design d;
   d.a = a;
   d.b = b;
-  const double fs = info_.sample_rate;
-  std::vector<const Drive*> others;
   std::vector<long> edges;
-  auto add_edges = [&](const Drive& dr) {
-    edges.push_back(dr.start);
-    edges.push_back(dr.stop);
-    if (!dr.code.empty() && dr.chip > 0)
-      for (long e = dr.start + dr.chip; e < dr.stop; e += dr.chip) edges.push_back(e);
-  };
-  int cols = 0;
-  for (size_t t : targets) {
-    int m = 0;
-    std::vector<double> f;
-    for (const auto& dr : info_.schedule[t].drives) m = std::max(m, dr.coil + 1);
-    f.assign(m, 0.0);
-    for (const auto& dr : info_.schedule[t].drives) {
-      f[dr.coil] = dr.frequency;
-      add_edges(dr);
-    }
-    d.col0.push_back(cols);
-    d.m.push_back(m);
-    d.freq.push_back(f);
-    cols += 2 * m;
-  }
-  for (size_t s = 0; s < info_.schedule.size(); ++s) {
-    if (std::find(targets.begin(), targets.end(), s) != targets.end()) continue;
-    const Span& o = info_.schedule[s];
-    if (!(o.start < b + settle && o.stop > a - settle)) continue;
-    for (const auto& dr : o.drives) {
-      if (dr.start < b && dr.stop > a) others.push_back(&dr);
-      if (dr.start < b + settle && dr.stop > a - settle) add_edges(dr);
-    }
-  }
-  const int base = cols + 2 * static_cast<int>(others.size());
-  d.p = base + (opt_.poly_degree + 1) + 2 * opt_.harmonics;
+  design_columns(&d, targets, settle, &edges);
   // Rows: without [e, e + settle) for every switch e.
   std::vector<char> keep(b - a, 1);
   for (long e : edges)
     for (long n = std::max(a, e); n < std::min(b, e + settle); ++n) keep[n - a] = 0;
   for (long n = a; n < b; ++n)
     if (keep[n - a]) d.rows.push_back(n);
-  const long N = static_cast<long>(d.rows.size());
-  if (N <= d.p + 2) return d;
-  d.X.setZero(N, d.p);
-  for (long i = 0; i < N; ++i) {
-    const long n = d.rows[i];
-    const double t = n / fs;
-    for (size_t k = 0; k < targets.size(); ++k)
-      for (const auto& dr : info_.schedule[targets[k]].drives) {
-        d.X(i, d.col0[k] + dr.coil) += drive_value(dr, static_cast<double>(n), fs);
-        d.X(i, d.col0[k] + d.m[k] + dr.coil) += drive_quadrature(dr, static_cast<double>(n), fs);
-      }
-    for (size_t k = 0; k < others.size(); ++k) {
-      d.X(i, cols + 2 * k) = drive_value(*others[k], static_cast<double>(n), fs);
-      d.X(i, cols + 2 * k + 1) = drive_quadrature(*others[k], static_cast<double>(n), fs);
-    }
-    const double x = b - a > 1 ? 2.0 * (n - a) / (b - a - 1) - 1.0 : 0.0;
-    for (int k = 0; k <= opt_.poly_degree; ++k) d.X(i, base + k) = legendre(k, x);
-    for (int h = 0; h < opt_.harmonics; ++h) {
-      const double ph = kTwoPi * line_ * (h + 1) * t;
-      d.X(i, base + opt_.poly_degree + 1 + 2 * h) = std::cos(ph);
-      d.X(i, base + opt_.poly_degree + 2 + 2 * h) = std::sin(ph);
-    }
-  }
+  if (static_cast<long>(d.rows.size()) <= d.p + 2) return d;
+  fill_design(&d, targets);
   d.XtX = d.X.transpose() * d.X;
   d.ldlt.compute(d.XtX);
   if (d.ldlt.info() != Eigen::Success) return d;
   d.XtXinv = d.ldlt.solve(Eigen::MatrixXd::Identity(d.p, d.p));
   d.ok = d.XtXinv.allFinite();
-  if (!sidebands || !d.ok) return d;
-  // Sidebands of every target carrier, clear of every regressor frequency.
+  if (sidebands && d.ok) add_sidebands(&d);
+  return d;
+}
+
+// Columns of the targets' coils and of the other drives overlapping [a, b); every switch
+// of a drive near [a, b) (start, stop, code chips) into `edges`.
+void Demodulator::design_columns(Design* d, const std::vector<size_t>& targets, long settle,
+                                 std::vector<long>* edges) const {
+  auto add_edges = [&](const Drive& dr) {
+    edges->push_back(dr.start);
+    edges->push_back(dr.stop);
+    if (!dr.code.empty() && dr.chip > 0)
+      for (long e = dr.start + dr.chip; e < dr.stop; e += dr.chip) edges->push_back(e);
+  };
+  int cols = 0;
+  for (size_t t : targets) {
+    int m = 0;
+    for (const auto& dr : info_.schedule[t].drives) m = std::max(m, dr.coil + 1);
+    std::vector<double> f(m, 0.0);
+    for (const auto& dr : info_.schedule[t].drives) {
+      f[dr.coil] = dr.frequency;
+      add_edges(dr);
+    }
+    d->col0.push_back(cols);
+    d->m.push_back(m);
+    d->freq.push_back(f);
+    cols += 2 * m;
+  }
+  for (size_t s = 0; s < info_.schedule.size(); ++s) {
+    if (std::find(targets.begin(), targets.end(), s) != targets.end()) continue;
+    const Span& o = info_.schedule[s];
+    if (!(o.start < d->b + settle && o.stop > d->a - settle)) continue;
+    for (const auto& dr : o.drives) {
+      if (dr.start < d->b && dr.stop > d->a) d->others.push_back(&dr);
+      if (dr.start < d->b + settle && dr.stop > d->a - settle) add_edges(dr);
+    }
+  }
+  d->others_col0 = cols;
+  d->base = cols + 2 * static_cast<int>(d->others.size());
+  d->p = d->base + (opt_.poly_degree + 1) + 2 * opt_.harmonics;
+}
+
+void Demodulator::fill_design(Design* d, const std::vector<size_t>& targets) const {
+  const double fs = info_.sample_rate;
+  const long N = static_cast<long>(d->rows.size()), a = d->a, b = d->b;
+  const int base = d->base, cols = d->others_col0;
+  d->X.setZero(N, d->p);
+  for (long i = 0; i < N; ++i) {
+    const long n = d->rows[i];
+    const double t = n / fs;
+    for (size_t k = 0; k < targets.size(); ++k)
+      for (const auto& dr : info_.schedule[targets[k]].drives) {
+        d->X(i, d->col0[k] + dr.coil) += drive_value(dr, static_cast<double>(n), fs);
+        d->X(i, d->col0[k] + d->m[k] + dr.coil) += drive_quadrature(dr, static_cast<double>(n), fs);
+      }
+    for (size_t k = 0; k < d->others.size(); ++k) {
+      d->X(i, cols + 2 * k) = drive_value(*d->others[k], static_cast<double>(n), fs);
+      d->X(i, cols + 2 * k + 1) = drive_quadrature(*d->others[k], static_cast<double>(n), fs);
+    }
+    const double x = b - a > 1 ? 2.0 * (n - a) / (b - a - 1) - 1.0 : 0.0;
+    for (int k = 0; k <= opt_.poly_degree; ++k) d->X(i, base + k) = legendre(k, x);
+    for (int h = 0; h < opt_.harmonics; ++h) {
+      const double ph = kTwoPi * line_ * (h + 1) * t;
+      d->X(i, base + opt_.poly_degree + 1 + 2 * h) = std::cos(ph);
+      d->X(i, base + opt_.poly_degree + 2 + 2 * h) = std::sin(ph);
+    }
+  }
+}
+
+// Sidebands of every target carrier, clear of every regressor frequency: what the
+// residual's spectrum is near each carrier (the identification pass's noise shape).
+void Demodulator::add_sidebands(Design* d) const {
+  const double fs = info_.sample_rate;
+  const long N = static_cast<long>(d->rows.size());
   std::set<double> taken;
-  for (const auto& f : d.freq) taken.insert(f.begin(), f.end());
-  for (const Drive* o : others) taken.insert(o->frequency);
+  for (const auto& f : d->freq) taken.insert(f.begin(), f.end());
+  for (const Drive* o : d->others) taken.insert(o->frequency);
   for (int h = 0; h < opt_.harmonics; ++h) taken.insert(line_ * (h + 1));
-  const double df = fs / static_cast<double>(b - a);
+  const double df = fs / static_cast<double>(d->b - d->a);
   std::vector<double> sf;
-  for (const auto& fv : d.freq)
+  for (const auto& fv : d->freq)
     for (double f : fv)
       for (int k : kSidebands) {
         const double s = f + k * df;
@@ -207,49 +227,70 @@ Demodulator::Design Demodulator::design(long a, long b, const std::vector<size_t
         for (double t : taken) clear = clear && std::abs(s - t) > 1.5 * df;
         if (!clear) continue;
         sf.push_back(s);
-        d.side_target.push_back(f);
-        d.side_target.push_back(f);
+        d->side_target.push_back(f);
+        d->side_target.push_back(f);
       }
-  d.Xs.resize(N, 2 * sf.size());
+  d->Xs.resize(N, 2 * sf.size());
   for (long i = 0; i < N; ++i)
     for (size_t k = 0; k < sf.size(); ++k) {
-      const double ph = kTwoPi * sf[k] * d.rows[i] / fs;
-      d.Xs(i, 2 * k) = std::sin(ph);
-      d.Xs(i, 2 * k + 1) = std::cos(ph);
+      const double ph = kTwoPi * sf[k] * d->rows[i] / fs;
+      d->Xs(i, 2 * k) = std::sin(ph);
+      d->Xs(i, 2 * k + 1) = std::cos(ph);
     }
-  d.XstX = d.Xs.transpose() * d.X;
-  const Eigen::MatrixXd G = d.XstX * d.XtXinv;
-  d.expect = d.Xs.colwise().squaredNorm().transpose() - (G.array() * d.XstX.array()).rowwise().sum().matrix();
-  return d;
+  d->XstX = d->Xs.transpose() * d->X;
+  const Eigen::MatrixXd G = d->XstX * d->XtXinv;
+  d->expect = d->Xs.colwise().squaredNorm().transpose() - (G.array() * d->XstX.array()).rowwise().sum().matrix();
 }
+
+// The least-squares fit of one receiver channel. cinv: the channel's own (X^T X)^-1 when
+// samples were excluded, else the design's.
+struct Demodulator::ChannelFit {
+  Eigen::VectorXd beta;
+  Eigen::MatrixXd own;
+  const Eigen::MatrixXd* cinv = nullptr;
+  double s2 = 0;
+  bool ok = false;
+};
 
 // Least squares of every receiver channel of the targets; excluded samples (flags, NaN,
 // the settling after a flagged run) by rank-one downdates of X^T X.
 std::vector<RawCoupling> Demodulator::fit(const Design& d, const std::vector<size_t>& targets, long settle,
                                           DemodReport* rep, NoiseShape* acc) const {
-  std::vector<RawCoupling> out;
-  if (!d.ok) return out;
-  const int C = static_cast<int>(info_.channels.size());
-  const long N = static_cast<long>(d.rows.size());
-  std::vector<int> span_ch;
+  if (!d.ok) return {};
   std::map<int, int> col_of;
+  const std::vector<int> span_ch = target_channels(targets, &col_of);
+  const std::vector<ChannelFit> fits = fit_channels(d, span_ch, settle, rep, acc);
+  return assemble(d, targets, fits, col_of, rep);
+}
+
+// Every receiver channel of the targets, once; col_of: channel -> its column.
+std::vector<int> Demodulator::target_channels(const std::vector<size_t>& targets, std::map<int, int>* col_of) const {
+  std::vector<int> span_ch;
   for (size_t t : targets)
     for (const std::string& rid : info_.schedule[t].receivers) {
       auto it = chans_.find(rid);
       if (it == chans_.end()) continue;
       for (int c : it->second)
-        if (!col_of.count(c)) {
-          col_of[c] = static_cast<int>(span_ch.size());
+        if (!col_of->count(c)) {
+          (*col_of)[c] = static_cast<int>(span_ch.size());
           span_ch.push_back(c);
         }
     }
-  const int K = static_cast<int>(span_ch.size());
+  return span_ch;
+}
+
+// The samples of the channels on the design's rows; excluded ones (non-finite, flagged,
+// settling after a flagged run) zeroed and listed per channel.
+Eigen::MatrixXd Demodulator::channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
+                                             std::vector<std::vector<long>>* excluded) const {
+  const int C = static_cast<int>(info_.channels.size()), K = static_cast<int>(span_ch.size());
+  const long N = static_cast<long>(d.rows.size());
   Eigen::MatrixXd Y(N, K);
   for (long i = 0; i < N; ++i) {
     const double* row = &y_[static_cast<size_t>(d.rows[i]) * C];
     for (int k = 0; k < K; ++k) Y(i, k) = row[span_ch[k]];
   }
-  std::vector<std::vector<long>> excluded(K);
+  excluded->assign(K, {});
   for (int k = 0; k < K; ++k) {
     std::vector<char> bad_here;
     for (const auto& [b0, b1] : bad_[span_ch[k]]) {
@@ -261,27 +302,28 @@ std::vector<RawCoupling> Demodulator::fit(const Design& d, const std::vector<siz
     }
     for (long i = 0; i < N; ++i)
       if (!std::isfinite(Y(i, k)) || (!bad_here.empty() && bad_here[d.rows[i] - d.a])) {
-        excluded[k].push_back(i);
+        (*excluded)[k].push_back(i);
         Y(i, k) = 0.0;
       }
   }
+  return Y;
+}
+
+std::vector<Demodulator::ChannelFit> Demodulator::fit_channels(const Design& d, const std::vector<int>& span_ch,
+                                                               long settle, DemodReport* rep, NoiseShape* acc) const {
+  const long N = static_cast<long>(d.rows.size());
+  const int K = static_cast<int>(span_ch.size());
+  std::vector<std::vector<long>> excluded;
+  const Eigen::MatrixXd Y = channel_samples(d, span_ch, settle, &excluded);
   const Eigen::MatrixXd XtY = d.X.transpose() * Y;
   const Eigen::RowVectorXd yy = Y.colwise().squaredNorm();
   Eigen::MatrixXd XsY;
   if (acc && d.Xs.cols() > 0) XsY = d.Xs.transpose() * Y;
-  // cinv: the channel's own (X^T X)^-1 when samples were excluded, else the design's.
-  struct Fit {
-    Eigen::VectorXd beta;
-    Eigen::MatrixXd own;
-    const Eigen::MatrixXd* cinv = nullptr;
-    double s2 = 0;
-    bool ok = false;
-  };
-  std::vector<Fit> fits(K);
+  std::vector<ChannelFit> fits(K);
   for (int k = 0; k < K; ++k) {
     const long nvalid = N - static_cast<long>(excluded[k].size());
     if (rep) rep->samples_excluded += N - nvalid;
-    Fit& f = fits[k];
+    ChannelFit& f = fits[k];
     if (nvalid < opt_.min_valid_fraction * N || nvalid <= d.p + 2) continue;
     if (excluded[k].empty()) {
       f.beta = d.ldlt.solve(XtY.col(k));
@@ -306,9 +348,19 @@ std::vector<RawCoupling> Demodulator::fit(const Design& d, const std::vector<siz
       }
     }
   }
+  return fits;
+}
+
+// One raw coupling per (target, receiver) whose every axis was fitted.
+std::vector<RawCoupling> Demodulator::assemble(const Design& d, const std::vector<size_t>& targets,
+                                               const std::vector<ChannelFit>& fits, const std::map<int, int>& col_of,
+                                               DemodReport* rep) const {
+  std::vector<RawCoupling> out;
   for (size_t ti = 0; ti < targets.size(); ++ti) {
     const Span& sp = info_.schedule[targets[ti]];
     const int m = d.m[ti];
+    std::vector<int> idx;
+    for (int j = 0; j < 2 * m; ++j) idx.push_back(d.col0[ti] + j);
     for (size_t ri = 0; ri < sp.receivers.size(); ++ri) {
       auto it = chans_.find(sp.receivers[ri]);
       if (it == chans_.end()) continue;
@@ -327,10 +379,8 @@ std::vector<RawCoupling> Demodulator::fit(const Design& d, const std::vector<siz
       r.I.resize(r.n, m);
       r.Q.resize(r.n, m);
       bool ok = true;
-      std::vector<int> idx;
-      for (int j = 0; j < 2 * m; ++j) idx.push_back(d.col0[ti] + j);
       for (int ax = 0; ax < r.n && ok; ++ax) {
-        const Fit& f = fits[col_of.at(rc[ax])];
+        const ChannelFit& f = fits[col_of.at(rc[ax])];
         ok = f.ok;
         if (!ok) break;
         for (int j = 0; j < m; ++j) {

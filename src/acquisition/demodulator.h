@@ -114,9 +114,21 @@ class Demodulator {
  private:
   struct Design;
   struct NoiseShape;
+  struct ChannelFit;
   Design design(long a, long b, const std::vector<size_t>& targets, long settle, bool sidebands) const;
+  void design_columns(Design* d, const std::vector<size_t>& targets, long settle, std::vector<long>* edges) const;
+  void fill_design(Design* d, const std::vector<size_t>& targets) const;
+  void add_sidebands(Design* d) const;
   std::vector<RawCoupling> fit(const Design& d, const std::vector<size_t>& targets, long settle,
                                DemodReport* report, NoiseShape* accumulate) const;
+  std::vector<int> target_channels(const std::vector<size_t>& targets, std::map<int, int>* col_of) const;
+  Eigen::MatrixXd channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
+                                  std::vector<std::vector<long>>* excluded) const;
+  std::vector<ChannelFit> fit_channels(const Design& d, const std::vector<int>& span_ch, long settle,
+                                       DemodReport* report, NoiseShape* accumulate) const;
+  std::vector<RawCoupling> assemble(const Design& d, const std::vector<size_t>& targets,
+                                    const std::vector<ChannelFit>& fits, const std::map<int, int>& col_of,
+                                    DemodReport* report) const;
 
   const RecordingInfo& info_;
   const std::vector<double>& y_;

@@ -236,95 +236,122 @@ Json ResponseEstimate::to_json() const {
   return j;
 }
 
-ResponseEstimate estimate_response(const std::map<std::string, std::map<double, PhaseSums>>& data,
-                                   double delay_prior, double fs) {
-  ResponseEstimate out;
+namespace {
+
+// The phase observations of every receiver strong enough to tell (per receiver: its id
+// and number of frequencies).
+struct PhaseData {
   std::vector<std::string> ids;
   std::vector<Obs> obs;
   std::vector<int> nfreq;
   std::set<double> all_f;
+};
+
+PhaseData phase_data(const std::map<std::string, std::map<double, PhaseSums>>& data) {
+  PhaseData d;
   for (const auto& [id, per_f] : data) {
-    const int r = static_cast<int>(ids.size());
-    ids.push_back(id);
+    const int r = static_cast<int>(d.ids.size());
+    d.ids.push_back(id);
     int nf = 0;
     for (const auto& [f, s] : per_f) {
       if (s.power < kMinPhasePrecision || !(f > 0)) continue;
-      obs.push_back({r, f, 0.5 * std::atan2(s.sxy, s.sxx), s.power});
-      all_f.insert(f);
+      d.obs.push_back({r, f, 0.5 * std::atan2(s.sxy, s.sxx), s.power});
+      d.all_f.insert(f);
       ++nf;
     }
-    nfreq.push_back(nf);
+    d.nfreq.push_back(nf);
   }
-  const int R = static_cast<int>(ids.size());
-  if (obs.empty()) {
+  return d;
+}
+
+// One receiver's estimate from the fitted parameters and their covariance C.
+ReceiverResponse receiver_response(const PhaseData& d, int r, double tau, const std::vector<double>& nu,
+                                   const std::vector<double>& delta, bool lowpass, bool one_frequency,
+                                   const Eigen::MatrixXd& C, double delay_prior, double fs) {
+  ReceiverResponse rr;
+  const int nf = d.nfreq[r];
+  // A digital (bilinear) realisation of the low-pass looks like the analog one plus
+  // pi fc / (6 fs^2) of delay: part of the delay's uncertainty.
+  const double realisation = lowpass && nu[r] > 2.0 / fs ? kHalfTurn / (6.0 * nu[r] * fs * fs) : 0.0;
+  rr.delay = tau + delta[r];
+  rr.delay_std = std::sqrt(std::max(0.0, C(0, 0) + C(2 + 2 * r, 2 + 2 * r) + 2 * C(0, 2 + 2 * r)) +
+                           realisation * realisation);
+  rr.nu = lowpass ? nu[r] : 0.0;
+  rr.nu_std = lowpass ? std::sqrt(std::max(0.0, C(1 + 2 * r, 1 + 2 * r))) : 0.0;
+  rr.frequencies = nf;
+  rr.chi2 = receiver_chi2(d.obs, r, tau, rr.nu, delta[r], delay_prior);
+  rr.identified = nf == 0                        ? "none"
+                  : (one_frequency || nf < 2) ? "delay (one frequency)"
+                  : lowpass                   ? "bandwidth+delay"
+                                              : "delay (no low-pass detected)";
+  const int dof = std::max(1, nf - (lowpass ? 2 : 1));
+  rr.fits = nf < 3 || rr.chi2 <= chi2_quantile(0.999, dof);
+  return rr;
+}
+
+void summarise(const PhaseData& d, bool one_frequency, int detected, int bad, ResponseEstimate* out) {
+  if (one_frequency) {
+    out->summary = strformat("one drive frequency: bandwidth and delay cannot be separated; the phase is "
+                             "corrected as a delay (up to %.3g ms), amplitudes are not corrected",
+                             1e3 * out->settle_time(0));
+    out->warnings.push_back(out->summary);
+  } else {
+    std::vector<double> stds;
+    for (const auto& [id, rr] : out->receivers) stds.push_back(rr.delay_std);
+    std::nth_element(stds.begin(), stds.begin() + stds.size() / 2, stds.end());
+    out->summary = strformat("delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %zu "
+                             "receivers, %zu drive frequencies",
+                             1e3 * out->common_delay, 1e3 * stds[stds.size() / 2], detected, d.ids.size(), d.all_f.size());
+  }
+  if (bad > 0)
+    out->warnings.push_back(
+        strformat("%d receiver(s) whose phases do not fit a low-pass plus delay (see receivers.*.fits)", bad));
+}
+
+}  // namespace
+
+ResponseEstimate estimate_response(const std::map<std::string, std::map<double, PhaseSums>>& data,
+                                   double delay_prior, double fs) {
+  ResponseEstimate out;
+  const PhaseData d = phase_data(data);
+  const int R = static_cast<int>(d.ids.size());
+  if (d.obs.empty()) {
     out.summary = "not identifiable (no drive strong enough)";
     return out;
   }
-  const bool one_frequency = all_f.size() < 2;
+  const bool one_frequency = d.all_f.size() < 2;
   double tau = 0;
   std::vector<double> nu, delta(R, 0.0);
-  initial_guess(obs, R, &tau, &nu);
+  initial_guess(d.obs, R, &tau, &nu);
   std::vector<bool> lowpass(R, !one_frequency);
   for (int r = 0; r < R; ++r)
-    if (nfreq[r] < 2) lowpass[r] = false;
-  fit_phases(obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
+    if (d.nfreq[r] < 2) lowpass[r] = false;
+  fit_phases(d.obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
   // A low-pass is kept where it is detected: the chi^2 without it (delay re-fitted) must be
   // worse by kLowpassDetection; otherwise the receiver is taken as flat (at zero cut-off the
   // low-pass is indistinguishable from a delay, and its amplitude effect is second order).
   bool changed = false;
   for (int r = 0; r < R; ++r) {
     if (!lowpass[r]) continue;
-    const double with = receiver_chi2(obs, r, tau, nu[r], delta[r], delay_prior);
-    if (chi2_without_lowpass(obs, r, tau, delay_prior) - with < kLowpassDetection) {
+    const double with = receiver_chi2(d.obs, r, tau, nu[r], delta[r], delay_prior);
+    if (chi2_without_lowpass(d.obs, r, tau, delay_prior) - with < kLowpassDetection) {
       lowpass[r] = false;
       changed = true;
     }
   }
-  if (changed) fit_phases(obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
-  const Eigen::MatrixXd C = phase_covariance(obs, R, nu, delay_prior, one_frequency, lowpass);
+  if (changed) fit_phases(d.obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
+  const Eigen::MatrixXd C = phase_covariance(d.obs, R, nu, delay_prior, one_frequency, lowpass);
   out.estimated = true;
   out.common_delay = tau;
   out.common_delay_std = std::sqrt(std::max(0.0, C(0, 0)));
   int bad = 0, detected = 0;
   for (int r = 0; r < R; ++r) {
-    ReceiverResponse rr;
-    // A digital (bilinear) realisation of the low-pass looks like the analog one plus
-    // pi fc / (6 fs^2) of delay: part of the delay's uncertainty.
-    const double realisation = lowpass[r] && nu[r] > 2.0 / fs ? kHalfTurn / (6.0 * nu[r] * fs * fs) : 0.0;
-    rr.delay = tau + delta[r];
-    rr.delay_std = std::sqrt(std::max(0.0, C(0, 0) + C(2 + 2 * r, 2 + 2 * r) + 2 * C(0, 2 + 2 * r)) +
-                             realisation * realisation);
-    rr.nu = lowpass[r] ? nu[r] : 0.0;
-    rr.nu_std = lowpass[r] ? std::sqrt(std::max(0.0, C(1 + 2 * r, 1 + 2 * r))) : 0.0;
-    rr.frequencies = nfreq[r];
-    rr.chi2 = receiver_chi2(obs, r, tau, rr.nu, delta[r], delay_prior);
-    rr.identified = nfreq[r] == 0                        ? "none"
-                    : (one_frequency || nfreq[r] < 2) ? "delay (one frequency)"
-                    : lowpass[r]                      ? "bandwidth+delay"
-                                                      : "delay (no low-pass detected)";
+    const ReceiverResponse rr = receiver_response(d, r, tau, nu, delta, lowpass[r], one_frequency, C, delay_prior, fs);
     detected += lowpass[r];
-    const int dof = std::max(1, nfreq[r] - (lowpass[r] ? 2 : 1));
-    rr.fits = nfreq[r] < 3 || rr.chi2 <= chi2_quantile(0.999, dof);
     bad += !rr.fits;
-    out.receivers[ids[r]] = rr;
+    out.receivers[d.ids[r]] = rr;
   }
-  std::string buf;
-  if (one_frequency) {
-    buf = strformat("one drive frequency: bandwidth and delay cannot be separated; the phase is "
-                                   "corrected as a delay (up to %.3g ms), amplitudes are not corrected", 1e3 * out.settle_time(0));
-    out.warnings.push_back(buf);
-  } else {
-    std::vector<double> stds;
-    for (const auto& [id, rr] : out.receivers) stds.push_back(rr.delay_std);
-    std::nth_element(stds.begin(), stds.begin() + stds.size() / 2, stds.end());
-    buf = strformat("delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %d "
-                  "receivers, %zu drive frequencies", 1e3 * tau, 1e3 * stds[stds.size() / 2], detected, R, all_f.size());
-  }
-  out.summary = buf;
-  if (bad > 0) {
-    buf = strformat("%d receiver(s) whose phases do not fit a low-pass plus delay (see receivers.*.fits)", bad);
-    out.warnings.push_back(buf);
-  }
+  summarise(d, one_frequency, detected, bad, &out);
   return out;
 }
 

@@ -75,116 +75,146 @@ void print_row(const Row& r, const Layout& truth, double crb_p, double crb_o) {
               r.poses.summary.value("model_mismatch", false) ? "yes" : "no", r.seconds);
 }
 
-int run_demo(const DemoOptions& o) {
-  std::error_code ec;
-  std::filesystem::create_directories(o.output, ec);
-  if (ec) throw InputError("--output: cannot create directory " + o.output + ": " + ec.message());
-  const std::string dir = o.output;
+// What the stages of the demo hand each other.
+struct DemoRun {
+  DemoRun(const DemoOptions& opt, std::string out) : o(opt), dir(std::move(out)) {}
+  const DemoOptions& o;
+  std::string dir;
   Json timing = Json::object();
-
-  auto t0 = Clock::now();
-  Layout nominal = helmet_preset(o.preset);
-  Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180.0, o.seed);
-  if (o.miscalibrated) {
-    truth = miscalibrate(truth, demo_tolerances(), o.seed);
-    set_tolerances(&nominal, demo_tolerances());
-    set_tolerances(&truth, demo_tolerances());
-  }
-  write_layout(dir + "/nominal_layout.json", nominal);
-  write_layout(dir + "/true_layout.json", truth);
-  timing["layout_s"] = since(t0);
-
-  t0 = Clock::now();
-  RecordingSimOptions so;
-  so.protocol = o.protocol;
-  so.ambient = o.ambient;
-  so.duration_per_source = o.duration_per_source;
-  so.seed = o.seed + 1;
-  so.progress = [](double f) { progress("simulate", f); };
-  const SimulatedRecording rec = simulate_recording(truth, so);
-  write_recording(dir + "/recording", rec.info, rec.samples);
-  write_schedule(dir + "/recording/schedule.json", schedule_of(rec.info));
-  timing["simulate_s"] = since(t0);
-
-  t0 = Clock::now();
+  Layout nominal, truth;
+  SimulatedRecording rec;
   DemodReport dr;
-  const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, &dr);
-  write_couplings(dir + "/couplings.json", C);
-  timing["demodulate_s"] = since(t0);
+  CouplingSet C;
+  CrbResult crb, crb_cal;
+  std::vector<Row> rows;
+};
 
-  // The bound of this very acquisition: Fisher information with the demodulated sigmas
-  // at the true poses, in the rigid-fit gauge (the shape error's bound); with a
-  // miscalibrated array, also the Bayesian bound of the calibrated problem.
-  t0 = Clock::now();
-  const MeasurementGraph graph = MeasurementGraph::build(truth, C);
-  const CrbResult crb = acquisition_crb(truth, graph, CrbOptions{});
-  CrbResult crb_cal;
+void make_layouts(DemoRun* d) {
+  const auto t0 = Clock::now();
+  const DemoOptions& o = d->o;
+  d->nominal = helmet_preset(o.preset);
+  d->truth = perturb_layout(d->nominal, 0.004, 8.0 * kPi / 180.0, o.seed);
   if (o.miscalibrated) {
+    d->truth = miscalibrate(d->truth, demo_tolerances(), o.seed);
+    set_tolerances(&d->nominal, demo_tolerances());
+    set_tolerances(&d->truth, demo_tolerances());
+  }
+  write_layout(d->dir + "/nominal_layout.json", d->nominal);
+  write_layout(d->dir + "/true_layout.json", d->truth);
+  d->timing["layout_s"] = since(t0);
+}
+
+void simulate_and_demodulate(DemoRun* d) {
+  auto t0 = Clock::now();
+  RecordingSimOptions so;
+  so.protocol = d->o.protocol;
+  so.ambient = d->o.ambient;
+  so.duration_per_source = d->o.duration_per_source;
+  so.seed = d->o.seed + 1;
+  so.progress = [](double f) { progress("simulate", f); };
+  d->rec = simulate_recording(d->truth, so);
+  write_recording(d->dir + "/recording", d->rec.info, d->rec.samples);
+  write_schedule(d->dir + "/recording/schedule.json", schedule_of(d->rec.info));
+  d->timing["simulate_s"] = since(t0);
+  t0 = Clock::now();
+  d->C = demodulate(d->rec.info, d->rec.samples, DemodOptions{}, &d->dr);
+  write_couplings(d->dir + "/couplings.json", d->C);
+  d->timing["demodulate_s"] = since(t0);
+}
+
+// The bound of this very acquisition: Fisher information with the demodulated sigmas
+// at the true poses, in the rigid-fit gauge (the shape error's bound); with a
+// miscalibrated array, also the Bayesian bound of the calibrated problem.
+void bounds(DemoRun* d) {
+  const auto t0 = Clock::now();
+  const MeasurementGraph graph = MeasurementGraph::build(d->truth, d->C);
+  d->crb = acquisition_crb(d->truth, graph, CrbOptions{});
+  if (d->o.miscalibrated) {
     CrbOptions co;
     co.calibration = CalibrationLevel::kFull;
-    crb_cal = acquisition_crb(truth, graph, co);
+    d->crb_cal = acquisition_crb(d->truth, graph, co);
   }
-  timing["crb_s"] = since(t0);
+  d->timing["crb_s"] = since(t0);
+}
 
+void print_header(const DemoRun& d) {
+  const DemoOptions& o = d.o;
   std::printf("opmloc demo: %s (%d sensors%s), protocol %s, %s, %.2f s per source: %.1f s of "
               "acquisition, %d couplings demodulated (%d dropped); response: %s\n",
-              o.preset.c_str(), nominal.num_sensors(), o.miscalibrated ? ", miscalibrated 3 %/3 %/2 deg/2 deg" : "",
-              o.protocol.c_str(), o.ambient.c_str(), o.duration_per_source, rec.acquisition_time, dr.pairs,
-              dr.pairs_dropped, dr.response.c_str());
-  std::printf("stages: layout %.2f s, simulate %.2f s, demodulate %.2f s, bound %.2f s\n", timing["layout_s"].get<double>(),
-              timing["simulate_s"].get<double>(), timing["demodulate_s"].get<double>(), timing["crb_s"].get<double>());
-  std::printf("Cramer-Rao bound of this acquisition (shape): %.2f um, %.4f deg", crb.rms_position * 1e6,
-              crb.rms_orientation * 180 / kPi);
+              o.preset.c_str(), d.nominal.num_sensors(), o.miscalibrated ? ", miscalibrated 3 %/3 %/2 deg/2 deg" : "",
+              o.protocol.c_str(), o.ambient.c_str(), o.duration_per_source, d.rec.acquisition_time, d.dr.pairs,
+              d.dr.pairs_dropped, d.dr.response.c_str());
+  std::printf("stages: layout %.2f s, simulate %.2f s, demodulate %.2f s, bound %.2f s\n", d.timing["layout_s"].get<double>(),
+              d.timing["simulate_s"].get<double>(), d.timing["demodulate_s"].get<double>(), d.timing["crb_s"].get<double>());
+  std::printf("Cramer-Rao bound of this acquisition (shape): %.2f um, %.4f deg", d.crb.rms_position * 1e6,
+              d.crb.rms_orientation * 180 / kPi);
   if (o.miscalibrated)
-    std::printf("; Bayesian bound with the calibration estimated: %.2f um, %.4f deg", crb_cal.rms_position * 1e6,
-                crb_cal.rms_orientation * 180 / kPi);
+    std::printf("; Bayesian bound with the calibration estimated: %.2f um, %.4f deg", d.crb_cal.rms_position * 1e6,
+                d.crb_cal.rms_orientation * 180 / kPi);
   std::printf("\n\n%-16s %7s %13s %14s %15s %8s %8s %12s %9s %9s\n", "method", "ok", "rms pos (um)", "rms ori (deg)",
               "sensing (deg)", "pos/CRB", "ori/CRB", "std (um)", "mismatch", "time (s)");
-  std::vector<Row> rows;
+}
+
+void localize_all(DemoRun* d) {
   auto run = [&](const std::string& name, const std::string& method, CalibrationLevel cal) {
     LocalizeOptions lo;
     lo.method = method;
     lo.calibration = cal;
     lo.progress = [](const std::string& s, double f) { progress(s, f); };
     const auto t = Clock::now();
-    Row r{name, localize(nominal, C, lo), 0};
+    Row r{name, localize(d->nominal, d->C, lo), 0};
     r.seconds = since(t);
-    timing["localize_" + name + "_s"] = r.seconds;
-    rows.push_back(std::move(r));
+    d->timing["localize_" + name + "_s"] = r.seconds;
+    d->rows.push_back(std::move(r));
   };
   run("joint", "joint", CalibrationLevel::kNone);
-  if (o.miscalibrated) run("joint-calibrated", "joint", CalibrationLevel::kFull);
+  if (d->o.miscalibrated) run("joint-calibrated", "joint", CalibrationLevel::kFull);
   run("patent", "patent", CalibrationLevel::kNone);
-  for (auto& r : rows) {
-    const bool cal = r.name == "joint-calibrated";
-    const CrbResult& b = cal ? crb_cal : crb;
-    print_row(r, truth, b.rms_position, b.rms_orientation);
-    const ShapeError e = shape_error(r.poses.sensors, truth);
+  for (auto& r : d->rows) {
+    const CrbResult& b = r.name == "joint-calibrated" ? d->crb_cal : d->crb;
+    print_row(r, d->truth, b.rms_position, b.rms_orientation);
+    const ShapeError e = shape_error(r.poses.sensors, d->truth);
     r.poses.summary["demo"] = Json{{"rms_position_error", e.rms_position}, {"rms_orientation_error", e.rms_orientation},
                                    {"crb_rms_position", b.rms_position}, {"crb_rms_orientation", b.rms_orientation}};
-    write_poses(dir + "/poses_" + r.name + ".json", r.poses);
+    write_poses(d->dir + "/poses_" + r.name + ".json", r.poses);
   }
-  if (o.miscalibrated)
+  if (d->o.miscalibrated)
     std::printf("(pos/CRB of joint-calibrated is against the Bayesian bound of the calibrated problem; the others against the "
                 "bound with the calibration known)\n");
-  t0 = Clock::now();
-  const Row& shown = rows[o.miscalibrated ? 1 : 0];
+}
+
+void report(DemoRun* d) {
+  const auto t0 = Clock::now();
+  const DemoOptions& o = d->o;
+  const Row& shown = d->rows[o.miscalibrated ? 1 : 0];
   ReportInput in;
-  in.nominal = &nominal;
+  in.nominal = &d->nominal;
   in.poses = &shown.poses;
-  in.truth = &truth;
+  in.truth = &d->truth;
   in.title = "opmloc demo: " + o.preset + ", " + o.protocol + ", " + shown.name;
-  in.extra = Json{{"CRB rms position (m)", crb.rms_position}, {"CRB rms orientation (rad)", crb.rms_orientation},
-                  {"acquisition time (s)", rec.acquisition_time}, {"stage times (s)", timing}};
+  in.extra = Json{{"CRB rms position (m)", d->crb.rms_position}, {"CRB rms orientation (rad)", d->crb.rms_orientation},
+                  {"acquisition time (s)", d->rec.acquisition_time}, {"stage times (s)", d->timing}};
   if (o.miscalibrated) {
-    in.extra["Bayesian CRB with calibration, rms position (m)"] = crb_cal.rms_position;
-    const ShapeError eu = shape_error(rows[0].poses.sensors, truth);
-    in.extra["uncalibrated joint: rms position error (m)"] = eu.rms_position;
+    in.extra["Bayesian CRB with calibration, rms position (m)"] = d->crb_cal.rms_position;
+    in.extra["uncalibrated joint: rms position error (m)"] = shape_error(d->rows[0].poses.sensors, d->truth).rms_position;
   }
-  write_report(dir + "/report.html", in);
-  timing["report_s"] = since(t0);
+  write_report(d->dir + "/report.html", in);
+  d->timing["report_s"] = since(t0);
+}
+
+int run_demo(const DemoOptions& o) {
+  std::error_code ec;
+  std::filesystem::create_directories(o.output, ec);
+  if (ec) throw InputError("--output: cannot create directory " + o.output + ": " + ec.message());
+  DemoRun d(o, o.output);
+  make_layouts(&d);
+  simulate_and_demodulate(&d);
+  bounds(&d);
+  print_header(d);
+  localize_all(&d);
+  report(&d);
   std::printf("\nwrote %s/: nominal_layout.json, true_layout.json, recording/, couplings.json, poses_*.json, report.html\n",
-              dir.c_str());
+              d.dir.c_str());
   return 0;
 }
 
