@@ -355,3 +355,18 @@ TEST(Hardening, AnOutputThatIsAnInputIsRefused) {
   EXPECT_EQ(slurp(C), couplings);
   EXPECT_EQ(slurp(L), slurp(kNominal));
 }
+
+TEST(Hardening, TrackOverSpansThatOverlapWritesNoNaN) {
+  // CLI mutation-fuzz finding: a span moved to start at 0 overlaps all the others; some
+  // window fits came out non-finite and their NIS was written as -nan with exit 0.
+  const std::string rec = simulate(workdir());
+  edit_sidecar(rec, [](Json& j) { j["schedule"][7]["start"] = 0; });
+  std::string err;
+  const std::string out = rec + "/../t.tsv";
+  const int rc = run_cli("track --layout " + kNominal + " --recording " + rec + " --output " + out, &err);
+  ASSERT_TRUE(rc == 0 || rc == 2) << err;
+  if (rc == 0) {
+    const std::string tsv = slurp(out);
+    EXPECT_FALSE(std::regex_search(tsv, std::regex("nan|inf", std::regex::icase))) << tsv.substr(0, 2000);
+  }
+}

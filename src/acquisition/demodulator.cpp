@@ -456,8 +456,15 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
                                                std::map<std::string, std::map<double, PhaseSums>>* phases) const {
   std::vector<Measurement> out;
   for (const RawCoupling& r : raw_interval(a, b, targets, settle_samples(), rep)) {
+    Measurement m = correct(r);
+    // A fit that came out non-finite (a degenerate design, e.g. spans that overlap in a
+    // way no schedule means) is dropped, never passed on.
+    if (!m.coupling.allFinite() || !m.covariance.allFinite() || !m.quadrature.allFinite()) {
+      if (rep) ++rep->pairs_dropped;
+      continue;
+    }
     if (phases) add_phases(r, phases);
-    out.push_back(correct(r));
+    out.push_back(std::move(m));
     if (rep) ++rep->pairs;
   }
   return out;

@@ -171,7 +171,7 @@ void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, dou
     if (e.source.is_sensor() && F->of[e.source.index] != F->of[ir])
       (*poses)[e.source.index] = F->f[F->of[e.source.index]].pose(e.source.sensor());
     UpdateLog u = F->f[F->of[ir]].update(e, *poses);
-    nis[ir] += u.nis;
+    if (std::isfinite(u.nis)) nis[ir] += u.nis;  // (a non-finite innovation is gated out)
     dof[ir] += u.dof;
     (u.accepted ? acc : rej)[ir] += 1;
     if (u.accepted) (*ever)[ir] = true;
