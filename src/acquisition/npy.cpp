@@ -3,7 +3,6 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
-#include <regex>
 
 #include "io/file_util.h"
 #include "io/json_util.h"
@@ -27,6 +26,28 @@ void write_npy(const std::string& path, const double* data, long rows, long cols
 }
 
 namespace {
+// 'shape': (D0, D1) in the header dictionary, spaces allowed: the two digit strings.
+bool shape_2d(const std::string& h, std::string* d0, std::string* d1) {
+  size_t i = h.find("'shape':");
+  if (i == std::string::npos) return false;
+  i += 8;
+  auto spaces = [&] { while (i < h.size() && (h[i] == ' ' || h[i] == '\t')) ++i; };
+  auto digits = [&](std::string* d) {
+    const size_t b = i;
+    while (i < h.size() && h[i] >= '0' && h[i] <= '9') ++i;
+    *d = h.substr(b, i - b);
+    return !d->empty();
+  };
+  auto expect = [&](char c) {
+    spaces();
+    if (i >= h.size() || h[i] != c) return false;
+    ++i;
+    spaces();
+    return true;
+  };
+  return expect('(') && digits(d0) && expect(',') && digits(d1) && expect(')');
+}
+
 // A shape dimension: digits only, at most kMaxNpyDim (no std::stol overflow).
 long npy_dim(const std::string& digits, const std::string& what) {
   if (digits.size() > 12) throw InputError(what + ": shape: dimension " + digits.substr(0, 16) + "... is too large");
@@ -53,12 +74,11 @@ NpyArray parse_npy(const std::string& bytes, const std::string& what) {
     throw InputError(what + ": descr: expected little-endian float64 ('<f8')");
   if (header.find("'fortran_order': False") == std::string::npos)
     throw InputError(what + ": fortran_order: expected C order");
-  std::smatch m;
-  if (!std::regex_search(header, m, std::regex(R"('shape':\s*\((\d+),\s*(\d+)\s*\))")))
-    throw InputError(what + ": shape: expected a 2-D array");
+  std::string d0, d1;
+  if (!shape_2d(header, &d0, &d1)) throw InputError(what + ": shape: expected a 2-D array");
   NpyArray a;
-  a.rows = npy_dim(m[1], what);
-  a.cols = npy_dim(m[2], what);
+  a.rows = npy_dim(d0, what);
+  a.cols = npy_dim(d1, what);
   const size_t n = static_cast<size_t>(a.rows) * static_cast<size_t>(a.cols);  // < 2^62: no overflow
   if ((bytes.size() - start) / sizeof(double) < n)
     throw InputError(what + ": truncated data (expected " + std::to_string(a.rows) + " x " + std::to_string(a.cols) +
