@@ -239,6 +239,31 @@ TEST(Hardening, FailedSolveIsNotOkAndExitsTwo) {
   }
 }
 
+// Fuzz finding: a sigma of 1e-183 T was accepted, its square underflowed to 0, and the
+// file opmloc wrote back (sigma 0) was refused. Such sigmas are input errors now.
+TEST(Hardening, SigmasSoSmallTheirSquareUnderflowsAreInputErrors) {
+  const std::string d = workdir();
+  std::string err;
+  Json c = load(test::shared_examples("mini8_couplings_noisy.json"));
+  c["measurements"][3]["sigma"][2][0] = 4.8e-183;
+  save(d + "/sigma.json", c);
+  expect_input_error(run_cli("localize --layout " + kNominal + " --couplings " + d + "/sigma.json --output " + d + "/p.json", &err),
+                     err, "measurements[3].sigma[2][0]: sigma must be in [1e-24, 0.01] T");
+  Json k = load(test::shared_examples("mini8_couplings_noisy.json"));
+  Json& m = k["measurements"][3];
+  m.erase("sigma");
+  Json cov = Json::array();
+  for (int r = 0; r < 9; ++r) {
+    Json row = Json::array();
+    for (int q = 0; q < 9; ++q) row.push_back(r == q ? 1e-300 : 0.0);
+    cov.push_back(row);
+  }
+  m["covariance"] = cov;
+  save(d + "/cov.json", k);
+  expect_input_error(run_cli("localize --layout " + kNominal + " --couplings " + d + "/cov.json --output " + d + "/p.json", &err),
+                     err, "measurements[3].covariance: variances below (1e-24 T)^2");
+}
+
 TEST(Hardening, PatentOnAWeakFourSensorHelmetIsNeverOkFarOutside) {
   // Property over seeded draws: a sensor the patent method calls `ok` lies within the
   // implausibility distance of a nominal place (the reproducer placed them 25-190 m away).

@@ -9,6 +9,9 @@ constexpr double kSymmetryTolerance = 1e-9;  // relative, of a given covariance
 // A coupling is the field of a nominal drive at a magnetometer (T): far beyond 10 mT it
 // is not a reading (an OPM saturates at nanotesla), and sigma likewise.
 constexpr double kMaxCoupling = 1e-2;
+// Below a yoctotesla a sigma is no magnetometer's either, and its information 1/sigma^2
+// would overflow (a sigma of 1e-183 T squared is 0: fuzz finding).
+constexpr double kMinSigma = 1e-24;
 
 void check_bounded(const JsonCursor& c, const Eigen::MatrixXd& M, double bound, const char* what) {
   for (int r = 0; r < M.rows(); ++r)
@@ -109,12 +112,14 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
       if (llt.info() != Eigen::Success) mc.at("covariance").fail("not positive definite");
       if (!(m.covariance.diagonal().maxCoeff() <= kMaxCoupling * kMaxCoupling))
         mc.at("covariance").fail("variances beyond (0.01 T)^2");
+      if (!(m.covariance.diagonal().minCoeff() >= kMinSigma * kMinSigma))
+        mc.at("covariance").fail("variances below (1e-24 T)^2");
     } else if (mc.has("sigma")) {
       const JsonCursor sc = mc.at("sigma");
       const Eigen::MatrixXd s = sc.matrix(n, mm);
       for (int r = 0; r < n; ++r)
         for (int c = 0; c < mm; ++c)
-          if (!(s(r, c) > 0) || !(s(r, c) <= kMaxCoupling)) sc.at(r).at(c).fail("sigma must be in (0, 0.01] T");
+          if (!(s(r, c) >= kMinSigma) || !(s(r, c) <= kMaxCoupling)) sc.at(r).at(c).fail("sigma must be in [1e-24, 0.01] T");
       m.covariance = flatten_row_major(s).array().square().matrix().asDiagonal();
       if (!m.covariance.allFinite()) sc.fail("sigma too large (its square overflows)");
     }
