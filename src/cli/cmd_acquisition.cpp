@@ -29,6 +29,15 @@ std::vector<std::string> split_commas(const std::string& s) {
   return out;
 }
 
+/// The protocol flags shared by `simulate` and `schedule`, folded into the options.
+RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protocol, const std::string& ambient,
+                                const std::string& order) {
+  s.protocol = protocol;
+  s.ambient = ambient;
+  if (!order.empty()) s.source_order = split_commas(order);
+  return s;
+}
+
 }  // namespace
 
 Command register_simulate(CLI::App& app) {
@@ -59,11 +68,8 @@ Command register_simulate(CLI::App& app) {
   return {c, [o] {
             check_output(o->output, {o->layout});
             const Layout L = read_layout(o->layout);
-            RecordingSimOptions s = o->sim;
-            s.protocol = o->protocol;
-            s.ambient = o->ambient;
+            RecordingSimOptions s = protocol_of(o->sim, o->protocol, o->ambient, o->order);
             s.delay = o->delay_ms * 1e-3;
-            if (!o->order.empty()) s.source_order = split_commas(o->order);
             if (!o->bandwidth.empty()) {
               const auto v = split_commas(o->bandwidth);
               try {
@@ -167,10 +173,7 @@ Command register_schedule(CLI::App& app) {
   return {c, [o] {
             check_output(o->output, {o->layout});
             const Layout L = read_layout(o->layout);
-            RecordingSimOptions s = o->sim;
-            s.protocol = o->protocol;
-            s.ambient = o->ambient;
-            if (!o->order.empty()) s.source_order = split_commas(o->order);
+            const RecordingSimOptions s = protocol_of(o->sim, o->protocol, o->ambient, o->order);
             const ScheduleFile sch = schedule_of(plan_acquisition(L, s));
             write_schedule(o->output, sch);
             if (!o->waveforms.empty()) write_waveforms(o->waveforms, sch, o->waveform_rate);

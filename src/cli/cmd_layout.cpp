@@ -6,14 +6,6 @@
 
 namespace opmloc::cli {
 
-namespace {
-FieldModel field_model(const std::string& s) {
-  if (s == "exact") return FieldModel::kExact;
-  if (s == "dipole") return FieldModel::kDipole;
-  throw InputError("--model: expected exact or dipole, got \"" + s + "\"");
-}
-}  // namespace
-
 Command register_layout(CLI::App& app) {
   struct Opt {
     std::string preset, output, truth, miscalibrate;

@@ -9,12 +9,6 @@ namespace opmloc::cli {
 
 namespace {
 
-FieldModel field_model(const std::string& s) {
-  if (s == "exact") return FieldModel::kExact;
-  if (s == "dipole") return FieldModel::kDipole;
-  throw InputError("--model: expected exact or dipole, got \"" + s + "\"");
-}
-
 // What the user reads after a localization: one line of figures, one per fault, and the
 // consistency verdict with what to do about it.
 void print_summary(const std::string& method, const PosesFile& P, const std::string& output) {

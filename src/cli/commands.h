@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "physics/coupling.h"
+
 namespace opmloc::cli {
 
 /// A registered command: run() is called when its subcommand was given.
@@ -31,6 +33,9 @@ void info(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
 
 /// Throws InputError when the output is one of the inputs (or inside an input directory).
 void check_output(const std::string& output, const std::vector<std::string>& inputs);
+
+/// `--model exact|dipole`; anything else is an InputError naming the flag.
+FieldModel field_model(const std::string& s);
 
 Command register_layout(CLI::App& app);
 Command register_couplings(CLI::App& app);

@@ -45,6 +45,12 @@ void check_output(const std::string& output, const std::vector<std::string>& inp
   refuse_overwriting_inputs(output, inputs, "--output");
 }
 
+FieldModel field_model(const std::string& s) {
+  if (s == "exact") return FieldModel::kExact;
+  if (s == "dipole") return FieldModel::kDipole;
+  throw InputError("--model: expected exact or dipole, got \"" + s + "\"");
+}
+
 namespace {
 
 // "field_name: reason" -> "--field-name: reason" when the command has that flag.
