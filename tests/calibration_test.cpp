@@ -114,6 +114,35 @@ TEST(Calibration, ExactlyCalibratedArrayStaysWithinItsOwnBound) {
   EXPECT_LE(std::sqrt(sp / bp), 1.25);
 }
 
+// At high SNR (3 fT/sqrt(Hz), 64 sensors) the data fix every direction R a_k tightly while
+// each body frame against its tilts, and the network's rotation against the held sensor's
+// tilts, are fixed by the priors alone: a plain Levenberg–Marquardt run crawled along those
+// curved valleys for 100 iterations and the covariance test then called 25 of 64 sensors
+// underdetermined. Solved in rounds with the frames recentred between them, it converges.
+TEST(Calibration, HighSnrSolveConvergesWithEverySensorOk) {
+  Layout nominal = helmet_preset("adult64");
+  set_tolerances(&nominal, datasheet());
+  LocalizeOptions lo;
+  lo.calibration = CalibrationLevel::kFull;
+  for (int k = 0; k < 2; ++k) {
+    const Layout truth = miscalibrate(perturb_layout(nominal, 0.004, 8 * kPi / 180, 700 + k), datasheet(), 710 + k);
+    CouplingSimOptions o;
+    o.noise_density = 3e-15;
+    o.window = 0.5;
+    o.seed = 720 + k;
+    const PosesFile P = localize(nominal, simulate_couplings(truth, o), lo);
+    const int iterations = P.summary["iterations"].get<int>();
+    const double err = shape_error(P.sensors, truth).rms_position, bound = P.summary["bound_rms_position"].get<double>();
+    std::printf("[ calibration ] adult64 at 3 fT/sqrt(Hz), draw %d: %d iterations, %s; error %.2f um, bound %.2f um\n", k,
+                iterations, P.summary["termination"].get<std::string>().c_str(), err * 1e6, bound * 1e6);
+    EXPECT_EQ(P.summary["sensors_ok"], 64);
+    EXPECT_LT(iterations, 40);
+    EXPECT_NE(P.summary["termination"].get<std::string>().find("CONVERGENCE"), std::string::npos);
+    EXPECT_NEAR(P.summary["chi2_per_dof"].get<double>(), 1.0, 0.05);
+    EXPECT_LT(err, 3 * bound);
+  }
+}
+
 TEST(Calibration, ScaleReferenceRemovesMostOfThePriceOfCalibrating) {
   Layout truth = helmet_preset("adult40");
   set_tolerances(&truth, datasheet());

@@ -22,7 +22,11 @@
 
 namespace opmloc {
 
-inline constexpr double kSingularRcond = 1e-13;
+// Prior-determined gauge modes (the network's rotation against the held sensor's tilts,
+// each body frame against its own, the common scale) make F's rcond fall with the SNR:
+// 8e-12 at 200 fT/sqrt(Hz) on 128 sensors, 8e-14 at 20 fT, all of them determined. A
+// null space proper (a sensor nothing fixes) sits at round-off, below 1e-16.
+inline constexpr double kSingularRcond = 1e-15;
 inline constexpr double kNullWeight = 0.05;
 
 class NetworkCovariance {

@@ -254,6 +254,58 @@ Layout calibrated_layout_of(const Layout& L, const JointResult& r) {
 
 namespace {
 
+// Every free sensor's body frame to where its priors prefer it (recentre_body_frame). The
+// held sensor's pose is the gauge: there the rest of the network turns instead, about it,
+// by the rotation its own directions take (none with fixed sources: they fix the frame).
+void recentre_frames(const NetworkProblem& P, NetworkState* x) {
+  const Layout& L = P.layout();
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    const SensorIndex s(i);
+    if (!P.active(s) || x->calib[i].size() == 0) continue;
+    const bool free_pose = P.index().pose(s) >= 0;
+    if (!free_pose && L.num_sources() > 0) continue;
+    std::vector<double> sigma(x->calib[i].size());
+    for (size_t k = 0; k < sigma.size(); ++k) sigma[k] = P.prior_sigma(s, static_cast<int>(k));
+    const Mat3d Q = recentre_body_frame(L.sensor(s), sigma, &x->calib[i]);
+    if (free_pose) {
+      x->pose[i].R = x->pose[i].R * Q;
+      continue;
+    }
+    const Mat3d G = x->pose[i].R * Q.transpose() * x->pose[i].R.transpose();
+    const Vec3d c = x->pose[i].position;
+    for (int k = 0; k < L.num_sensors(); ++k) {
+      if (k == i) continue;
+      x->pose[k].position = c + G * (x->pose[k].position - c);
+      x->pose[k].R = G * x->pose[k].R;
+    }
+    for (auto& h : x->head) {
+      h.position = c + G * (h.position - c);
+      h.axis = G * h.axis;
+    }
+  }
+}
+
+// One solve; with free tilts, in rounds of kRoundIterations with recentre_frames between
+// them, until a round converges or the iterations are spent: at high SNR a single
+// Levenberg–Marquardt run crawls along those curved, prior-determined valleys for hundreds
+// of iterations (128 sensors at 20 fT/sqrt(Hz): 100 iterations, not converged).
+SolveReport solve_recentred(const NetworkProblem& P, const SolveOptions& so, NetworkState* x) {
+  constexpr int kRoundIterations = 10;
+  if (P.options().calibration != CalibrationLevel::kFull) return P.solve(x, so);
+  SolveReport total;
+  total.initial_cost = -1;
+  for (int used = 0;;) {
+    SolveOptions round = so;
+    round.max_iterations = std::min(kRoundIterations, std::max(0, so.max_iterations - used));
+    const SolveReport rep = P.solve(x, round);
+    if (total.initial_cost < 0) total.initial_cost = rep.initial_cost;
+    used += rep.iterations;
+    total = SolveReport{rep.termination, rep.usable, total.initial_cost, rep.final_cost, used};
+    if (!rep.usable || rep.iterations < round.max_iterations || used >= so.max_iterations) return total;
+    recentre_frames(P, x);
+  }
+}
+
 // Solves; with closed-loop sensors, re-evaluates the feedback terms at the solution and
 // solves again until they stop changing (kClosedLoopTolerance, sigma units).
 SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const ProblemOptions& po,
@@ -267,7 +319,7 @@ SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const 
   for (int pass = 0; pass < (closed ? std::max(1, max_passes) : 1); ++pass) {
     const double change = closed ? update_closed_loop_offsets(L, *x, po.model, graph) : 0.0;
     if (pass > 0 && change < kClosedLoopTolerance) break;
-    rep = NetworkProblem(L, *graph, po).solve(x, so);
+    rep = solve_recentred(NetworkProblem(L, *graph, po), so, x);
     if (initial < 0) initial = rep.initial_cost;
     iterations += rep.iterations;
     ++*passes;

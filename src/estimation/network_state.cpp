@@ -1,5 +1,7 @@
 #include "estimation/network_state.h"
 
+#include <cmath>
+
 #include "physics/rotation.h"
 
 namespace opmloc {
@@ -51,6 +53,49 @@ EmitterCoils head_coil_view(const Element& head, const Vec3d& axis, double momen
   v.coil[0].axis = axis;
   v.scale[0] = 1.0 + moment_error;
   return v;
+}
+
+namespace {
+// The tilt (inverse of tilted()): the rotation vector taking a0 to d, in a0's tangent basis.
+Eigen::Vector2d tilt_of(const Vec3d& a0, const Vec3d& d) {
+  const Vec3d w = a0.cross(d);
+  const double s = w.norm();
+  if (!(s > 0)) return Eigen::Vector2d::Zero();
+  return tangent_basis(a0).transpose() * (std::atan2(s, a0.dot(d)) / s * w);
+}
+
+struct TiltedDirection {
+  Vec3d nominal, current;  // body frame
+  int offset;              // of its 2 tilt components
+  double weight;           // 1 / sigma^2
+};
+}  // namespace
+
+Mat3d recentre_body_frame(const Element& el, const std::vector<double>& sigma, Eigen::VectorXd* c) {
+  constexpr int kSteps = 3;  // Gauss–Newton steps on the 3 rotation unknowns
+  const CalibrationLayout cl(el.model.n(), el.model.m());
+  std::vector<TiltedDirection> dirs;
+  for (int i = 0; i < cl.n; ++i) dirs.push_back({el.model.measure_axes[i], Vec3d::Zero(), cl.axis_tilt(i), 0});
+  for (int j = 0; j < cl.m; ++j) dirs.push_back({el.model.coils[j].axis, Vec3d::Zero(), cl.coil_tilt(j), 0});
+  for (auto& d : dirs) {
+    if (!(sigma[d.offset] > 0) || !(sigma[d.offset + 1] > 0)) return Mat3d::Identity();  // a held tilt fixes the frame
+    d.weight = 1.0 / (sigma[d.offset] * sigma[d.offset]);
+    d.current = tilted(d.nominal, c->data(), d.offset);
+  }
+  Mat3d Q = Mat3d::Identity();  // new body-frame directions: Q^T d.current
+  for (int step = 0; step < kSteps; ++step) {
+    Mat3d A = Mat3d::Zero();
+    Vec3d b = Vec3d::Zero();
+    for (const auto& d : dirs) {
+      const Eigen::Matrix<double, 3, 2> E = tangent_basis(d.nominal);
+      A += d.weight * E * E.transpose();
+      b += d.weight * E * tilt_of(d.nominal, Q.transpose() * d.current);
+    }
+    if (!(std::abs(A.determinant()) > 1e-9 * std::pow(A.trace() / 3, 3))) return Mat3d::Identity();
+    Q = Q * exp_so3(Vec3d(A.ldlt().solve(b)));
+  }
+  for (const auto& d : dirs) c->segment<2>(d.offset) = tilt_of(d.nominal, Q.transpose() * d.current);
+  return Q;
 }
 
 ReceiverAxes sensor_axes(const Element& el, const double* c) {

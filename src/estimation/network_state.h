@@ -73,6 +73,17 @@ ReceiverAxes receiver_view(const Layout& layout, const NetworkState& x, SensorIn
 EmitterCoils sensor_coils(const Element& sensor, const double* calib);
 EmitterCoils head_coil_view(const Element& head, const Vec3d& axis, double moment_error);
 ReceiverAxes sensor_axes(const Element& sensor, const double* calib);
+/// The body rotation Q at which a sensor's axis and coil tilts carry no common rotation
+/// (the frame its priors prefer), with `calib`'s tilts re-expressed in that frame so that
+/// every axis and coil keeps its direction once the pose's rotation becomes R Q. The
+/// couplings do not change (exactly, when the coils are centred on the cell); the prior
+/// cost falls. This is the gauge along which, at high SNR, Levenberg–Marquardt only
+/// crawls: the data fix each direction R a_k tightly, the split between R and the tilts
+/// is fixed by the priors alone, along a curved valley. `prior_sigma` as
+/// calibration_priors; identity (and nothing changed) when a tilt is held or the
+/// directions do not fix a rotation.
+Mat3d recentre_body_frame(const Element& sensor, const std::vector<double>& prior_sigma, Eigen::VectorXd* calib);
+
 /// Pose of any emitter at a state (fixed sources: their layout pose; head coils: at
 /// their position with identity rotation, the coil axis carried by the view).
 Pose emitter_pose(const Layout& layout, const NetworkState& x, EmitterRef e);
