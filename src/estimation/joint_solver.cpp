@@ -301,7 +301,12 @@ SolveReport solve_recentred(const NetworkProblem& P, const SolveOptions& so, Net
     if (total.initial_cost < 0) total.initial_cost = rep.initial_cost;
     used += rep.iterations;
     total = SolveReport{rep.termination, rep.usable, total.initial_cost, rep.final_cost, used};
-    if (!rep.usable || rep.iterations < round.max_iterations || used >= so.max_iterations) return total;
+    if (!rep.usable || rep.iterations < round.max_iterations) return total;
+    if (used >= so.max_iterations) {  // the last round's message would count its own iterations only
+      total.termination = "NO_CONVERGENCE: maximum number of iterations reached (" + std::to_string(used) + ", in rounds of " +
+                          std::to_string(kRoundIterations) + ")";
+      return total;
+    }
     recentre_frames(P, x);
   }
 }

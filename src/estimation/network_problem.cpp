@@ -77,8 +77,7 @@ class HeadCoilManifold : public ceres::Manifold {
   bool Plus(const double* x, const double* d, double* out) const override {
     for (int k = 0; k < 3; ++k) out[k] = x[k] + d[k];
     const Vec3d a(x[3], x[4], x[5]);
-    const Vec3d w = tangent_basis(a) * Eigen::Vector2d(d[3], d[4]);
-    const Vec3d b = (exp_so3(w) * a).normalized();
+    const Vec3d b = direction_exp(a, Eigen::Vector2d(d[3], d[4]));
     for (int k = 0; k < 3; ++k) out[3 + k] = b(k);
     return true;
   }
@@ -88,11 +87,7 @@ class HeadCoilManifold : public ceres::Manifold {
   }
   bool Minus(const double* y, const double* x, double* d) const override {
     for (int k = 0; k < 3; ++k) d[k] = y[k] - x[k];
-    const Vec3d a(x[3], x[4], x[5]), b(y[3], y[4], y[5]);
-    const Vec3d c = a.cross(b);
-    const double s = c.norm(), co = a.dot(b);
-    const Vec3d w = s > 0 ? Vec3d(c / s * std::atan2(s, co)) : Vec3d::Zero();
-    const Eigen::Vector2d t = tangent_basis(a).transpose() * w;
+    const Eigen::Vector2d t = direction_log(Vec3d(x[3], x[4], x[5]), Vec3d(y[3], y[4], y[5]));
     d[3] = t(0);
     d[4] = t(1);
     return true;

@@ -29,11 +29,21 @@ Eigen::Matrix<double, 3, 2> tangent_basis(const Vec3d& a) {
   return E;
 }
 
+Vec3d direction_exp(const Vec3d& a, const Eigen::Vector2d& t) {
+  return (exp_so3(Vec3d(tangent_basis(a) * t)) * a).normalized();
+}
+
+Eigen::Vector2d direction_log(const Vec3d& a, const Vec3d& b) {
+  const Vec3d c = a.cross(b);
+  const double s = c.norm();
+  if (!(s > 0)) return Eigen::Vector2d::Zero();
+  return tangent_basis(a).transpose() * Vec3d(c / s * std::atan2(s, a.dot(b)));
+}
+
 namespace {
 Vec3d tilted(const Vec3d& a0, const double* c, int k) {
   if (!c || (c[k] == 0.0 && c[k + 1] == 0.0)) return a0;
-  const Eigen::Vector2d t(c[k], c[k + 1]);
-  return (exp_so3(Vec3d(tangent_basis(a0) * t)) * a0).normalized();
+  return direction_exp(a0, Eigen::Vector2d(c[k], c[k + 1]));
 }
 }  // namespace
 
@@ -56,14 +66,6 @@ EmitterCoils head_coil_view(const Element& head, const Vec3d& axis, double momen
 }
 
 namespace {
-// The tilt (inverse of tilted()): the rotation vector taking a0 to d, in a0's tangent basis.
-Eigen::Vector2d tilt_of(const Vec3d& a0, const Vec3d& d) {
-  const Vec3d w = a0.cross(d);
-  const double s = w.norm();
-  if (!(s > 0)) return Eigen::Vector2d::Zero();
-  return tangent_basis(a0).transpose() * (std::atan2(s, a0.dot(d)) / s * w);
-}
-
 struct TiltedDirection {
   Vec3d nominal, current;  // body frame
   int offset;              // of its 2 tilt components
@@ -89,12 +91,12 @@ Mat3d recentre_body_frame(const Element& el, const std::vector<double>& sigma, E
     for (const auto& d : dirs) {
       const Eigen::Matrix<double, 3, 2> E = tangent_basis(d.nominal);
       A += d.weight * E * E.transpose();
-      b += d.weight * E * tilt_of(d.nominal, Q.transpose() * d.current);
+      b += d.weight * E * direction_log(d.nominal, Q.transpose() * d.current);
     }
     if (!(std::abs(A.determinant()) > 1e-9 * std::pow(A.trace() / 3, 3))) return Mat3d::Identity();
     Q = Q * exp_so3(Vec3d(A.ldlt().solve(b)));
   }
-  for (const auto& d : dirs) c->segment<2>(d.offset) = tilt_of(d.nominal, Q.transpose() * d.current);
+  for (const auto& d : dirs) c->segment<2>(d.offset) = direction_log(d.nominal, Q.transpose() * d.current);
   return Q;
 }
 

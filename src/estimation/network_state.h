@@ -40,6 +40,11 @@ struct CalibrationLayout {
 
 /// An orthonormal basis (3 x 2) of the plane perpendicular to the unit vector a.
 Eigen::Matrix<double, 3, 2> tangent_basis(const Vec3d& a);
+/// A unit vector moved on the sphere: Exp(E t) a with E = tangent_basis(a), normalised.
+Vec3d direction_exp(const Vec3d& a, const Eigen::Vector2d& t);
+/// Its inverse: the t with direction_exp(a, t) = b (the rotation vector taking a to b,
+/// which lies in a's tangent plane, in that basis); zero for b parallel to a.
+Eigen::Vector2d direction_log(const Vec3d& a, const Vec3d& b);
 
 struct HeadCoilState {
   Vec3d position = Vec3d::Zero();

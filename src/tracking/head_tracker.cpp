@@ -36,7 +36,7 @@ Normal normal_equations(const Layout& L, const NetworkState& x, const std::vecto
 HeadCoilState stepped(const HeadCoilState& s, const Eigen::Matrix<double, 5, 1>& d) {
   HeadCoilState t = s;
   t.position += d.head<3>();
-  t.axis = (exp_so3(Vec3d(tangent_basis(s.axis) * d.tail<2>())) * s.axis).normalized();
+  t.axis = direction_exp(s.axis, d.tail<2>());
   return t;
 }
 
