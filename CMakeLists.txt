@@ -71,6 +71,7 @@ target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_js
 # acquisition: coupling-level simulator (and, later, recordings and demodulation).
 add_library(opmloc_acquisition STATIC
   src/acquisition/faults.cpp
+  src/acquisition/channel_health.cpp
   src/acquisition/coupling_simulator.cpp
   src/acquisition/npy.cpp
   src/acquisition/recording.cpp
@@ -107,6 +108,7 @@ add_library(opmloc_diagnosis STATIC
   src/diagnosis/dead_channels.cpp
   src/diagnosis/reduce.cpp
   src/diagnosis/polarity.cpp
+  src/diagnosis/absorbed_polarity.cpp
   src/diagnosis/assignment.cpp
   src/diagnosis/consistency.cpp)
 target_link_libraries(opmloc_diagnosis PUBLIC opmloc_estimation)

@@ -86,8 +86,12 @@ CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o)
   // With faults, the physical array at each source's emission: sources emit one after
   // the other (`window` each, in the order above), a move happens half-way unless timed.
   FaultSpec faults = o.faults;
-  for (auto& m : faults.moves)
+  for (auto& m : faults.moves) {
+    if (m.time == FaultSpec::Move::kAfterEmission)
+      for (size_t k = 0; k < sources.size(); ++k)
+        if (truth.element(sources[k]).id == m.id) m.time = (k + 1.0) * o.window;
     if (m.time < 0) m.time = 0.5 * sources.size() * o.window;
+  }
   CouplingSet set;
   for (size_t k = 0; k < sources.size(); ++k) {
     const Layout P = faults.empty() ? Layout() : apply_faults(truth, faults, (k + 0.5) * o.window, o.seed);

@@ -1,4 +1,6 @@
 #include "acquisition/demodulator.h"
+#include "acquisition/channel_health.h"
+#include "acquisition/raw_input.h"
 
 #include <algorithm>
 #include <chrono>
@@ -22,6 +24,8 @@ constexpr int kSidebands[4] = {-3, -2, 2, 3};
 constexpr double kMinShape = 0.5, kMaxShape = 4.0;
 // Correlations below this between the coils of one axis: the covariance is written diagonal.
 constexpr double kDiagonalCorrelation = 0.05;
+// T: the sigma of an entry with no reading (the couplings format's largest).
+constexpr double kNoReadingSigma = 1e-2;
 
 }  // namespace
 
@@ -368,18 +372,22 @@ std::vector<RawCoupling> Demodulator::assemble(const Design& d, const std::vecto
       r.frequency = d.freq[ti];
       r.I.resize(r.n, m);
       r.Q.resize(r.n, m);
-      bool ok = true;
-      for (int ax = 0; ax < r.n && ok; ++ax) {
+      for (int ax = 0; ax < r.n; ++ax) {
         const ChannelFit& f = fits[col_of.at(rc[ax])];
-        ok = f.ok;
-        if (!ok) break;
+        if (!f.ok) {  // this axis only: no reading, the sensor's other axes kept
+          r.no_reading.push_back(ax);
+          r.I.row(ax).setZero();
+          r.Q.row(ax).setZero();
+          r.cov.push_back(Eigen::MatrixXd::Identity(2 * m, 2 * m));
+          continue;
+        }
         for (int j = 0; j < m; ++j) {
           r.I(ax, j) = f.beta(d.col0[ti] + j);
           r.Q(ax, j) = f.beta(d.col0[ti] + m + j);
         }
         r.cov.push_back(f.s2 * (*f.cinv)(idx, idx));
       }
-      if (!ok) {
+      if (static_cast<int>(r.no_reading.size()) == r.n) {
         if (rep) ++rep->pairs_dropped;
         continue;
       }
@@ -430,6 +438,13 @@ Measurement Demodulator::correct(const RawCoupling& r) const {
   }
   meas.diagonal = max_corr < kDiagonalCorrelation;
   if (meas.diagonal) meas.covariance = Eigen::MatrixXd(meas.covariance.diagonal().asDiagonal());
+  for (int ax : r.no_reading) {  // the couplings format's "no reading": 0, sigma 0.01 T
+    meas.coupling.row(ax).setZero();
+    meas.quadrature.row(ax).setZero();
+    meas.covariance.block(ax * m, 0, m, n * m).setZero();
+    meas.covariance.block(0, ax * m, n * m, m).setZero();
+    meas.covariance.block(ax * m, ax * m, m, m) = Eigen::MatrixXd::Identity(m, m) * (kNoReadingSigma * kNoReadingSigma);
+  }
   return meas;
 }
 
@@ -437,6 +452,7 @@ void Demodulator::add_phases(const RawCoupling& r, std::map<std::string, std::ma
   auto& per = (*phases)[r.receiver];
   for (int ax = 0; ax < r.n; ++ax)
     for (int j = 0; j < r.m; ++j) {
+      if (std::find(r.no_reading.begin(), r.no_reading.end(), ax) != r.no_reading.end()) break;
       const double v = 0.5 * (r.cov[ax](j, j) + r.cov[ax](r.m + j, r.m + j));
       if (v > 0) per[r.frequency[j]].add(r.I(ax, j), r.Q(ax, j), 1.0 / v);
     }
@@ -573,11 +589,44 @@ Json flag_diagnostics(const RecordingInfo& info) {
   return out;
 }
 
-CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, const DemodOptions& opt,
-                       DemodReport* report) {
+namespace {
+
+// The health check's options: the linear range from the layout, else the simulation's.
+ChannelHealthOptions health_options(const RecordingInfo& info, const Layout* L) {
+  ChannelHealthOptions o;
+  if (L && !L->sensors().empty() && L->sensors().front().model.linear_range)
+    o.linear_range = *L->sensors().front().model.linear_range;
+  else if (info.simulation.is_object() && info.simulation.contains("linear_range") &&
+           info.simulation["linear_range"].is_number())
+    o.linear_range = info.simulation["linear_range"].get<double>();
+  else if (L)
+    o.linear_range = kDefaultLinearRange;  // what the vendor reader assumed
+  return o;
+}
+
+// The health check's diagnostics, then the flags' for the channels it did not name.
+Json health_diagnostics(const ChannelHealth& h, const Json& flags) {
+  Json out = h.diagnostics;
+  auto named = [&](const Json& d) {
+    for (const Json& e : h.diagnostics)
+      if (e["sensors"] == d["sensors"] && e.value("axis", -1) == d.value("axis", -2)) return true;
+    return false;
+  };
+  for (const Json& d : flags)
+    if (!named(d)) out.push_back(d);
+  return out;
+}
+
+}  // namespace
+
+CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>& y, const DemodOptions& opt,
+                       DemodReport* report, const Layout* layout) {
   const auto t0 = std::chrono::steady_clock::now();
-  Demodulator demod(info, y, opt);
   DemodReport rep;
+  const ChannelHealth health = check_channel_health(recorded, y, layout, health_options(recorded, layout));
+  RecordingInfo info = recorded;  // with what the health check left out
+  info.flags.insert(info.flags.end(), health.exclude.begin(), health.exclude.end());
+  Demodulator demod(info, y, opt);
   demod.identify(&rep);
   const long settle = demod.settle_samples();
   // Every span with the settling of the first response; then the response refitted on
@@ -603,8 +652,9 @@ CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, 
   rep.pairs = static_cast<int>(out.measurements.size());
   rep.settle_s = settle / info.sample_rate;
   if (demod.response().estimated) out.receivers = demod.response().to_json();
-  out.diagnostics = flag_diagnostics(info);
-  note_driven_exclusions(info, &rep);
+  out.diagnostics = health_diagnostics(health, flag_diagnostics(recorded));
+  rep.warnings.insert(rep.warnings.end(), health.warnings.begin(), health.warnings.end());
+  note_driven_exclusions(recorded, &rep);
   if (opt.progress) opt.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (report) *report = rep;

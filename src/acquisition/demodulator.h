@@ -78,6 +78,7 @@ struct RawCoupling {
   std::vector<double> frequency;      ///< Hz, per coil
   Eigen::MatrixXd I, Q;               ///< n x m (T per nominal current)
   std::vector<Eigen::MatrixXd> cov;   ///< per axis: covariance (2m x 2m) of (I_0..I_m-1, Q_0..Q_m-1)
+  std::vector<int> no_reading;        ///< axes whose channel could not be fitted (written as no reading)
 };
 
 /// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
@@ -161,7 +162,11 @@ Json flag_diagnostics(const RecordingInfo& info);
 /// Adds one warning to the report counting the expected exclusions (FlagSummary::driven).
 void note_driven_exclusions(const RecordingInfo& info, DemodReport* report);
 
+/// Channel health first (acquisition/channel_health.h: dead channels, dropouts and flat
+/// tops left out, the faults among them as diagnostics), then every span. `layout`
+/// (optional) lets the health check predict the drives' field at each channel.
 CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& samples,
-                       const DemodOptions& options = {}, DemodReport* report = nullptr);
+                       const DemodOptions& options = {}, DemodReport* report = nullptr,
+                       const Layout* layout = nullptr);
 
 }  // namespace opmloc

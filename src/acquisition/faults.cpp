@@ -28,6 +28,55 @@ std::pair<std::string, int> id_and_index(const std::string& kind, const std::str
   return {id, k};
 }
 
+
+FaultSpec::Clip parse_clip(const std::string& arg, const Layout& L) {
+  const auto last = arg.rfind('/');
+  const std::string what = "faults: clip:" + arg + ": ";
+  if (last == std::string::npos || last == 0 || arg.size() < last + 4 || arg.substr(arg.size() - 2) != "nT")
+    throw InputError(what + "expected clip:ID/K/LnT");
+  const auto [id, k] = id_and_index("clip", arg.substr(0, last), L, false);
+  double level = -1;
+  try {
+    level = std::stod(arg.substr(last + 1, arg.size() - last - 3)) * 1e-9;
+  } catch (const std::exception&) {
+    level = -1;
+  }
+  if (!(level > 0) || level > 1e-3) throw InputError(what + "level must be in (0, 1e6] nT");
+  return {id, k, level};
+}
+
+FaultSpec::Move parse_move(const std::string& arg_in, const Layout& L) {
+  const auto at = arg_in.find('@');
+  const std::string arg = arg_in.substr(0, at);
+  FaultSpec::Move m;
+  if (at != std::string::npos) {
+    const std::string when = arg_in.substr(at + 1);
+    if (when == "emitted") {
+      m.time = FaultSpec::Move::kAfterEmission;
+    } else {
+      try {
+        size_t used = 0;
+        m.time = std::stod(when, &used);
+        if (used != when.size()) m.time = -1;
+      } catch (const std::exception&) {
+        m.time = -1;
+      }
+      if (!(m.time >= 0) || m.time > 1e6) throw InputError("faults: move:" + arg_in + ": expected @SECONDS or @emitted");
+    }
+  }
+  const auto slash = arg.find('/');
+  if (slash == std::string::npos || arg.size() < slash + 3 || arg.substr(arg.size() - 2) != "mm")
+    throw InputError("faults: move:" + arg + ": expected move:ID/Dmm");
+  m.id = arg.substr(0, slash);
+  L.sensor_index(m.id, "faults: move");
+  try {
+    m.distance = std::stod(arg.substr(slash + 1, arg.size() - slash - 3)) * 1e-3;
+  } catch (const std::exception&) {
+    m.distance = -1;
+  }
+  if (!(m.distance > 0) || m.distance > 0.05) throw InputError("faults: move:" + arg + ": distance must be in (0, 50] mm");
+  return m;
+}
 }  // namespace
 
 FaultSpec parse_faults(const std::vector<std::string>& items_in, const Layout& L) {
@@ -58,25 +107,28 @@ FaultSpec parse_faults(const std::vector<std::string>& items_in, const Layout& L
       f.dead_coil.push_back(id_and_index(kind, arg, L, true));
     } else if (kind == "dead-axis") {
       f.dead_axis.push_back(id_and_index(kind, arg, L, false));
+    } else if (kind == "flat-axis") {
+      f.flat_axis.push_back(id_and_index(kind, arg, L, false));
+    } else if (kind == "clip") {
+      f.clips.push_back(parse_clip(arg, L));
     } else if (kind == "move") {
-      const auto slash = arg.find('/');
-      if (slash == std::string::npos || arg.size() < slash + 3 || arg.substr(arg.size() - 2) != "mm")
-        throw InputError("faults: move:" + arg + ": expected move:ID/Dmm");
-      FaultSpec::Move m;
-      m.id = arg.substr(0, slash);
-      L.sensor_index(m.id, "faults: move");
-      try {
-        m.distance = std::stod(arg.substr(slash + 1, arg.size() - slash - 3)) * 1e-3;
-      } catch (const std::exception&) {
-        m.distance = -1;
-      }
-      if (!(m.distance > 0) || m.distance > 0.05) throw InputError("faults: move:" + arg + ": distance must be in (0, 50] mm");
-      f.moves.push_back(m);
+      f.moves.push_back(parse_move(arg, L));
     } else {
-      throw InputError("faults: unknown kind \"" + kind + "\" (expected swap, polarity, dead-axis, dead-coil, move)");
+      throw InputError("faults: unknown kind \"" + kind +
+                       "\" (expected swap, polarity, dead-axis, dead-coil, move, flat-axis, clip)");
     }
   }
   return f;
+}
+
+std::vector<ChannelFault> channel_faults(const FaultSpec& f, const std::vector<std::pair<std::string, int>>& channels) {
+  std::vector<ChannelFault> out(channels.size());
+  for (size_t c = 0; c < channels.size(); ++c) {
+    for (const auto& fa : f.flat_axis) out[c].flat = out[c].flat || fa == channels[c];
+    for (const auto& cl : f.clips)
+      if (cl.id == channels[c].first && cl.axis == channels[c].second) out[c].clip = cl.level;
+  }
+  return out;
 }
 
 Json faults_to_json(const FaultSpec& f) {
@@ -86,6 +138,8 @@ Json faults_to_json(const FaultSpec& f) {
   for (const auto& [a, k] : f.dead_axis) j.push_back({{"kind", "dead_axis"}, {"sensors", {a}}, {"axis", k}});
   for (const auto& [a, k] : f.dead_coil) j.push_back({{"kind", "dead_coil"}, {"sensors", {a}}, {"coil", k}});
   for (const auto& m : f.moves) j.push_back({{"kind", "moved"}, {"sensors", {m.id}}, {"distance", m.distance}, {"time", m.time}});
+  for (const auto& [a, k] : f.flat_axis) j.push_back({{"kind", "flat_axis"}, {"sensors", {a}}, {"axis", k}});
+  for (const auto& c : f.clips) j.push_back({{"kind", "clipped"}, {"sensors", {c.id}}, {"axis", c.axis}, {"level", c.level}});
   return j;
 }
 

@@ -130,7 +130,9 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
   for (size_t k = 0; k < M; ++k) {
     const int ch = static_cast<int>(k);
     auto at = [&](long n) { return (*samples)[n * M + k]; };
-    flag_runs(ch, v.samples, "nonlinear", [&](long n) { return !(std::abs(at(n)) < range); }, &info.flags);
+    // At the range within float32's resolution (a vendor file's 4e-9 is 3.99999998e-9).
+    const double edge = range * (1 - 1e-6);
+    flag_runs(ch, v.samples, "nonlinear", [&](long n) { return !(std::abs(at(n)) < edge); }, &info.flags);
     for (const auto& [a, b] : v.gaps) info.flags.push_back({ch, a, b, "dead"});
     for (const Span& s : info.schedule)  // an emitter does not measure while it emits
       if (s.source == info.channels[k].sensor) info.flags.push_back({ch, s.start, s.stop, "blind"});

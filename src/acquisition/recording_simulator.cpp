@@ -429,8 +429,15 @@ class SampleLoop {
           lp_[ch.base[i] + a].k = 1.0 / std::tan(kPi * fc / o.sample_rate);
       }
     }
-    for (auto& m : moves_ = o.faults.moves)
+    for (auto& m : moves_ = o.faults.moves) {
+      if (m.time == FaultSpec::Move::kAfterEmission)  // right after its last emission
+        for (const Span& s : info_.schedule)
+          if (s.source == m.id) m.time = std::max(m.time, s.stop / o.sample_rate);
       if (m.time < 0) m.time = 0.5 * info_.samples / o.sample_rate;
+    }
+    std::vector<std::pair<std::string, int>> names;
+    for (const RecChannel& c : info_.channels) names.emplace_back(c.sensor, c.axis);
+    recorder_ = channel_faults(o.faults, names);
   }
 
   void run();
@@ -487,6 +494,7 @@ class SampleLoop {
   std::vector<LowPass> lp_;
   std::vector<double> bandwidth_;
   std::vector<FaultSpec::Move> moves_;
+  std::vector<ChannelFault> recorder_;  // per channel: flat-axis, clip (in the samples only)
   int gcur_ = -1;
   // Cache of the couplings for (group, epoch).
   int cached_group_ = -2;
@@ -558,7 +566,7 @@ void SampleLoop::sample(long n) {
         flag_[c][n] = ax >= o_.saturation ? 3 : 2;
         x = x > 0 ? y : -y;
       }
-      row[c] = x;
+      row[c] = recorder_[c].apply(x);
     }
   }
 }

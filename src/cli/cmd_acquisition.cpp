@@ -81,7 +81,7 @@ Command register_simulate(CLI::App& app) {
   c->add_option("--saturation", o->sim.saturation, "T, saturation")->capture_default_str();
   c->add_option("--bandwidth-hz", o->bandwidth, "LO,HI: a first-order low-pass per sensor, cut-off drawn in [LO, HI] Hz (default: flat)");
   c->add_option("--delay-ms", o->delay_ms, "ms, delay of the acquisition chain (default 0)");
-  c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k move:A/Dmm");
+  c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k move:A/Dmm[@T|@emitted] flat-axis:A/k clip:A/k/LnT");
   c->add_option("--motion", o->motion, "move the sensors: nod, shake or drift (rigid head motion + small flex), or slip (the head "
                 "inside a still helmet); writes DIR/truth_track.tsv (and DIR/truth_head.pos with nasion, lpa and rpa "
                 "head coils). With fixed sources or head coils in the layout, they emit continuously");
@@ -171,9 +171,9 @@ Command register_demodulate(CLI::App& app) {
             DemodReport rep;
             DemodOptions d = o->demod;
             d.progress = [](double f) { progress("demodulate", f); };
-            CouplingSet set = demodulate(rec, samples, d, &rep);
             std::optional<Layout> L;
             if (!o->layout.empty()) L = read_layout_within_limits(o->layout);
+            CouplingSet set = demodulate(rec, samples, d, &rep, L ? &*L : nullptr);
             const int left_out = conform_couplings(&set, rec, L ? &*L : nullptr, &rep.warnings);
             if (set.measurements.empty())
               throw InputError(o->input + ": no pair could be demodulated (" + std::to_string(rep.pairs_dropped + left_out) +

@@ -20,6 +20,10 @@ struct DiagnosisOptions {
   /// its pairs of chi^2/dof of the pair fits exceeds this (clean: ~0.8).
   double suspect_pair_chi2 = 5.0;
   int pairs_per_sensor = 12;  ///< nearest pairs fitted per sensor for the polarity tests
+  /// coil_polarity / axis_polarity with calibration: a channel turned (or its scale
+  /// negated) beyond this many prior stds, and within it of the reversed wiring, is a
+  /// reversal the calibration absorbed (diagnosis/absorbed_polarity.h).
+  double absorbed_sigmas = 5.0;
   /// swapped: a sensor is taken for another one's only if it sits at least this far from
   /// its own nominal place (m; the helmet's flex is a few mm).
   double min_swap_distance = 8e-3;

@@ -1,7 +1,9 @@
 #include "network/faults.h"
 
 #include <algorithm>
+#include <cmath>
 
+#include "diagnosis/absorbed_polarity.h"
 #include "diagnosis/assignment.h"
 #include "diagnosis/consistency.h"
 #include "diagnosis/dead_channels.h"
@@ -141,6 +143,18 @@ JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, J
                                  const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
   Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}};
   JointResult j = solve(w, jo, nullptr);
+  // Reversals the calibration absorbed (a coil turned by 180 degrees against a prior of
+  // a few): undone, and everything solved again on the rewired data.
+  if (std::vector<Diagnostic> rev = absorbed_reversals(repair.start, j.state, jo.calibration, o); !rev.empty()) {
+    ChannelRepair rewired = repair;
+    undo_reversals(rev, repair.start, &rewired.couplings);
+    for (auto& d : rev) d.repaired = true;
+    rewired.diagnostics.insert(rewired.diagnostics.end(), rev.begin(), rev.end());
+    diags->insert(diags->end(), rev.begin(), rev.end());
+    DiagnosisOptions once = o;
+    once.absorbed_sigmas = HUGE_VAL;  // decided: never a second time
+    return solve_with_diagnosis(L, rewired, jo, once, diags);
+  }
   remove_moved(w, jo, o, &j, diags);
   remove_outliers(w, jo, o, &j, diags);
   const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == "swapped"; });

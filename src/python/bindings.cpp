@@ -211,7 +211,7 @@ std::string demodulate_vendor_(py::array_t<double, py::array::c_style | py::arra
   const VendorInput in(samples, names, sample_rate, layout, schedule, trigger, t0, line_frequency);
   std::vector<double> picked;
   const RecordingInfo info = vendor_recording(in.v, in.L, in.S, in.o, "raw", "schedule", &picked);
-  return couplings_to_json(demodulate(info, picked)).dump();
+  return couplings_to_json(demodulate(info, picked, DemodOptions{}, nullptr, &in.L)).dump();
 }
 
 // A built-in helmet (as `opmloc layout`): (nominal document, true document).

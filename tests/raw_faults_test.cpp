@@ -1,0 +1,167 @@
+// Faults as a recording shows them (issue 21): injected into the samples with the
+// simulator, found by the channel-health check before demodulation (flat channels,
+// flat tops) or by the calibrated solve (reversals it would absorb), with the healthy
+// axes kept and nothing named on clean recordings.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <set>
+
+#include "acquisition/channel_health.h"
+#include "acquisition/coupling_simulator.h"
+#include "acquisition/demodulator.h"
+#include "acquisition/faults.h"
+#include "acquisition/recording_simulator.h"
+#include "estimation/gauge.h"
+#include "io/helmet_presets.h"
+#include "network/localize.h"
+
+namespace opmloc {
+namespace {
+
+struct Helmet {
+  Layout nominal, truth;
+};
+
+Helmet helmet(const std::string& preset, std::uint64_t seed) {
+  Helmet h;
+  h.nominal = helmet_preset(preset);
+  h.truth = perturb_layout(h.nominal, 0.004, 8 * kPi / 180, seed);
+  return h;
+}
+
+SimulatedRecording record(const Helmet& h, std::uint64_t seed, const std::vector<std::string>& faults) {
+  RecordingSimOptions rs;
+  rs.seed = seed;
+  rs.duration_per_source = 0.25;
+  rs.faults = parse_faults(faults, h.truth);
+  return simulate_recording(h.truth, rs);
+}
+
+std::set<std::string> named(const Json& diagnostics) {
+  std::set<std::string> out;
+  for (const Json& d : diagnostics) out.insert(d["kind"].get<std::string>() + " " + d["sensors"][0].get<std::string>());
+  return out;
+}
+
+std::set<std::string> named(const PosesFile& P) {
+  std::set<std::string> out;
+  for (const auto& d : P.diagnostics) out.insert(d.kind + " " + d.sensors.at(0));
+  return out;
+}
+
+// RMS position error (m) of the ok sensors but `skip`, after a rigid fit to the truth.
+double rms_others(const PosesFile& P, const Layout& truth, const std::string& skip) {
+  std::vector<Vec3d> a, b;
+  for (int i = 0; i < truth.num_sensors(); ++i)
+    if (P.sensors[i].ok() && truth.sensors()[i].id != skip) {
+      a.push_back(P.sensors[i].pose.position);
+      b.push_back(truth.sensors()[i].pose.position);
+    }
+  const SE3 T = fit_rigid(a, b);
+  double s = 0;
+  for (size_t k = 0; k < a.size(); ++k) s += (T.apply(a[k]) - b[k]).squaredNorm();
+  return std::sqrt(s / static_cast<double>(a.size()));
+}
+
+TEST(ChannelHealth, FlatZeroAxisIsDeadAndTheSensorsOtherAxesAreKept) {
+  const Helmet h = helmet("adult16", 3);
+  const SimulatedRecording rec = record(h, 11, {"flat-axis:S005/2"});
+  DemodReport rep;
+  const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, &rep, &h.nominal);
+  EXPECT_EQ(named(C.diagnostics), (std::set<std::string>{"dead_axis S005"}));
+  EXPECT_EQ(C.diagnostics[0]["axis"], 2);
+  int into = 0;
+  for (const Measurement& m : C.measurements) {
+    if (m.receiver != "S005") continue;
+    ++into;
+    EXPECT_LT(m.covariance(0, 0), 1e-20);              // axis 0: a reading
+    EXPECT_NEAR(m.covariance(2 * 3, 2 * 3), 1e-4, 1e-12);  // axis 2: no reading
+    EXPECT_EQ(m.coupling(2, 0), 0.0);
+  }
+  EXPECT_GT(into, 5);
+  const PosesFile P = localize(h.nominal, C);
+  EXPECT_EQ(named(P), (std::set<std::string>{"dead_axis S005"}));
+  EXPECT_TRUE(P.sensors[4].ok());
+}
+
+TEST(ChannelHealth, ClipBelowTheRangeIsSaturatedAndOnlyThatChannelNamed) {
+  const Helmet h = helmet("adult16", 4);
+  const SimulatedRecording rec = record(h, 12, {"clip:S007/1/0.6nT"});
+  const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
+  EXPECT_EQ(named(C.diagnostics), (std::set<std::string>{"saturated S007"}));
+  const PosesFile P = localize(h.nominal, C);
+  EXPECT_EQ(named(P), (std::set<std::string>{"saturated S007"}));
+  for (const auto& e : P.sensors) EXPECT_TRUE(e.ok()) << e.id;
+}
+
+// A float32 rail at the linear range itself (a vendor file: 4e-9 stored as 3.99999998e-9),
+// reached because the channel's baseline sits near it.
+TEST(ChannelHealth, Float32RailAtTheRangeFromTheBaselineIsSaturated) {
+  const Helmet h = helmet("adult16", 5);
+  SimulatedRecording rec = record(h, 13, {});
+  const int C = static_cast<int>(rec.info.channels.size()), c = 3 * 9 + 1;  // S010 axis 1
+  const float rail = 4e-9f;
+  for (long n = 0; n < rec.info.samples; ++n) {
+    double& x = rec.samples[static_cast<size_t>(n) * C + c];
+    if (std::isfinite(x)) x = std::clamp(x + 3.6e-9, -double(rail), double(rail));
+  }
+  const CouplingSet S = demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
+  EXPECT_EQ(named(S.diagnostics), (std::set<std::string>{"saturated S010"}));
+}
+
+TEST(ChannelHealth, CleanRecordingsNameNothing) {
+  int alarms = 0, channels = 0;
+  for (std::uint64_t seed = 0; seed < 3; ++seed) {
+    const Helmet h = helmet("adult16", 20 + seed);
+    const SimulatedRecording rec = record(h, 30 + seed, {});
+    const ChannelHealth H = check_channel_health(rec.info, rec.samples, &h.nominal);
+    alarms += static_cast<int>(H.diagnostics.size());
+    channels += static_cast<int>(rec.info.channels.size());
+    EXPECT_TRUE(H.diagnostics.empty()) << H.diagnostics.dump();
+  }
+  std::printf("channel health on clean recordings: %d alarms over %d channels\n", alarms, channels);
+}
+
+TEST(ChannelHealth, RunsFindFlatTopsAndDropouts) {
+  std::vector<double> y(100);
+  for (int n = 0; n < 100; ++n) y[n] = 1e-10 * std::sin(0.3 * n);
+  for (int n = 10; n < 14; ++n) y[n] = 2e-10;   // a flat top at the maximum
+  for (int n = 50; n < 80; ++n) y[n] = 0.5e-10; // a dropout
+  const ChannelRuns r = channel_runs(y, 100, 1, 0, {}, ChannelHealthOptions{});
+  ASSERT_EQ(r.tops.size(), 1u);
+  EXPECT_EQ(r.tops[0].start, 10);
+  EXPECT_EQ(r.topped, 4);
+  ASSERT_EQ(r.flat_runs.size(), 1u);
+  EXPECT_EQ(r.flat, 30);
+}
+
+// With --calibrate full a reversed coil fits as a 180 degree turn of that coil; the turn
+// lies ~90 prior std from the model and the reversal within 5: named and undone.
+TEST(AbsorbedPolarity, ReversedCoilUnderFullCalibrationIsNamedAndUndone) {
+  Tolerances t;
+  t.gain = t.moment = 0.03;
+  t.axis = t.coil_axis = 2 * kPi / 180;
+  Helmet h = helmet("adult32", 6);
+  h.truth = miscalibrate(h.truth, t, 6);
+  set_tolerances(&h.nominal, t);
+  set_tolerances(&h.truth, t);
+  CouplingSimOptions cs;
+  cs.noise_density = 200e-15;
+  cs.window = 0.5;
+  cs.seed = 16;
+  LocalizeOptions lo;
+  lo.calibration = CalibrationLevel::kFull;
+  const PosesFile clean = localize(h.nominal, simulate_couplings(h.truth, cs), lo);
+  EXPECT_TRUE(clean.diagnostics.empty());
+  cs.faults = parse_faults({"polarity:S012/1"}, h.truth);
+  const PosesFile P = localize(h.nominal, simulate_couplings(h.truth, cs), lo);
+  EXPECT_EQ(named(P), (std::set<std::string>{"coil_polarity S012"}));
+  const double ratio = rms_others(P, h.truth, "S012") / rms_others(clean, h.truth, "S012");
+  std::printf("reversed coil, calibrate full: others' RMS %.2f x clean\n", ratio);
+  EXPECT_LT(ratio, 1.3);
+}
+
+}  // namespace
+}  // namespace opmloc
