@@ -72,6 +72,7 @@ target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_js
 add_library(opmloc_acquisition STATIC
   src/acquisition/faults.cpp
   src/acquisition/channel_health.cpp
+  src/acquisition/span_check.cpp
   src/acquisition/coupling_simulator.cpp
   src/acquisition/npy.cpp
   src/acquisition/recording.cpp

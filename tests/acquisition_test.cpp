@@ -206,7 +206,7 @@ TEST(Recording, WritesAndReadsBackTheSameRecording) {
 TEST(Recording, RejectsAMismatchedSamplesFile) {
   const Layout truth = helmet_preset("adult4");
   RecordingSimOptions o;
-  o.duration_per_source = 0.05;
+  o.duration_per_source = 0.1;
   const SimulatedRecording rec = simulate_recording(truth, o);
   const std::string dir = testing::TempDir() + "/rec_bad";
   write_recording(dir, rec.info, rec.samples);

@@ -37,7 +37,7 @@ class Version(unittest.TestCase):
         self.assertEqual(opmloc.localize(NOMINAL, c)["summary"]["opmloc_version"], opmloc.__version__)
         self.assertEqual(opmloc.crb(TRUE, window=0.2)["summary"]["opmloc_version"], opmloc.__version__)
         self.assertEqual(opmloc.schedule(NOMINAL)["opmloc_version"], opmloc.__version__)
-        _, info = opmloc.simulate(TRUE, duration_per_source=0.05)
+        _, info = opmloc.simulate(TRUE, duration_per_source=0.1)
         self.assertEqual(info["opmloc_version"], opmloc.__version__)
 
 
@@ -158,7 +158,7 @@ class Verbose(unittest.TestCase):
     def _stderr(self, verbose):
         buf = io.StringIO()
         with contextlib.redirect_stderr(buf):
-            opmloc.simulate(TRUE, duration_per_source=0.05, verbose=verbose)
+            opmloc.simulate(TRUE, duration_per_source=0.1, verbose=verbose)
         return buf.getvalue()
 
     def test_debug_shows_progress_anywhere_and_false_mutes_it(self):
@@ -185,7 +185,7 @@ class Verbose(unittest.TestCase):
 class Validation(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        cls.x, cls.info = opmloc.simulate(TRUE, duration_per_source=0.05, seed=1)
+        cls.x, cls.info = opmloc.simulate(TRUE, duration_per_source=0.1, seed=1)
 
     def _raises(self, call, *words):
         with self.assertRaises(opmloc.InputError) as cm:

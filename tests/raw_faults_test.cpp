@@ -163,5 +163,19 @@ TEST(AbsorbedPolarity, ReversedCoilUnderFullCalibrationIsNamedAndUndone) {
   EXPECT_LT(ratio, 1.3);
 }
 
+TEST(SpanCheck, ScheduleRefusesSpansTooShortForTheirCarriers) {
+  const Layout L = helmet_preset("adult4");
+  RecordingSimOptions o;
+  o.duration_per_source = 0.05;  // 42 ms at 18 Hz after settling: 0.76 cycles
+  try {
+    plan_acquisition(L, o);
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("carrier cycles"), std::string::npos) << e.what();
+  }
+  o.duration_per_source = 0.1;
+  EXPECT_NO_THROW(plan_acquisition(L, o));
+}
+
 }  // namespace
 }  // namespace opmloc

@@ -1,6 +1,7 @@
 #include "acquisition/demodulator.h"
 #include "acquisition/channel_health.h"
 #include "acquisition/raw_input.h"
+#include "acquisition/span_check.h"
 
 #include <algorithm>
 #include <chrono>
@@ -654,6 +655,8 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
   if (demod.response().estimated) out.receivers = demod.response().to_json();
   out.diagnostics = health_diagnostics(health, flag_diagnostics(recorded));
   rep.warnings.insert(rep.warnings.end(), health.warnings.begin(), health.warnings.end());
+  if (const std::string why = short_drive(recorded); !why.empty())
+    rep.warnings.push_back("spans too short for their carriers, couplings unreliable: " + why);
   note_driven_exclusions(recorded, &rep);
   if (opt.progress) opt.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -1,6 +1,7 @@
 #include "acquisition/recording_simulator.h"
 
 #include "acquisition/faults.h"
+#include "acquisition/span_check.h"
 
 #include <cmath>
 #include <limits>
@@ -635,6 +636,7 @@ RecordingInfo plan_acquisition(const Layout& truth, const RecordingSimOptions& o
     throw InputError("duration: the recording would hold more than 2e9 values; shorten it");
   info.schedule = std::move(plan.spans);
   info.samples = plan.samples;
+  if (const std::string why = short_drive(info); !why.empty()) throw InputError("duration_per_source: " + why);
   for (const auto& g : simultaneous_spans(info))
     if (g.size() > 16) throw InputError("schedule: more than 16 sources emitting at the same time");
   info.line_frequency = ambient_preset(o.ambient).line_frequency;
