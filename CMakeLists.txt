@@ -128,13 +128,17 @@ add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/model_
   src/tracking/tracker.cpp)
 target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
 
+# planning: `opmloc plan`, the drive program that meets a target bound in the least time.
+add_library(opmloc_planning STATIC src/planning/plan.cpp)
+target_link_libraries(opmloc_planning PUBLIC opmloc_acquisition opmloc_estimation)
+
 # report: self-contained HTML page.
 add_library(opmloc_report STATIC src/report/report.cpp)
 target_link_libraries(opmloc_report PUBLIC opmloc_estimation)
 
 add_executable(opmloc src/cli/main.cpp src/cli/demo.cpp src/cli/cmd_layout.cpp src/cli/cmd_acquisition.cpp
-  src/cli/cmd_localize.cpp src/cli/cmd_track.cpp src/cli/cmd_output.cpp src/cli/cmd_clean.cpp)
-target_link_libraries(opmloc PRIVATE opmloc_tracking opmloc_layouts opmloc_report CLI11::CLI11 glog::glog)
+  src/cli/cmd_localize.cpp src/cli/cmd_track.cpp src/cli/cmd_output.cpp src/cli/cmd_clean.cpp src/cli/cmd_plan.cpp)
+target_link_libraries(opmloc PRIVATE opmloc_tracking opmloc_planning opmloc_layouts opmloc_report CLI11::CLI11 glog::glog)
 set_target_properties(opmloc PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 # python: pybind11 module for Debian's /usr/bin/python3, package in build/python/opmloc.
@@ -162,7 +166,7 @@ endif()
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 set(OPMLOC_LIBRARIES opmloc_physics opmloc_io opmloc_acquisition opmloc_estimation opmloc_diagnosis
-    opmloc_network opmloc_layouts opmloc_tracking opmloc_report)
+    opmloc_network opmloc_layouts opmloc_tracking opmloc_planning opmloc_report)
 install(TARGETS opmloc RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 # opmloc::opmloc: every library at once (one per layer otherwise, e.g. opmloc::opmloc_network).
 add_library(opmloc_all INTERFACE)
@@ -192,7 +196,7 @@ if(OPMLOC_BUILD_TESTS)
   find_package(GTest REQUIRED)
   file(GLOB OPMLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*_test.cpp)
   add_executable(opmloc_tests ${OPMLOC_TEST_SOURCES})
-  target_link_libraries(opmloc_tests PRIVATE opmloc_tracking opmloc_layouts opmloc_report GTest::gtest_main)
+  target_link_libraries(opmloc_tests PRIVATE opmloc_tracking opmloc_planning opmloc_layouts opmloc_report GTest::gtest_main)
   target_compile_definitions(opmloc_tests PRIVATE
     OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
     OPMLOC_BINARY="$<TARGET_FILE:opmloc>")
@@ -252,6 +256,6 @@ endif()
 if(OPMLOC_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_executable(opmloc_bench bench/bench_main.cpp)
-  target_link_libraries(opmloc_bench PRIVATE opmloc_tracking opmloc_layouts benchmark::benchmark)
+  target_link_libraries(opmloc_bench PRIVATE opmloc_tracking opmloc_planning opmloc_layouts benchmark::benchmark)
   set_target_properties(opmloc_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 endif()

@@ -1,5 +1,7 @@
 #include "acquisition/recording_simulator.h"
 
+#include <array>
+
 #include "acquisition/faults.h"
 
 #include <cmath>
@@ -43,6 +45,7 @@ const int kWalsh[3][4] = {{1, -1, 1, -1}, {1, 1, -1, -1}, {1, -1, -1, 1}};
 const double kSpreadSets[2][3] = {{18.0, 42.0, 78.0}, {22.0, 54.0, 90.0}};
 const double kCdmCarriers[6] = {18.0, 30.0, 42.0, 54.0, 78.0, 90.0};
 constexpr double kMinSamplesPerSource = 64;
+constexpr size_t kMaxSimultaneousSources = 1024;
 
 }  // namespace
 
@@ -212,7 +215,21 @@ SchedulePlan continuous_schedule(const Layout& L, const RecordingSimOptions& o, 
   return plan;
 }
 
+// A given program: its spans in samples from time 0, the recording as long as the last.
+SchedulePlan program_schedule(const Layout& L, const RecordingSimOptions& o) {
+  double end = 0;
+  for (const auto& t : o.program->timed) {
+    if (t.t_start < 0) throw InputError("schedule: a span starts before time 0 (the recording's first sample)");
+    end = std::max(end, t.t_stop);
+  }
+  SchedulePlan plan;
+  plan.samples = std::lround(end * o.sample_rate);
+  plan.spans = to_recording_schedule(*o.program, L, o.sample_rate, 0.0, plan.samples, "schedule");
+  return plan;
+}
+
 SchedulePlan build_schedule(const Layout& L, const RecordingSimOptions& o) {
+  if (o.program) return program_schedule(L, o);
   const double fs = o.sample_rate;
   const long Ns = std::lround(o.duration_per_source * fs);
   if (Ns < kMinSamplesPerSource) throw InputError("duration_per_source: fewer than 64 samples per source");
@@ -494,6 +511,7 @@ class SampleLoop {
   Layout physical_;
   GroupCouplings couplings_;
   std::vector<const Span*> spans_;
+  std::vector<std::array<double, 3>> drive_now_;  // per span of the group: each coil's drive at this sample
 };
 
 void SampleLoop::sample(long n) {
@@ -516,8 +534,8 @@ void SampleLoop::sample(long n) {
   Mat3d Gr;
   amb_.at(td, &Bu, &Gr);
   const double brain_s = brain_waveform(td);
-  constexpr size_t kMaxTogether = 16;
-  double w[kMaxTogether][3];
+  std::vector<std::array<double, 3>>& w = drive_now_;
+  w.resize(spans_.size());
   std::vector<bool> blind(T_.num_sensors(), false);
   for (size_t ai = 0; ai < spans_.size(); ++ai) {
     w[ai][0] = w[ai][1] = w[ai][2] = 0.0;
@@ -628,7 +646,8 @@ RecordingInfo plan_acquisition(const Layout& truth, const RecordingSimOptions& o
   info.schedule = std::move(plan.spans);
   info.samples = plan.samples;
   for (const auto& g : simultaneous_spans(info))
-    if (g.size() > 16) throw InputError("schedule: more than 16 sources emitting at the same time");
+    if (g.size() > kMaxSimultaneousSources)
+      throw InputError("schedule: more than " + std::to_string(kMaxSimultaneousSources) + " sources emitting at the same time");
   info.line_frequency = ambient_preset(o.ambient).line_frequency;
   return info;
 }

@@ -27,11 +27,13 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "acquisition/faults.h"
 #include "acquisition/recording.h"
+#include "acquisition/schedule.h"
 #include "io/layout.h"
 #include "physics/coupling.h"
 
@@ -101,6 +103,10 @@ struct RecordingSimOptions {
   /// would-be emitters keep their noise-free field while they would be blind): the
   /// drive-free twin that `clean` is measured against.
   bool render_drives = true;
+  /// A drive program to play instead of the protocol (`simulate --schedule`, e.g. from
+  /// `opmloc plan`: spans may overlap, many sources at once); time 0 is the first sample
+  /// and the recording ends with the last span. The protocol's own options are then unused.
+  std::optional<ScheduleFile> program;
   std::function<void(double fraction)> progress;
   /// Throws InputError naming the field for a bad value (recording_simulator.cpp lists
   /// the bounds: at most kMaxSimulatedSamples samples, ...).

@@ -47,8 +47,10 @@ Json schedule_to_json(const ScheduleFile& s) {
     }
     spans.push_back(e);
   }
-  return Json{{"format", "opmloc.schedule/1"}, {"units", "SI (times in s from the trigger, currents in A)"}, {"spans", spans},
-              {"opmloc_version", kVersion}};
+  Json out{{"format", "opmloc.schedule/1"}, {"units", "SI (times in s from the trigger, currents in A)"}, {"spans", spans},
+           {"opmloc_version", kVersion}};
+  if (s.plan.is_object()) out["plan"] = s.plan;
+  return out;
 }
 
 namespace {
@@ -135,6 +137,7 @@ ScheduleFile parse_schedule(const Json& j, const std::string& file, const Layout
     if (static_cast<int>(coils.size()) != m) dc.fail("every coil of the source must be driven");
     s.timed.push_back(std::move(t));
   }
+  if (j.contains("plan") && j["plan"].is_object()) s.plan = j["plan"];
   return s;
 }
 

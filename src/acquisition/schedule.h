@@ -31,6 +31,8 @@ struct ScheduleFile {
     std::vector<std::string> receivers;  ///< empty: every sensor but the source
   };
   std::vector<TimedSpan> timed;
+  /// `"plan"`: what `opmloc plan` predicted for this program (kept through a read; null: none).
+  Json plan;
 };
 
 /// A recording's schedule in seconds from its first sample.

@@ -62,7 +62,7 @@ RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protoc
 
 Command register_simulate(CLI::App& app) {
   struct Opt {
-    std::string layout, output, protocol = "fdm", ambient = "unshielded", order, motion, bandwidth, band;
+    std::string layout, output, protocol = "fdm", ambient = "unshielded", order, motion, bandwidth, band, schedule;
     double delay_ms = 0;
     bool without_drives = false;
     std::vector<std::string> faults;
@@ -73,6 +73,8 @@ Command register_simulate(CLI::App& app) {
   c->add_option("--layout", o->layout, "true layout (opmloc.layout/1)")->required();
   c->add_option("--output", o->output, "recording directory to write (samples.npy, recording.json, schedule.json)")->required();
   add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band);
+  c->add_option("--schedule", o->schedule, "play this drive program (opmloc.schedule/1, e.g. from `opmloc plan`: "
+                                           "sources may emit at once) instead of the protocol; time 0 is the first sample");
   c->add_option("--seed", o->sim.seed, "random seed")->capture_default_str();
   c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz), white noise per axis")->capture_default_str();
@@ -91,9 +93,13 @@ Command register_simulate(CLI::App& app) {
   c->add_flag("--without-drives", o->without_drives, "render the same recording (same seed: noise, ambient, brain) "
               "without any drive: the reference to measure `opmloc clean` against");
   return {c, [o] {
-            check_output(o->output, {o->layout});
+            check_output(o->output, {o->layout, o->schedule});
             const Layout L = read_layout_within_limits(o->layout);
             RecordingSimOptions s = protocol_of(o->sim, o->protocol, o->ambient, o->order, o->band);
+            if (!o->schedule.empty()) {
+              if (!o->motion.empty()) throw InputError("--schedule: not with --motion (a program is played once)");
+              s.program = read_schedule(o->schedule, L);
+            }
             s.delay = o->delay_ms * 1e-3;
             s.render_drives = !o->without_drives;
             if (!o->bandwidth.empty()) {

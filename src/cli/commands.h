@@ -56,6 +56,7 @@ Command register_couplings(CLI::App& app);
 Command register_simulate(CLI::App& app);
 Command register_demodulate(CLI::App& app);
 Command register_schedule(CLI::App& app);
+Command register_plan(CLI::App& app);
 Command register_clean(CLI::App& app);
 Command register_localize(CLI::App& app);
 Command register_crb(CLI::App& app);

@@ -148,7 +148,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string(kVersion), "print the version and exit");
   app.add_flag("--verbose", g_verbose, "let the solver libraries log (Ceres/glog) on stderr");
   std::vector<Command> commands = {register_layout(app),   register_couplings(app), register_simulate(app),
-                                   register_demodulate(app), register_schedule(app), register_clean(app), register_localize(app),
+                                   register_demodulate(app), register_schedule(app), register_plan(app), register_clean(app), register_localize(app),
                                    register_crb(app),      register_track(app),     register_report(app),
                                    register_export(app),   register_demo(app)};
   const CLI::App* active = nullptr;

@@ -1,0 +1,102 @@
+// `opmloc plan`: the drive program that meets position and sensing-axis targets in the
+// least time (planning/plan.h; INTERFACES.md, third release).
+#include <cmath>
+
+#include "cli/commands.h"
+#include "planning/plan.h"
+
+namespace opmloc::cli {
+
+namespace {
+
+// "LO,HI" (Hz) into two numbers; empty leaves them unchanged.
+void parse_range(const std::string& text, const char* flag, double* lo, double* hi) {
+  if (text.empty()) return;
+  const size_t comma = text.find(',');
+  try {
+    if (comma == std::string::npos) throw std::invalid_argument(text);
+    size_t used = 0;
+    *lo = std::stod(text.substr(0, comma), &used);
+    if (used != comma) throw std::invalid_argument(text);
+    const std::string rest = text.substr(comma + 1);
+    *hi = std::stod(rest, &used);
+    if (used != rest.size()) throw std::invalid_argument(text);
+  } catch (const std::exception&) {
+    throw InputError(std::string(flag) + ": expected LO,HI in Hz, got \"" + text + "\"");
+  }
+  if (!(*lo >= 0) || !(*hi > *lo)) throw InputError(std::string(flag) + ": expected 0 <= LO < HI");
+}
+
+void print_summary(const PlanResult& r, const PlanOptions& o, const std::string& output) {
+  const PlanCandidate& c = r.chosen;
+  info("plan: %d of %d emitters (%d coils each) in %d groups, carriers %.3g Hz apart, drives down to %.2f x nominal\n",
+       c.emitters, static_cast<int>(std::lround(2 * r.sequential_duration)), c.coils, c.groups, r.carrier_spacing,
+       r.min_amplitude);
+  info("predicted: position %.1f um RMS (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
+       c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / M_PI, o.target_axis * 180 / M_PI,
+       c.targets_met ? "targets met" : "targets NOT met");
+  info("duration %.3f s (one source at a time, 0.5 s each: %.1f s; %.0f x shorter) -> %s\n", c.duration,
+       r.sequential_duration, r.sequential_duration / c.duration, output.c_str());
+  for (const auto& w : r.warnings) info("warning: %s\n", w.c_str());
+}
+
+}  // namespace
+
+Command register_plan(CLI::App& app) {
+  struct Opt {
+    std::string layout, output, calibrate = "none", band, carriers;
+    double target_um = 100, target_deg = 0.1, settle_ms = 20;
+    PlanOptions plan;
+  };
+  auto o = std::make_shared<Opt>();
+  auto* c = app.add_subcommand(
+      "plan", "the drive program (opmloc.schedule/1) that meets position and sensing-axis targets in the least time: "
+              "several sources emitting at once on their own carriers, a subset of emitters, windows as short as the "
+              "carriers allow; the predicted Cramer-Rao bound written in its \"plan\" key (docs/plan.md)");
+  c->add_option("--layout", o->layout, "nominal layout (opmloc.layout/1; tolerances are the priors of --calibrate)")->required();
+  c->add_option("--output", o->output, "schedule file to write")->required();
+  c->add_option("--target-position-um", o->target_um, "um, RMS position bound to reach")->capture_default_str();
+  c->add_option("--target-axis-deg", o->target_deg, "deg, RMS sensing-axis bound to reach")->capture_default_str();
+  c->add_option("--calibrate", o->calibrate, "none, gains or full: the bound of the calibrated problem")->capture_default_str();
+  c->add_option("--noise-density", o->plan.noise_density, "T/sqrt(Hz), white noise per axis")->capture_default_str();
+  c->add_option("--corner-frequency", o->plan.corner_frequency, "Hz, 1/f corner of the noise")->capture_default_str();
+  c->add_option("--ambient", o->plan.ambient, "shielded, unshielded or none: the guard kept at the line harmonics")
+      ->capture_default_str();
+  c->add_option("--line-frequency", o->plan.line_frequency, "Hz")->capture_default_str();
+  c->add_option("--band", o->band, "LO,HI Hz: keep every carrier outside this band (the brain band stays free)");
+  c->add_option("--carriers", o->carriers, "LO,HI Hz: the usable carriers (default 10,100: where a 100 Hz low-pass "
+                                           "still passes 70 %)");
+  c->add_option("--bandwidth-hz", o->plan.bandwidth, "Hz, receivers' first-order cut-off assumed by the prediction "
+                                                     "(0: flat)")->capture_default_str();
+  c->add_option("--sample-rate", o->plan.sample_rate, "Hz")->capture_default_str();
+  c->add_option("--settle-ms", o->settle_ms, "ms left out after each switch")->capture_default_str();
+  c->add_option("--linear-range", o->plan.linear_range, "T, receivers' linear range")->capture_default_str();
+  c->add_option("--headroom", o->plan.headroom, "fraction of the linear range the drives may use at a receiver "
+                                                "(predicted at the nominal layout)")->capture_default_str();
+  c->add_option("--min-amplitude", o->plan.min_amplitude, "drives turned down to this fraction of nominal at most "
+                                                          "(a receiver still beyond its range sits out the group)")
+      ->capture_default_str();
+  c->add_option("--zone", o->plan.zone_radius, "m, receivers demodulated for each emitter")->capture_default_str();
+  c->add_option("--max-duration", o->plan.max_duration, "s: the best bound within this time instead");
+  return {c, [o] {
+            check_output(o->output, {o->layout});
+            const Layout L = read_layout_within_limits(o->layout);
+            PlanOptions p = o->plan;
+            if (!(o->target_um > 0)) throw InputError("--target-position-um: must be positive");
+            if (!(o->target_deg > 0)) throw InputError("--target-axis-deg: must be positive");
+            p.target_position = o->target_um * 1e-6;
+            p.target_axis = o->target_deg * M_PI / 180;
+            p.settle = o->settle_ms * 1e-3;
+            p.calibration = calibration_level(o->calibrate, "--calibrate");
+            parse_range(o->band, "--band", &p.band_lo, &p.band_hi);
+            parse_range(o->carriers, "--carriers", &p.carrier_lo, &p.carrier_hi);
+            p.log = [](const std::string& line) { info("%s\n", line.c_str()); };
+            info("planning %d sensors (bound of each candidate program, fastest first):\n", L.num_sensors());
+            const PlanResult r = plan_drives(L, p);
+            write_schedule_checked(o->output, r.schedule, L);
+            print_summary(r, p, o->output);
+            return 0;
+          }};
+}
+
+}  // namespace opmloc::cli
