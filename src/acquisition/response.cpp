@@ -20,7 +20,13 @@ constexpr double kPi2 = 6.283185307179586;
 constexpr double kMinPhasePrecision = 100.0;  // phase std below 0.1 rad to count a frequency
 constexpr double kMaxDelay = 0.02;            // s, the search range of the common delay
 constexpr double kDelayStep = 2.5e-5;         // s, the fine grid step of the common delay
-constexpr double kLowpassDetection = 16.0;    // chi^2 improvement that detects a low-pass (4 sigma)
+// chi^2 improvement that detects a low-pass (3 sigma; with nu >= 0 the null gives no
+// improvement half the time, so a flat receiver is given a low-pass 0.13 % of the time).
+// The costs are not symmetric: a low-pass invented on a flat receiver has a high cut-off
+// and its uncertainty goes into the gain curvature the joint solve estimates; a low-pass
+// missed near the top of the band biases that receiver's gains by 1 - |H| (10 % at f = fc / 2),
+// which short programs (`opmloc plan`: one pair per carrier, 0.2 s windows) showed at 4 sigma.
+constexpr double kLowpassDetection = 9.0;
 
 // Angle difference modulo pi, into (-pi/2, pi/2] (the sign of a coupling is free).
 template <class T>

@@ -1,5 +1,6 @@
 // `opmloc plan`: the drive program that meets position and sensing-axis targets in the
 // least time (planning/plan.h; INTERFACES.md, third release).
+#include <algorithm>
 #include <cmath>
 
 #include "cli/commands.h"
@@ -35,6 +36,11 @@ void print_summary(const PlanResult& r, const PlanOptions& o, const std::string&
   info("predicted: position %.1f um RMS (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
        c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / M_PI, o.target_axis * 180 / M_PI,
        c.targets_met ? "targets met" : "targets NOT met");
+  if (r.rms_position_scale_known > 0)
+    info("of the position bound, %.1f um is the common scale of all gains and moments (one number for the whole "
+         "array, fixed by the priors; %.1f um if it were known, e.g. with --scale-reference in localize)\n",
+         std::sqrt(std::max(0.0, c.rms_position * c.rms_position - r.rms_position_scale_known * r.rms_position_scale_known)) * 1e6,
+         r.rms_position_scale_known * 1e6);
   info("duration %.3f s (one source at a time, 0.5 s each: %.1f s; %.0f x shorter) -> %s\n", c.duration,
        r.sequential_duration, r.sequential_duration / c.duration, output.c_str());
   for (const auto& w : r.warnings) info("warning: %s\n", w.c_str());

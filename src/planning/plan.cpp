@@ -293,13 +293,27 @@ CouplingSet predicted_couplings(const Layout& L, const PlanOptions& o, const Pro
   return set;
 }
 
-void evaluate(const Layout& L, const PlanOptions& o, const Program& p, PlanCandidate* c) {
-  const MeasurementGraph graph = MeasurementGraph::build(L, predicted_couplings(L, o, p));
+CrbOptions crb_options(const PlanOptions& o) {
   CrbOptions co;
   co.noise_density = o.noise_density;
   co.max_distance = o.zone_radius;
   co.calibration = o.calibration;
-  const CrbResult r = acquisition_crb(L, graph, co);
+  return co;
+}
+
+// With calibration, the position bound of the same program when one emitter's model is
+// exact: what the common scale of all gains and moments (fixed only by the priors and
+// the near field) adds to the bound. That scale is one number shared by every sensor, so
+// where it dominates, one acquisition's RMS error scatters like |z| around the bound.
+double position_bound_with_scale_known(const Layout& L, const PlanOptions& o, const Program& p) {
+  CrbOptions co = crb_options(o);
+  co.trusted = {SensorIndex(p.groups.front().emitters.front())};
+  return acquisition_crb(L, MeasurementGraph::build(L, predicted_couplings(L, o, p)), co).rms_position;
+}
+
+void evaluate(const Layout& L, const PlanOptions& o, const Program& p, PlanCandidate* c) {
+  const MeasurementGraph graph = MeasurementGraph::build(L, predicted_couplings(L, o, p));
+  const CrbResult r = acquisition_crb(L, graph, crb_options(o));
   c->rms_position = r.rms_position;
   // Without the calibration the sensing axes turn with the sensor: two of the three
   // orientation components tilt an axis.
@@ -355,30 +369,29 @@ struct Trial {
     return std::max(c.rms_position / target_position, c.rms_sensing_axis / target_axis);
   }
   double target_position = 1, target_axis = 1;
+  bool dropped = false;  // stretching it made no progress: the priors floor its bound
 };
 
-// Every (E, coils, k) with its shortest duration, in order of time.
+// Every subset size E (the whole array down to a quarter) in three groups (two for tiny
+// arrays: the groups' settling and the emitters that cannot hear each other weigh
+// against more), with its shortest duration, in order of time.
 std::vector<Trial> candidates(const Layout& L, const PlanOptions& o, const std::vector<int>& order) {
   const int N = static_cast<int>(order.size());
   int coils = 3;
   for (int i : order) coils = std::min(coils, L.sensors()[i].model.m());
-  std::vector<int> sizes;
-  for (double f : {1.0, 0.75, 0.5, 0.375, 0.3333, 0.25}) {
-    const int E = std::max(2, static_cast<int>(std::lround(f * N)));
-    if (std::find(sizes.begin(), sizes.end(), E) == sizes.end()) sizes.push_back(E);
-  }
   std::vector<Trial> out;
-  for (int E : sizes)
-    for (int k = 2; k <= std::min(4, E); ++k) {
-      Trial t;
-      t.c.emitters = E;
-      t.c.coils = coils;
-      t.c.groups = k;
-      t.c.duration = make_program(L, o, order, E, coils, k, 1.0).duration(o.settle);
-      t.target_position = o.target_position;
-      t.target_axis = o.target_axis;
-      out.push_back(t);
-    }
+  for (double f : {0.25, 0.3333, 0.375, 0.5, 0.75, 1.0}) {
+    const int E = std::max(2, static_cast<int>(std::lround(f * N)));
+    if (!out.empty() && out.back().c.emitters == E) continue;
+    Trial t;
+    t.c.emitters = E;
+    t.c.coils = coils;
+    t.c.groups = std::min(3, E);
+    t.c.duration = make_program(L, o, order, E, coils, t.c.groups, 1.0).duration(o.settle);
+    t.target_position = o.target_position;
+    t.target_axis = o.target_axis;
+    out.push_back(t);
+  }
   std::stable_sort(out.begin(), out.end(), [](const Trial& a, const Trial& b) { return a.c.duration < b.c.duration; });
   return out;
 }
@@ -390,51 +403,60 @@ void log_trial(const PlanOptions& o, const Trial& t) {
                   t.c.rms_sensing_axis * 180 / 3.141592653589793, t.c.targets_met ? "  (targets met)" : ""));
 }
 
-Trial run_trial(const Layout& L, const PlanOptions& o, const std::vector<int>& order, Trial t, Program* out) {
+Trial run_trial(const Layout& L, const PlanOptions& o, const std::vector<int>& order, Trial t, PlanResult* res) {
   Program p = make_program(L, o, order, t.c.emitters, t.c.coils, t.c.groups, t.stretch);
   complete(L, o, &p);
   t.c.duration = p.duration(o.settle);
   evaluate(L, o, p, &t.c);
   log_trial(o, t);
-  if (out) *out = std::move(p);
+  res->tried.push_back(t.c);
   return t;
 }
 
-// The shortest program meeting the targets: candidates in order of time; when none of
-// the evaluated ones meets them, the closest stretched by the square of its excess (the
-// bound falls as 1/sqrt(T) where the couplings dominate the priors), a few times.
+// The duration a trial would need, from the bound falling as T^-1/2 where the couplings
+// dominate the priors (an optimistic guess: the search evaluates it).
+double needed(const Trial& t) { return t.c.duration * std::max(1.0, t.excess() * t.excess()); }
+
+// The shortest program meeting the targets: the subset sizes in order of time at their
+// shortest windows; when none meets them, the one whose stretch looks cheapest is
+// stretched and evaluated again, a few rounds (the priors floor the bound: a subset that
+// cannot reach the targets at any length gives way to a larger one).
 Trial search_fastest(const Layout& L, const PlanOptions& o, const std::vector<int>& order, PlanResult* res) {
-  std::vector<Trial> all = candidates(L, o, order);
-  Trial best;
-  bool have = false;
-  for (size_t i = 0; i < all.size() && static_cast<int>(res->tried.size()) < o.max_evaluations; ++i) {
-    Trial t = run_trial(L, o, order, all[i], nullptr);
-    res->tried.push_back(t.c);
-    if (!have || t.excess() < best.excess() || t.c.targets_met) { best = t; have = true; }
-    if (t.c.targets_met) return t;
+  std::vector<Trial> all;
+  for (const Trial& c : candidates(L, o, order)) {
+    if (static_cast<int>(res->tried.size()) >= o.max_evaluations) break;
+    all.push_back(run_trial(L, o, order, c, res));
+    if (all.back().c.targets_met) return all.back();
   }
-  for (int round = 0; round < 4 && !best.c.targets_met; ++round) {
-    best.stretch *= std::min(100.0, 1.1 * best.excess() * best.excess());
-    best = run_trial(L, o, order, best, nullptr);
-    res->tried.push_back(best.c);
+  Trial best = all.front();
+  for (const Trial& t : all)
+    if (t.excess() < best.excess()) best = t;
+  for (int round = 0; round < 6 && static_cast<int>(res->tried.size()) < o.max_evaluations + 6; ++round) {
+    auto pick = std::min_element(all.begin(), all.end(), [](const Trial& a, const Trial& b) { return needed(a) < needed(b); });
+    Trial next = *pick;
+    next.stretch *= std::min(20.0, 1.05 * needed(next) / next.c.duration);
+    next = run_trial(L, o, order, next, res);
+    next.dropped = next.excess() >= pick->excess() * 0.98;
+    if (next.c.targets_met) return next;
+    if (next.excess() < best.excess()) best = next;
+    *pick = next;
+    all.erase(std::remove_if(all.begin(), all.end(), [](const Trial& t) { return t.dropped; }), all.end());
+    if (all.empty()) break;
   }
   return best;
 }
 
-// The best bound within max_duration: every candidate that fits, stretched to fill it.
+// The best bound within max_duration: every subset size that fits, stretched to fill it.
 Trial search_within(const Layout& L, const PlanOptions& o, const std::vector<int>& order, PlanResult* res) {
-  std::vector<Trial> all = candidates(L, o, order);
+  const std::vector<Trial> all = candidates(L, o, order);
   Trial best;
   bool have = false;
   for (Trial t : all) {
     if (t.c.duration > o.max_duration || static_cast<int>(res->tried.size()) >= o.max_evaluations) continue;
-    t.stretch = std::max(1.0, (o.max_duration - t.c.groups * o.settle) / (t.c.duration - t.c.groups * o.settle));
-    t = run_trial(L, o, order, t, nullptr);
-    if (t.c.duration > o.max_duration + 1e-9) {  // rounding of the windows: one step back
-      t.stretch *= 0.99;
-      t = run_trial(L, o, order, t, nullptr);
-    }
-    res->tried.push_back(t.c);
+    const double settle = t.c.groups * o.settle;
+    t.stretch = std::max(1.0, (o.max_duration - settle) / (t.c.duration - settle) * 0.995);
+    t = run_trial(L, o, order, t, res);
+    if (t.c.duration > o.max_duration + 1e-9) continue;
     if (!have || t.excess() < best.excess()) { best = t; have = true; }
   }
   if (!have) throw InputError(strformat("max_duration: %.3g s is shorter than the shortest program (%.3g s)",
@@ -460,6 +482,7 @@ Json plan_json(const PlanOptions& o, const PlanResult& r) {
               {"ambient", o.ambient},
               {"assumed_bandwidth", o.bandwidth},
               {"sequential_duration", r.sequential_duration},
+              {"rms_position_scale_known", r.rms_position_scale_known},
               {"model", "Cramer-Rao bound at the nominal layout (estimation/crb.h), Bayesian with the "
                         "tolerances when calibrating; per entry rho^2 (1 + fc/f) (1 + (f/fb)^2) / (T a^2)"}};
 }
@@ -483,6 +506,7 @@ PlanResult plan_drives(const Layout& L, const PlanOptions& o) {
   if (!t.c.targets_met)
     res.warnings.push_back(strformat("targets not met: the best program found predicts %.1f um and %.3f deg",
                                      t.c.rms_position * 1e6, t.c.rms_sensing_axis * 180 / 3.141592653589793));
+  if (o.calibration != CalibrationLevel::kNone) res.rms_position_scale_known = position_bound_with_scale_known(L, o, p);
   res.schedule = to_schedule(L, o, p);
   res.schedule.plan = plan_json(o, res);
   return res;

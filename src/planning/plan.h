@@ -65,8 +65,8 @@ struct PlanOptions {
   double max_duration = 0;           ///< s: > 0, the best bound within this time instead
   double settle = 0.02;              ///< s left out after each switch
   double linear_range = 4e-9;        ///< T, the receivers' linear range
-  double headroom = 0.5;             ///< fraction of the linear range the drives may use
-  double min_amplitude = 0.5;        ///< drives turned down to this fraction of nominal at most
+  double headroom = 0.7;             ///< fraction of the linear range the drives may use
+  double min_amplitude = 0.1;        ///< drives turned down to this fraction of nominal at most
   double zone_radius = 0.20;         ///< m: receivers demodulated for each emitter
   int max_evaluations = 12;          ///< bounds computed by the search, at most
   std::function<void(const std::string& line)> log;  ///< optional progress, one line per candidate
@@ -89,6 +89,9 @@ struct PlanResult {
   double carrier_spacing = 0;        ///< Hz, of the longest group
   double min_amplitude = 1;          ///< smallest drive amplitude / nominal current
   double sequential_duration = 0;    ///< s: one source at a time, 0.5 s each (today's default)
+  /// m, calibrating: the position bound if the common scale of gains and moments were known
+  /// (one exact emitter); the rest of rms_position is that one shared mode. 0: not calibrating.
+  double rms_position_scale_known = 0;
   std::vector<PlanCandidate> tried;  ///< in the order evaluated
   std::vector<std::string> warnings;
 };
