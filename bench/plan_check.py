@@ -33,6 +33,7 @@ def main(argv):
     true = {s["id"]: s for s in truth["sensors"]}
     est = [s for s in poses["sensors"] if s["id"] in true]
     ok = sum(s["status"] == "ok" for s in est)
+    est = [s for s in est if "position" in s]  # a sensor not placed has no error to measure
     P = np.array([s["position"] for s in est], float)
     T = np.array([true[s["id"]]["position"] for s in est], float)
     G, t = kabsch(P, T)
@@ -48,7 +49,7 @@ def main(argv):
             u, v = G @ a_est, a_true / np.linalg.norm(a_true)
             ang.append(np.arccos(np.clip(np.dot(u, v) / np.linalg.norm(u), -1, 1)))
     axis = np.sqrt(np.mean(np.square(ang))) if ang else float("nan")
-    out = {"sensors": len(est), "ok": ok, "position_um": pos * 1e6, "axis_deg": np.degrees(axis),
+    out = {"sensors": len(poses["sensors"]), "ok": ok, "position_um": pos * 1e6, "axis_deg": np.degrees(axis),
            "diagnostics": len(poses.get("diagnostics", []))}
     if len(argv) > 3:
         plan = load(argv[3]).get("plan", {})
