@@ -2,15 +2,18 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 
 #include "acquisition/demodulator.h"
 #include "acquisition/recording_simulator.h"
 #include "acquisition/schedule.h"
 #include "cli/commands.h"
+#include "io/file_util.h"
 #include "estimation/crb.h"
 #include "estimation/metrics.h"
 #include "io/helmet_presets.h"
 #include "network/localize.h"
+#include "planning/plan.h"
 #include "report/report.h"
 
 namespace opmloc::cli {
@@ -23,7 +26,8 @@ double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock:
 struct DemoOptions {
   std::string output = "out/demo";
   std::string preset = "adult64";
-  std::string protocol = "fdm";
+  std::string protocol = "plan";
+  double plan_target_um = 30;
   std::string ambient = "unshielded";
   double duration_per_source = 0.5;
   std::uint64_t seed = 1;
@@ -83,6 +87,7 @@ struct DemoRun {
   Json timing = Json::object();
   Layout nominal, truth;
   SimulatedRecording rec;
+  std::optional<PlanResult> plan;
   DemodReport dr;
   CouplingSet C;
   CrbResult crb, crb_cal;
@@ -104,10 +109,26 @@ void make_layouts(DemoRun* d) {
   d->timing["layout_s"] = since(t0);
 }
 
+// `--protocol plan` (the default): the drive program of `opmloc plan` for the nominal
+// layout (targets: --plan-target-um, 0.1 deg; calibrated when --miscalibrated).
+void make_plan(DemoRun* d, RecordingSimOptions* so) {
+  const auto t0 = Clock::now();
+  PlanOptions po;
+  po.target_position = d->o.plan_target_um * 1e-6;
+  po.calibration = d->o.miscalibrated ? CalibrationLevel::kFull : CalibrationLevel::kNone;
+  po.ambient = d->o.ambient;
+  d->plan = plan_drives(d->nominal, po);
+  write_schedule(d->dir + "/plan.json", d->plan->schedule);
+  so->program = d->plan->schedule;
+  d->timing["plan_s"] = since(t0);
+}
+
 void simulate_and_demodulate(DemoRun* d) {
   auto t0 = Clock::now();
   RecordingSimOptions so;
-  so.protocol = d->o.protocol;
+  if (d->o.protocol == "plan") make_plan(d, &so);
+  t0 = Clock::now();
+  so.protocol = d->o.protocol == "plan" ? "fdm" : d->o.protocol;
   so.ambient = d->o.ambient;
   so.duration_per_source = d->o.duration_per_source;
   so.seed = d->o.seed + 1;
@@ -137,13 +158,24 @@ void bounds(DemoRun* d) {
   d->timing["crb_s"] = since(t0);
 }
 
+void print_plan(const DemoRun& d) {
+  const PlanCandidate& c = d.plan->chosen;
+  std::printf("plan: %d emitters in %d groups emitting at once, %.2f s of acquisition instead of %.1f s one source at a "
+              "time (0.5 s each): %.1f s saved, %.0f x shorter; predicted %.1f um, %.4f deg (targets %.0f um, 0.1 deg%s)\n",
+              c.emitters, c.groups, c.duration, d.plan->sequential_duration, d.plan->sequential_duration - c.duration,
+              d.plan->sequential_duration / c.duration, c.rms_position * 1e6, c.rms_sensing_axis * 180 / kPi,
+              d.o.plan_target_um, c.targets_met ? ", met" : ", NOT met");
+}
+
 void print_header(const DemoRun& d) {
   const DemoOptions& o = d.o;
-  std::printf("opmloc demo: %s (%d sensors%s), protocol %s, %s, %.2f s per source: %.1f s of "
+  const std::string per = d.plan ? std::string("planned") : strformat("%.2f s per source", o.duration_per_source);
+  std::printf("opmloc demo: %s (%d sensors%s), protocol %s, %s, %s: %.1f s of "
               "acquisition, %d couplings demodulated (%d dropped); response: %s\n",
               o.preset.c_str(), d.nominal.num_sensors(), o.miscalibrated ? ", miscalibrated 3 %/3 %/2 deg/2 deg" : "",
-              o.protocol.c_str(), o.ambient.c_str(), o.duration_per_source, d.rec.acquisition_time, d.dr.pairs,
+              o.protocol.c_str(), o.ambient.c_str(), per.c_str(), d.rec.acquisition_time, d.dr.pairs,
               d.dr.pairs_dropped, d.dr.response.c_str());
+  if (d.plan) print_plan(d);
   std::printf("stages: layout %.2f s, simulate %.2f s, demodulate %.2f s, bound %.2f s\n", d.timing["layout_s"].get<double>(),
               d.timing["simulate_s"].get<double>(), d.timing["demodulate_s"].get<double>(), d.timing["crb_s"].get<double>());
   std::printf("Cramer-Rao bound of this acquisition (shape): %.2f um, %.4f deg", d.crb.rms_position * 1e6,
@@ -227,9 +259,11 @@ Command register_demo(CLI::App& app) {
       "accuracy against the truth and the Cramer-Rao bound");
   c->add_option("--output", o->output, "directory for the layouts, recording, couplings, poses and report")->capture_default_str();
   c->add_option("--preset", o->preset, "helmet preset")->capture_default_str();
-  c->add_option("--protocol", o->protocol, "tdm, fdm or cdm")->capture_default_str();
+  c->add_option("--protocol", o->protocol, "plan (the program of `opmloc plan`: several sources at once), or one "
+                                           "source at a time: tdm, fdm or cdm")->capture_default_str();
+  c->add_option("--plan-target-um", o->plan_target_um, "um, the position target of the plan")->capture_default_str();
   c->add_option("--ambient", o->ambient, "unshielded, shielded or none")->capture_default_str();
-  c->add_option("--duration-per-source", o->duration_per_source, "s of emission per source")->capture_default_str();
+  c->add_option("--duration-per-source", o->duration_per_source, "s of emission per source (tdm, fdm, cdm)")->capture_default_str();
   c->add_option("--seed", o->seed, "random seed")->capture_default_str();
   c->add_flag("--miscalibrated", o->miscalibrated,
               "sensors off their model by 3 % gain, 3 % moment, 2 deg axes and coil axes: uncalibrated, calibrated "
