@@ -65,7 +65,7 @@ struct PlanOptions {
   double max_duration = 0;           ///< s: > 0, the best bound within this time instead
   double settle = 0.02;              ///< s left out after each switch
   double linear_range = 4e-9;        ///< T, the receivers' linear range
-  double headroom = 0.7;             ///< fraction of the linear range the drives may use
+  double headroom = 1.0;             ///< fraction of the linear range the drives may use
   double min_amplitude = 0.1;        ///< drives turned down to this fraction of nominal at most
   double zone_radius = 0.20;         ///< m: receivers demodulated for each emitter
   int max_evaluations = 12;          ///< bounds computed by the search, at most
