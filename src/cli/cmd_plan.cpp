@@ -50,7 +50,8 @@ void print_summary(const PlanResult& r, const PlanOptions& o, const std::string&
 
 Command register_plan(CLI::App& app) {
   struct Opt {
-    std::string layout, output, calibrate = "none", band, carriers;
+    std::string layout, output, calibrate = "none", band, carriers, waveforms;
+    double waveform_rate = 10000;
     double target_um = 100, target_deg = 0.1, settle_ms = 20;
     PlanOptions plan;
   };
@@ -84,8 +85,11 @@ Command register_plan(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--zone", o->plan.zone_radius, "m, receivers demodulated for each emitter")->capture_default_str();
   c->add_option("--max-duration", o->plan.max_duration, "s: the best bound within this time instead");
+  c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
+  c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
   return {c, [o] {
             check_output(o->output, {o->layout});
+            if (!o->waveforms.empty()) check_output(o->waveforms, {o->layout});
             const Layout L = read_layout_within_limits(o->layout);
             PlanOptions p = o->plan;
             if (!(o->target_um > 0)) throw InputError("--target-position-um: must be positive");
@@ -100,6 +104,7 @@ Command register_plan(CLI::App& app) {
             info("planning %d sensors (bound of each candidate program, fastest first):\n", L.num_sensors());
             const PlanResult r = plan_drives(L, p);
             write_schedule_checked(o->output, r.schedule, L);
+            if (!o->waveforms.empty()) write_waveforms(o->waveforms, r.schedule, o->waveform_rate);
             print_summary(r, p, o->output);
             return 0;
           }};
