@@ -105,7 +105,9 @@ struct ErrorBound {
 };
 
 ErrorBound error_and_bound(const Draw& d, const PosesFile& P) {
-  const Layout physical = apply_faults(d.truth, FaultSpec{d.faults.swaps, {}, {}, {}, {}}, 0.0, 0);
+  FaultSpec swaps_only;
+  swaps_only.swaps = d.faults.swaps;
+  const Layout physical = apply_faults(d.truth, swaps_only, 0.0, 0);
   CrbOptions co;
   co.noise_density = d.sim.noise_density;
   co.window = d.sim.window;
