@@ -26,12 +26,7 @@ namespace {
 const std::string kNominal = test::shared_examples("mini8_nominal_layout.json");
 const std::string kCouplings = test::shared_examples("mini8_couplings_noisy.json");
 
-std::string workdir() {
-  const std::string d = testing::TempDir() + "/export_" + testing::UnitTest::GetInstance()->current_test_info()->name();
-  std::filesystem::remove_all(d);
-  std::filesystem::create_directories(d);
-  return d;
-}
+std::string workdir() { return test::workdir("export_"); }
 
 std::string slurp(const std::string& path) {
   std::ifstream in(path, std::ios::binary);

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cstdlib>
@@ -90,9 +91,11 @@ inline int run_cli(const std::string& args, std::string* err, const std::string&
   return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
 }
 
-/// A fresh directory for the running test (ctest runs tests in parallel processes).
+/// A fresh directory for the running test (ctest runs tests in parallel processes, and
+/// two checkouts may run their suites at once: the process id keeps them apart).
 inline std::string workdir(const std::string& prefix) {
-  const std::string d = testing::TempDir() + "/" + prefix + testing::UnitTest::GetInstance()->current_test_info()->name();
+  const std::string d = testing::TempDir() + "/" + prefix + testing::UnitTest::GetInstance()->current_test_info()->name() +
+                        "_" + std::to_string(::getpid());
   std::filesystem::remove_all(d);
   std::filesystem::create_directories(d);
   return d;
