@@ -58,6 +58,7 @@ add_library(opmloc_io STATIC
   src/io/json_util.cpp
   src/io/layout.cpp
   src/io/couplings_io.cpp
+  src/io/couplings_fast.cpp
   src/io/poses_io.cpp
   src/io/exports.cpp
   src/io/tsv_table.cpp

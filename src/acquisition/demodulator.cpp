@@ -9,6 +9,7 @@
 #include <Eigen/Dense>
 
 #include "io/file_util.h"
+#include "io/stage_timer.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -578,7 +579,11 @@ CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, 
   const auto t0 = std::chrono::steady_clock::now();
   Demodulator demod(info, y, opt);
   DemodReport rep;
-  demod.identify(&rep);
+  {
+    StageTimer timer("demod: identification pass");
+    demod.identify(&rep);
+  }
+  StageTimer timer_all("demod: every span");
   const long settle = demod.settle_samples();
   // Every span with the settling of the first response; then the response refitted on
   // every span's phases, and every coupling corrected with it.

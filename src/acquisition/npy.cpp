@@ -111,6 +111,15 @@ NpyArray parse_npy(const std::string& bytes, const std::string& what) {
   return a;
 }
 
-NpyArray read_npy(const std::string& path) { return parse_npy(read_file(path), path); }
+// The header, then the data read in place into the array (no copy of the file).
+NpyArray read_npy(const std::string& path) {
+  const NpyShape shape = read_npy_shape(path);
+  size_t start = 0;
+  NpyArray a = parse_header(read_file_prefix(path, static_cast<size_t>(shape.data_offset)), path, &start);
+  const size_t n = static_cast<size_t>(a.rows) * static_cast<size_t>(a.cols);
+  resize_large(&a.data, n);
+  if (n) read_file_range(path, shape.data_offset, reinterpret_cast<char*>(a.data.data()), n * sizeof(double));
+  return a;
+}
 
 }  // namespace opmloc

@@ -10,6 +10,8 @@
 #include "io/fif_reader.h"
 #include "io/fil_reader.h"
 #include "io/couplings_check.h"
+#include "io/file_util.h"
+#include "io/stage_timer.h"
 
 namespace opmloc {
 
@@ -19,19 +21,25 @@ bool ends_with(const std::string& s, const std::string& t) {
   return s.size() >= t.size() && s.compare(s.size() - t.size(), t.size(), t) == 0;
 }
 
-// Runs of samples to leave out of channel c: where `bad(n)` holds.
-template <class Bad>
-void flag_runs(int c, long samples, const std::string& kind, Bad bad, std::vector<SampleFlag>* flags) {
-  for (long n = 0; n < samples;) {
-    if (!bad(n)) {
-      ++n;
-      continue;
+// Per channel, the runs of samples at or beyond the linear range ("nonlinear"), in one
+// sample-major pass; per channel in time order, as a per-channel scan gives them.
+std::vector<std::vector<SampleFlag>> flag_nonlinear(const std::vector<double>& y, long samples, size_t M, double range) {
+  std::vector<long> open(M, -1);  // start of the run in progress, -1: none
+  std::vector<std::vector<SampleFlag>> per(M);
+  for (long n = 0; n < samples; ++n) {
+    const double* row = y.data() + static_cast<size_t>(n) * M;
+    for (size_t k = 0; k < M; ++k) {
+      const bool bad = !(std::abs(row[k]) < range);
+      if (bad && open[k] < 0) open[k] = n;
+      else if (!bad && open[k] >= 0) {
+        per[k].push_back({static_cast<int>(k), open[k], n, "nonlinear"});
+        open[k] = -1;
+      }
     }
-    long e = n;
-    while (e < samples && bad(e)) ++e;
-    flags->push_back({c, n, e, kind});
-    n = e;
   }
+  for (size_t k = 0; k < M; ++k)
+    if (open[k] >= 0) per[k].push_back({static_cast<int>(k), open[k], samples, "nonlinear"});
+  return per;
 }
 
 std::string infer_protocol(const std::vector<Span>& spans) {
@@ -120,17 +128,23 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
   info.schedule = to_recording_schedule(sched, L, v.sample_rate, static_cast<double>(t0), v.samples, schedule_path);
   info.protocol = infer_protocol(info.schedule);
   const size_t C = v.names.size(), M = matched.size();
-  samples->assign(static_cast<size_t>(v.samples) * M, 0.0);
+  std::vector<size_t> col(M);
   for (size_t k = 0; k < M; ++k) {
     info.channels.push_back(matched[k].first);
-    const size_t c = matched[k].second;
-    for (long n = 0; n < v.samples; ++n) (*samples)[n * M + k] = (*v.data)[n * C + c];
+    col[k] = matched[k].second;
   }
-  const double range = linear_range_of(L, o);
+  // Row by row (sample-major in and out: one pass over memory, where a column at a time
+  // strides through the whole file per channel; issue 25).
+  resize_large(samples, static_cast<size_t>(v.samples) * M);
+  for (long n = 0; n < v.samples; ++n) {
+    const double* in = v.data->data() + static_cast<size_t>(n) * C;
+    double* out = samples->data() + static_cast<size_t>(n) * M;
+    for (size_t k = 0; k < M; ++k) out[k] = in[col[k]];
+  }
+  const auto nonlinear = flag_nonlinear(*samples, v.samples, M, linear_range_of(L, o));
   for (size_t k = 0; k < M; ++k) {
     const int ch = static_cast<int>(k);
-    auto at = [&](long n) { return (*samples)[n * M + k]; };
-    flag_runs(ch, v.samples, "nonlinear", [&](long n) { return !(std::abs(at(n)) < range); }, &info.flags);
+    info.flags.insert(info.flags.end(), nonlinear[k].begin(), nonlinear[k].end());
     for (const auto& [a, b] : v.gaps) info.flags.push_back({ch, a, b, "dead"});
     for (const Span& s : info.schedule)  // an emitter does not measure while it emits
       if (s.source == info.channels[k].sensor) info.flags.push_back({ch, s.start, s.stop, "blind"});
@@ -218,12 +232,16 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
   const bool fil = ends_with(path, "_meg.bin");
   if (!fif && !fil) throw InputError(path + ": expected a recording directory, a .fif file or a FIL _meg.bin");
   if (o.layout.empty()) throw InputError(path + ": --layout: a vendor file needs the layout (its channel names)");
-  const Layout L = read_layout(o.layout);
+  const Layout L = [&] {
+    StageTimer t("read: layout");
+    return read_layout(o.layout);
+  }();
   VendorSamples v;
   FifRaw F;
   FilRaw B;
   if (fif) {
     if (ends_with(path, ".gz")) throw InputError(path + ": compressed FIF: decompress it first (gunzip)");
+    StageTimer t("read: FIF file");
     F = read_fif_raw(path);
     for (const auto& c : F.channels) v.names.push_back(c.name);
     v.sample_rate = F.sample_rate;
@@ -248,6 +266,7 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
     v.samples = B.samples;
     v.data = &B.data;
   }
+  StageTimer t("read: schedule, channels, flags");
   return vendor_recording(v, L, o.schedule, o, path, samples);
 }
 

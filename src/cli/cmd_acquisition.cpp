@@ -2,6 +2,7 @@
 #include <optional>
 #include <sstream>
 
+#include "io/stage_timer.h"
 #include "acquisition/demodulator.h"
 #include "acquisition/motion.h"
 #include "acquisition/raw_input.h"
@@ -166,12 +167,18 @@ Command register_demodulate(CLI::App& app) {
             std::vector<std::string> input_warnings;
             ri.warnings = &input_warnings;
             std::vector<double> samples;
-            const RecordingInfo rec = read_any_recording(o->input, ri, &samples);
+            const RecordingInfo rec = [&] {
+              StageTimer t("demodulate: read input");
+              return read_any_recording(o->input, ri, &samples);
+            }();
             for (const auto& w : input_warnings) info("warning: %s\n", w.c_str());
             DemodReport rep;
             DemodOptions d = o->demod;
             d.progress = [](double f) { progress("demodulate", f); };
-            CouplingSet set = demodulate(rec, samples, d, &rep);
+            CouplingSet set = [&] {
+              StageTimer t("demodulate: demodulate()");
+              return demodulate(rec, samples, d, &rep);
+            }();
             std::optional<Layout> L;
             if (!o->layout.empty()) L = read_layout_within_limits(o->layout);
             const int left_out = conform_couplings(&set, rec, L ? &*L : nullptr, &rep.warnings);
@@ -180,7 +187,10 @@ Command register_demodulate(CLI::App& app) {
                                " dropped: too few valid samples or values no magnetometer's; check the line frequency, "
                                "the sample rate, time 0 and the samples)");
             rep.pairs = static_cast<int>(set.measurements.size());
-            write_couplings(o->output, set, L ? &*L : nullptr);
+            {
+              StageTimer t("demodulate: write couplings");
+              write_couplings(o->output, set, L ? &*L : nullptr);
+            }
             info("demodulated %d pairs (%d dropped: too few valid samples), %ld samples excluded; response: %s; "
                  "%.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded, rep.response.c_str(), rep.seconds,
                  o->output.c_str());

@@ -16,6 +16,10 @@ std::string value_problem(const Measurement& m);
 /// set (parse_couplings against `layout`; without a layout, the value bounds of every
 /// measurement).
 void check_readable(const CouplingSet& set, const Layout* layout, const std::string& what);
+/// The checks of parse_couplings on a set in memory: ids against the layout, shapes,
+/// value bounds, symmetric positive definite covariances. InputError "what:
+/// measurements[i].key: reason".
+void check_against_layout(const CouplingSet& set, const Layout& layout, const std::string& what);
 /// write_couplings after check_readable (the file is not touched when it fails).
 void write_couplings(const std::string& path, const CouplingSet& set, const Layout* layout);
 

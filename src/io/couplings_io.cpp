@@ -4,6 +4,7 @@
 #include <Eigen/Cholesky>
 
 #include "io/couplings_check.h"
+#include "io/couplings_fast.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
 
@@ -192,10 +193,42 @@ std::string value_problem(const Measurement& m) {
   return "";
 }
 
+void check_against_layout(const CouplingSet& set, const Layout& layout, const std::string& what) {
+  for (size_t i = 0; i < set.measurements.size(); ++i) {
+    const Measurement& m = set.measurements[i];
+    const std::string key = what + ": measurements[" + std::to_string(i) + "]";
+    Measurement r;
+    r.source = m.source;
+    r.receiver = m.receiver;
+    bool source_bad = false;
+    const std::string err = resolve_one(&r, layout, &source_bad);
+    if (!err.empty()) throw InputError(key + (source_bad ? ".source: " : ".receiver: ") + err);
+    const int n = layout.sensor(r.receiver_ref).model.n(), mm = layout.element(r.source_ref).model.m();
+    if (m.coupling.rows() != n || m.coupling.cols() != mm)
+      throw InputError(key + ".coupling: expected " + std::to_string(n) + " x " + std::to_string(mm) + " for this pair");
+    if (m.quadrature.size() > 0 && (m.quadrature.rows() != n || m.quadrature.cols() != mm))
+      throw InputError(key + ".quadrature: expected " + std::to_string(n) + " x " + std::to_string(mm));
+    if (!m.frequency.empty() && static_cast<int>(m.frequency.size()) != mm)
+      throw InputError(key + ".frequency: expected " + std::to_string(mm) + " entries");
+    for (double f : m.frequency)
+      if (!(f >= 0) || f > 1e5) throw InputError(key + ".frequency: a drive frequency in [0, 1e5] Hz");
+    const std::string why = value_problem(m);
+    if (!why.empty()) throw InputError(key + ": " + why);
+    if (m.covariance.size() > 0 && !m.diagonal) {
+      const double asym = (m.covariance - m.covariance.transpose()).cwiseAbs().maxCoeff();
+      if (asym > kSymmetryTolerance * m.covariance.cwiseAbs().maxCoeff())
+        throw InputError(key + ".covariance: not symmetric");
+    }
+  }
+}
+
+// What parse_couplings would refuse, checked on the set in memory (the text round trip
+// cost ~1 s for 16,000 pairs; couplings_text writes every double so that it reads back
+// exactly, so the checks see the values the reader will see).
 void check_readable(const CouplingSet& set, const Layout* layout, const std::string& what) {
   if (set.measurements.empty()) throw InputError(what + ": no measurements");
   if (layout) {
-    parse_couplings(couplings_to_json(set), what, *layout);
+    check_against_layout(set, *layout, what);
     return;
   }
   for (size_t i = 0; i < set.measurements.size(); ++i) {
@@ -206,7 +239,7 @@ void check_readable(const CouplingSet& set, const Layout* layout, const std::str
 
 void write_couplings(const std::string& path, const CouplingSet& set, const Layout* layout) {
   check_readable(set, layout, path);
-  write_json_file(path, couplings_to_json(set));
+  write_text_file(path, couplings_text(set, path));
 }
 
 void write_couplings(const std::string& path, const CouplingSet& set) { write_couplings(path, set, nullptr); }

@@ -6,6 +6,7 @@
 #include <limits>
 #include <set>
 
+#include "io/big_endian.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
 #include "io/json_util.h"
@@ -34,6 +35,7 @@ class Reader {
     throw InputError(what_ + ": offset " + std::to_string(at) + ": " + why);
   }
   bool done() const { return pos_ >= b_.size(); }
+  const std::string& bytes() const { return b_; }
   Tag next_tag() {
     if (pos_ + 16 > b_.size()) fail(pos_, "truncated tag header");
     Tag t;
@@ -117,12 +119,13 @@ struct Buffers {
   long initial_skip = 0;
 };
 
-double raw_value(const Reader& r, int type, size_t at) {
+void decode_buffer(const std::string& b, int type, size_t at, long ns, size_t nch, const double* cal, double* out) {
+  const char* src = b.data() + at;
   switch (type) {
-    case kTShort: case kTPack16: return r.i16(at);
-    case kTInt: return r.i32(at);
-    case kTFloat: return r.f32(at);
-    default: return r.f64(at);
+    case kTShort: case kTPack16: decode_be_block<int16_t>(src, ns, nch, cal, out); break;
+    case kTInt: decode_be_block<int32_t>(src, ns, nch, cal, out); break;
+    case kTFloat: decode_be_block<float>(src, ns, nch, cal, out); break;
+    default: decode_be_block<double>(src, ns, nch, cal, out); break;
   }
 }
 
@@ -143,7 +146,7 @@ void fill_samples(const Reader& r, const Buffers& B, FifRaw* out) {
   if (skipped > kMinGapAllowance && skipped > kMaxGapFactor * (total - skipped))
     r.fail(0, "FIFF_DATA_SKIP: gaps of " + std::to_string(skipped) + " samples around " +
                   std::to_string(total - skipped) + " recorded ones; refusing to fill them");
-  out->data.assign(static_cast<size_t>(total) * nch, 0.0);
+  resize_large(&out->data, static_cast<size_t>(total) * nch);
   long n = 0;
   for (size_t k = 0; k < B.tags.size(); ++k) {
     const Tag& t = B.tags[k];
@@ -153,9 +156,7 @@ void fill_samples(const Reader& r, const Buffers& B, FifRaw* out) {
       out->skips.emplace_back(n, n + B.skip_before[k] * ns);
       n += B.skip_before[k] * ns;
     }
-    for (long s = 0; s < ns; ++s)
-      for (size_t c = 0; c < nch; ++c)
-        out->data[(n + s) * nch + c] = raw_value(r, t.type, t.data + (s * nch + c) * bytes) * cal[c];
+    decode_buffer(r.bytes(), t.type, t.data, ns, nch, cal.data(), &out->data[static_cast<size_t>(n) * nch]);
     n += ns;
   }
   out->samples = total;

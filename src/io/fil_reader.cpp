@@ -6,6 +6,7 @@
 #include <set>
 #include <sstream>
 
+#include "io/big_endian.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
 #include "io/json_util.h"
@@ -97,21 +98,9 @@ FilRaw parse_fil_raw(const std::string& b, const std::string& channels_tsv, cons
     throw InputError(bin + ": " + std::to_string(b.size()) + " bytes is not a whole number of samples of " +
                      std::to_string(C) + " channels (" + precision + ")");
   out.samples = static_cast<long>(b.size() / (C * bytes));
-  out.data.resize(out.samples * C);
-  for (size_t k = 0; k < out.data.size(); ++k) {
-    uint64_t v = 0;
-    for (int i = 0; i < bytes; ++i) v = (v << 8) | static_cast<unsigned char>(b[k * bytes + i]);
-    double x;
-    if (bytes == 4) {
-      const uint32_t w = static_cast<uint32_t>(v);
-      float f;
-      std::memcpy(&f, &w, 4);
-      x = f;
-    } else {
-      std::memcpy(&x, &v, 8);
-    }
-    out.data[k] = x * scale[k % C];
-  }
+  resize_large(&out.data, static_cast<size_t>(out.samples) * C);
+  if (bytes == 4) decode_be_block<float>(b.data(), out.samples, C, scale.data(), out.data.data());
+  else decode_be_block<double>(b.data(), out.samples, C, scale.data(), out.data.data());
   return out;
 }
 

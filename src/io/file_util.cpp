@@ -3,6 +3,7 @@
 
 #include <fcntl.h>
 #include <pthread.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -11,6 +12,7 @@
 #include <cerrno>
 #include <csignal>
 #include <cstdarg>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -236,14 +238,11 @@ int open_input(const std::string& path, struct stat* st) {
   return fd;
 }
 
-std::string read_up_to(const std::string& path, size_t limit) {
-  struct stat st;
-  const int fd = open_input(path, &st);
-  std::string s;
-  if (S_ISREG(st.st_mode)) s.reserve(std::min<size_t>(limit, static_cast<size_t>(std::max<off_t>(st.st_size, 0))));
-  char buf[1 << 16];
-  while (s.size() < limit) {
-    const ssize_t k = ::read(fd, buf, std::min(sizeof buf, limit - s.size()));
+// Reads up to `bytes` into dst (fewer at the end of the file); returns how many.
+size_t read_fd(int fd, char* dst, size_t bytes, const std::string& path) {
+  size_t got = 0;
+  while (got < bytes) {
+    const ssize_t k = ::read(fd, dst + got, std::min<size_t>(bytes - got, 1u << 30));
     if (k < 0 && errno == EINTR) continue;
     if (k < 0) {
       const std::string why = reason();
@@ -251,7 +250,26 @@ std::string read_up_to(const std::string& path, size_t limit) {
       throw InputError(path + ": read failed: " + why);
     }
     if (k == 0) break;
-    s.append(buf, static_cast<size_t>(k));
+    got += static_cast<size_t>(k);
+  }
+  return got;
+}
+
+// A regular file is read straight into the string (one read of its size, no copy
+// through a buffer: issue 25); a pipe or a file that grows, in chunks after that.
+std::string read_up_to(const std::string& path, size_t limit) {
+  struct stat st;
+  const int fd = open_input(path, &st);
+  std::string s;
+  if (S_ISREG(st.st_mode)) {
+    resize_large(&s, std::min<size_t>(limit, static_cast<size_t>(std::max<off_t>(st.st_size, 0))));
+    s.resize(read_fd(fd, s.data(), s.size(), path));
+  }
+  char buf[1 << 16];
+  while (s.size() < limit) {
+    const size_t k = read_fd(fd, buf, std::min(sizeof buf, limit - s.size()), path);
+    if (k == 0) break;
+    s.append(buf, k);
   }
   ::close(fd);
   return s;
@@ -261,6 +279,56 @@ std::string read_up_to(const std::string& path, size_t limit) {
 std::string read_file(const std::string& path) { return read_up_to(path, std::string().max_size()); }
 
 std::string read_file_prefix(const std::string& path, size_t n) { return read_up_to(path, n); }
+
+void read_file_range(const std::string& path, long long offset, char* dst, size_t bytes) {
+  struct stat st;
+  const int fd = open_input(path, &st);
+  if (offset > 0 && ::lseek(fd, static_cast<off_t>(offset), SEEK_SET) != static_cast<off_t>(offset)) {
+    ::close(fd);
+    throw InputError(path + ": cannot seek to byte " + std::to_string(offset));
+  }
+  const size_t got = read_fd(fd, dst, bytes, path);
+  ::close(fd);
+  if (got != bytes)
+    throw InputError(path + ": truncated (expected " + std::to_string(bytes) + " bytes from byte " +
+                     std::to_string(offset) + ", got " + std::to_string(got) + ")");
+}
+
+void advise_huge_pages(void* p, size_t bytes) {
+#ifdef MADV_HUGEPAGE
+  constexpr uintptr_t kHuge = 2u << 20;
+  const uintptr_t a = (reinterpret_cast<uintptr_t>(p) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t b = (reinterpret_cast<uintptr_t>(p) + bytes) & ~(kHuge - 1);
+  if (b > a) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_HUGEPAGE);  // a hint: failure is harmless
+#else
+  (void)p;
+  (void)bytes;
+#endif
+}
+
+uint64_t content_hash64(const void* data, size_t bytes) {
+  constexpr uint64_t kPrime = 1099511628211ULL;
+  uint64_t h[4] = {1469598103934665603ULL, 0x9e3779b97f4a7c15ULL, 0xc2b2ae3d27d4eb4fULL, 0x165667b19e3779f9ULL};
+  const auto* p = static_cast<const unsigned char*>(data);
+  const size_t words = bytes / 8;
+  size_t k = 0;
+  for (; k + 4 <= words; k += 4)
+    for (int l = 0; l < 4; ++l) {
+      uint64_t w;
+      std::memcpy(&w, p + 8 * (k + l), 8);
+      h[l] = ((h[l] ^ w) * kPrime) ^ (h[l] >> 29);
+    }
+  uint64_t tail = 0;
+  for (size_t b = 8 * k; b < bytes; ++b) tail = (tail << 8) | p[b];  // the last < 32 bytes
+  uint64_t out = bytes;
+  for (int l = 0; l < 4; ++l) out = (out ^ h[l]) * 0xff51afd7ed558ccdULL;
+  out = (out ^ tail) * 0xc4ceb9fe1a85ec53ULL;
+  return out ^ (out >> 33);
+}
+
+std::string content_hash_hex(const void* data, size_t bytes) {
+  return strformat("%016llx", static_cast<unsigned long long>(content_hash64(data, bytes)));
+}
 
 long long file_size(const std::string& path) {
   struct stat st;

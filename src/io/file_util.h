@@ -5,6 +5,7 @@
 // was and throws InputError "path: reason".
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -18,6 +19,33 @@ void write_file_parts(const std::string& path, const std::vector<std::string_vie
 
 /// Reads a whole file; InputError when it is missing, a directory, or unreadable.
 std::string read_file(const std::string& path);
+
+/// Reads exactly `bytes` bytes of a file from `offset` into dst (a large array read in
+/// place, no copy); InputError "path: truncated ..." when the file is shorter.
+void read_file_range(const std::string& path, long long offset, char* dst, size_t bytes);
+
+/// Asks the kernel for transparent huge pages on the 2 MB-aligned interior of a large
+/// buffer before it is first touched (a 78 MB sample array: 40 faults instead of 19,000).
+/// A hint only: nothing happens where the kernel does not offer them.
+void advise_huge_pages(void* p, size_t bytes);
+/// A vector or string resized to n (value-initialised), huge pages asked for first when
+/// it grows: page faults are what large buffers cost most on a virtual machine.
+template <class Container>
+void resize_large(Container* v, size_t n) {
+  if (v->capacity() < n) {
+    Container().swap(*v);
+    v->reserve(n);
+    advise_huge_pages(v->data(), n * sizeof(*v->data()));
+  }
+  v->resize(n);
+}
+
+/// A 64-bit hash of a byte string for tying files together (a stale companion, samples
+/// that are not the sidecar's): four interleaved FNV-style lanes over 64-bit words, so it
+/// runs at memory speed (~8 bytes per cycle) where byte-wise FNV-1a is a serial chain
+/// of multiplies. Not cryptographic. 16 hex digits: content_hash_hex.
+uint64_t content_hash64(const void* data, size_t bytes);
+std::string content_hash_hex(const void* data, size_t bytes);
 
 /// Throws InputError when `output` names the same file as one of `inputs` (after
 /// resolving links), or lies inside an input directory.

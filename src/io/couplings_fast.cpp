@@ -1,0 +1,114 @@
+#include "io/couplings_fast.h"
+#include "opmloc_version.h"
+
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <map>
+#include <unordered_map>
+
+#include "io/couplings_check.h"
+#include "io/file_guard.h"
+#include "io/file_util.h"
+
+namespace opmloc {
+
+namespace {
+
+constexpr const char* kCompanionFormat = "opmloc.couplings-npz/1";
+
+// ----------------------------------------------------------------- the JSON text
+// A number as nlohmann writes it: shortest round trip, integral values with ".0".
+void put_number(std::string* out, double v, const std::string& key) {
+  if (!std::isfinite(v)) throw InputError(key + ": the result is not finite; nothing written");
+  char buf[40];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  out->append(buf, r.ptr);
+  if (std::memchr(buf, '.', r.ptr - buf) == nullptr && std::memchr(buf, 'e', r.ptr - buf) == nullptr) out->append(".0");
+}
+
+void put_matrix(std::string* out, const Eigen::MatrixXd& M, const std::string& key) {
+  out->push_back('[');
+  for (int r = 0; r < M.rows(); ++r) {
+    out->append(r ? ",[" : "[");
+    for (int c = 0; c < M.cols(); ++c) {
+      if (c) out->push_back(',');
+      put_number(out, M(r, c), key);
+    }
+    out->push_back(']');
+  }
+  out->push_back(']');
+}
+
+Eigen::MatrixXd sigma_of(const Measurement& m) {
+  Eigen::MatrixXd s(m.coupling.rows(), m.coupling.cols());
+  for (int r = 0; r < s.rows(); ++r)
+    for (int c = 0; c < s.cols(); ++c) {
+      const int q = r * static_cast<int>(s.cols()) + c;
+      s(r, c) = std::sqrt(m.covariance(q, q));
+    }
+  return s;
+}
+
+// One measurement, its keys in nlohmann's (sorted) order.
+void put_measurement(std::string* out, const Measurement& m, const std::string& key,
+                     std::unordered_map<std::string, std::string>* quoted) {
+  const auto q = [&](const std::string& id) -> const std::string& {
+    auto it = quoted->find(id);
+    if (it == quoted->end()) it = quoted->emplace(id, Json(id).dump()).first;
+    return it->second;
+  };
+  out->append("{\"coupling\":");
+  put_matrix(out, m.coupling, key + ".coupling");
+  if (m.covariance.size() > 0 && !m.diagonal) {
+    out->append(",\"covariance\":");
+    put_matrix(out, m.covariance, key + ".covariance");
+  }
+  if (!m.frequency.empty()) {
+    out->append(",\"frequency\":[");
+    for (size_t k = 0; k < m.frequency.size(); ++k) {
+      if (k) out->push_back(',');
+      put_number(out, m.frequency[k], key + ".frequency");
+    }
+    out->push_back(']');
+  }
+  if (m.quadrature.size() > 0) {
+    out->append(",\"quadrature\":");
+    put_matrix(out, m.quadrature, key + ".quadrature");
+  }
+  out->append(",\"receiver\":").append(q(m.receiver));
+  if (m.covariance.size() > 0) {
+    out->append(",\"sigma\":");
+    put_matrix(out, sigma_of(m), key + ".sigma");
+  }
+  out->append(",\"source\":").append(q(m.source)).push_back('}');
+}
+
+}  // namespace
+
+std::string couplings_text(const CouplingSet& set, const std::string& what) {
+  std::string out;
+  out.reserve(set.measurements.size() * 900 + 4096);
+  out.append("{");
+  if (!set.diagnostics.empty()) out.append("\"diagnostics\":").append(set.diagnostics.dump()).append(",\n");
+  out.append("\"format\":\"opmloc.couplings/1\",\n\"measurements\":[");
+  std::unordered_map<std::string, std::string> quoted;
+  for (size_t i = 0; i < set.measurements.size(); ++i) {
+    out.append(i ? ",\n" : "\n");
+    put_measurement(&out, set.measurements[i], what + ": measurements[" + std::to_string(i) + "]", &quoted);
+  }
+  out.append("\n],\n\"opmloc_version\":").append(Json(kVersion).dump());
+  if (!set.receivers.empty()) out.append(",\n\"receivers\":").append(set.receivers.dump());
+  out.append("}\n");
+  return out;
+}
+
+std::string companion_path(const std::string& json_path) {
+  const std::string ext = ".json";
+  if (json_path.size() > ext.size() && json_path.compare(json_path.size() - ext.size(), ext.size(), ext) == 0)
+    return json_path.substr(0, json_path.size() - ext.size()) + ".npz";
+  return json_path + ".npz";
+}
+
+}  // namespace opmloc
