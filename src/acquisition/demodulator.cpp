@@ -1,14 +1,18 @@
 #include "acquisition/demodulator.h"
 
 #include <algorithm>
+#include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <map>
 #include <set>
+#include <thread>
 
 #include <Eigen/Dense>
 
 #include "io/file_util.h"
+#include "io/parallel.h"
 #include "io/stage_timer.h"
 #include "math/statistics.h"
 
@@ -44,6 +48,22 @@ void DemodOptions::validate() const {
 // white-noise expectation s^2 x_s^T (I - H) x_s.
 struct Demodulator::NoiseShape {
   std::map<double, std::pair<double, double>> sums;
+  // With `record`, the terms are kept in order (a span fitted on another thread) and
+  // added later by replay(), in span order: the sums do not depend on the threads.
+  bool record = false;
+  std::vector<std::array<double, 3>> terms;  // (carrier, projection^2, expectation)
+  void add(double f, double proj2, double expect) {
+    if (record) {
+      terms.push_back({f, proj2, expect});
+      return;
+    }
+    auto& s = sums[f];
+    s.first += proj2;
+    s.second += expect;
+  }
+  void replay(const NoiseShape& o) {
+    for (const auto& t : o.terms) add(t[0], t[1], t[2]);
+  }
   double factor(double f) const {
     const auto it = sums.find(f);
     if (it == sums.end() || !(it->second.second > 0)) return 1.0;
@@ -332,11 +352,7 @@ std::vector<Demodulator::ChannelFit> Demodulator::fit_channels(const Design& d, 
     f.ok = f.beta.allFinite() && std::isfinite(f.s2) && f.s2 > 0;
     if (acc && f.ok && excluded[k].empty() && XsY.cols() > 0) {
       const Eigen::VectorXd proj = XsY.col(k) - d.XstX * f.beta;
-      for (int q = 0; q < proj.size(); ++q) {
-        auto& s = acc->sums[d.side_target[q]];
-        s.first += proj(q) * proj(q);
-        s.second += f.s2 * d.expect(q);
-      }
+      for (int q = 0; q < proj.size(); ++q) acc->add(d.side_target[q], proj(q) * proj(q), f.s2 * d.expect(q));
     }
   }
   return fits;
@@ -466,8 +482,13 @@ void Demodulator::identify(DemodReport* rep) {
   const double fs = info_.sample_rate;
   const long settle = std::lround(opt_.probe_settle_ms * 1e-3 * fs);
   const size_t step = std::max<size_t>(1, groups.size() / static_cast<size_t>(opt_.probe_groups));
-  std::map<std::string, std::map<double, PhaseSums>> phases;
-  NoiseShape acc;
+  // The probe slices (spans, or a few one-second slices of a long emission), fitted on
+  // every core; their phases and noise terms are then summed in slice order.
+  struct Slice {
+    size_t group;
+    long a, b;
+  };
+  std::vector<Slice> slices;
   for (size_t g = 0; g < groups.size(); g += step) {
     const Span& s = info_.schedule[groups[g].front()];
     // Long continuous emissions: a few slices of one second.
@@ -475,10 +496,21 @@ void Demodulator::identify(DemodReport* rep) {
     const long pieces = len > 2 * slice ? std::min<long>(4, len / slice) : 1;
     for (long k = 0; k < pieces; ++k) {
       const long a = pieces == 1 ? s.start : s.start + k * (len / pieces);
-      const long b = pieces == 1 ? s.stop : a + slice;
-      for (const RawCoupling& r : fit(design(a, b, groups[g], settle, true), groups[g], settle, nullptr, &acc))
-        add_phases(r, &phases);
+      slices.push_back({g, a, pieces == 1 ? s.stop : a + std::lround(fs)});
     }
+  }
+  std::vector<std::vector<RawCoupling>> raws(slices.size());
+  std::vector<NoiseShape> terms(slices.size());
+  parallel_for(slices.size(), opt_.jobs, [&](size_t i) {
+    const Slice& sl = slices[i];
+    terms[i].record = true;
+    raws[i] = fit(design(sl.a, sl.b, groups[sl.group], settle, true), groups[sl.group], settle, nullptr, &terms[i]);
+  });
+  std::map<std::string, std::map<double, PhaseSums>> phases;
+  NoiseShape acc;
+  for (size_t i = 0; i < slices.size(); ++i) {
+    acc.replay(terms[i]);
+    for (const RawCoupling& r : raws[i]) add_phases(r, &phases);
   }
   *noise_ = acc;
   if (!opt_.no_response) response_ = estimate_response(phases, opt_.delay_prior, info_.sample_rate);
@@ -587,13 +619,25 @@ CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, 
   const long settle = demod.settle_samples();
   // Every span with the settling of the first response; then the response refitted on
   // every span's phases, and every coupling corrected with it.
+  // The spans on every core (each writes its own slot); the phases and the report's
+  // counts then summed in span order, as one thread would.
+  const auto groups = simultaneous_spans(info);
+  std::vector<std::vector<RawCoupling>> per_group(groups.size());
+  std::vector<DemodReport> per_rep(groups.size());
+  std::atomic<size_t> done{0};
+  const auto main_thread = std::this_thread::get_id();
+  parallel_for(groups.size(), opt.jobs, [&](size_t g) {
+    const Span& s = info.schedule[groups[g].front()];
+    per_group[g] = demod.raw_interval(s.start, s.stop, groups[g], settle, &per_rep[g]);
+    const size_t n = ++done;
+    if (opt.progress && std::this_thread::get_id() == main_thread) opt.progress(static_cast<double>(n) / groups.size());
+  });
   std::vector<RawCoupling> raws;
   std::map<std::string, std::map<double, PhaseSums>> phases;
-  const auto groups = simultaneous_spans(info);
   for (size_t g = 0; g < groups.size(); ++g) {
-    if (opt.progress) opt.progress(static_cast<double>(g) / groups.size());
-    const Span& s = info.schedule[groups[g].front()];
-    for (RawCoupling& r : demod.raw_interval(s.start, s.stop, groups[g], settle, &rep)) {
+    rep.pairs_dropped += per_rep[g].pairs_dropped;
+    rep.samples_excluded += per_rep[g].samples_excluded;
+    for (RawCoupling& r : per_group[g]) {
       Demodulator::add_phases(r, &phases);
       raws.push_back(std::move(r));
     }
@@ -604,7 +648,8 @@ CouplingSet demodulate(const RecordingInfo& info, const std::vector<double>& y, 
     rep.warnings = demod.response().warnings;
   }
   CouplingSet out;
-  for (const RawCoupling& r : raws) out.measurements.push_back(demod.correct(r));
+  out.measurements.resize(raws.size());
+  parallel_for(raws.size(), opt.jobs, [&](size_t i) { out.measurements[i] = demod.correct(raws[i]); });
   rep.pairs = static_cast<int>(out.measurements.size());
   rep.settle_s = settle / info.sample_rate;
   if (demod.response().estimated) out.receivers = demod.response().to_json();

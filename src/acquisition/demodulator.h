@@ -49,7 +49,10 @@ struct DemodOptions {
   double settle_time_constants = 6;  ///< of the slowest estimated low-pass, after the delay
   double probe_settle_ms = 20; ///< settling of the identification pass
   int probe_groups = 24;       ///< spans (groups) used by the identification pass, at most
-  std::function<void(double fraction)> progress;  ///< optional, once per span
+  std::function<void(double fraction)> progress;  ///< optional, once per span (from the calling thread)
+  /// Threads over independent spans and pairs (0: OPMLOC_JOBS, else 2; io/parallel.h).
+  /// The result does not depend on it: sums are formed in span order.
+  int jobs = 0;
   /// Throws InputError naming the field for an out-of-range value.
   void validate() const;
 };

@@ -1,6 +1,7 @@
 // opmloc — command-line interface. Thin layer over the library: each command registers
 // its options (commands.h) and calls one library function. Every failure is one line
 // "opmloc: file: key: reason" on stderr with exit status 2.
+#include <malloc.h>
 #include <unistd.h>
 
 #include <glog/logging.h>
@@ -137,6 +138,11 @@ int main(int argc, char** argv) {
   // Beyond a file-size limit a write fails (EFBIG, reported) instead of killing us.
   std::signal(SIGXFSZ, SIG_IGN);
   std::set_terminate(on_terminate);
+  // Buffers of a few hundred kB (a span's samples, its design) come from the heap and
+  // are reused, instead of a fresh mmap each whose pages fault in one by one: page
+  // faults were a fifth of `demodulate` on a virtual machine (issue 25).
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
   guard_inputs(true);                // an output that replaces any file read is refused
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind
   CLI::App app{

@@ -5,12 +5,13 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <map>
+#include <algorithm>
 #include <unordered_map>
 
 #include "io/couplings_check.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
+#include "io/parallel.h"
 
 namespace opmloc {
 
@@ -89,14 +90,29 @@ void put_measurement(std::string* out, const Measurement& m, const std::string& 
 
 std::string couplings_text(const CouplingSet& set, const std::string& what) {
   std::string out;
-  out.reserve(set.measurements.size() * 900 + 4096);
   out.append("{");
   if (!set.diagnostics.empty()) out.append("\"diagnostics\":").append(set.diagnostics.dump()).append(",\n");
   out.append("\"format\":\"opmloc.couplings/1\",\n\"measurements\":[");
-  std::unordered_map<std::string, std::string> quoted;
-  for (size_t i = 0; i < set.measurements.size(); ++i) {
-    out.append(i ? ",\n" : "\n");
-    put_measurement(&out, set.measurements[i], what + ": measurements[" + std::to_string(i) + "]", &quoted);
+  // The measurements in a few chunks formatted on every core (io/parallel.h), joined in
+  // order: the text does not depend on the threads.
+  const size_t k = set.measurements.size(), chunks = std::min<size_t>(k, 8);
+  std::vector<std::string> parts(chunks);
+  parallel_for(chunks, 0, [&](size_t c) {
+    std::unordered_map<std::string, std::string> quoted;
+    std::string& part = parts[c];
+    const size_t a = c * k / chunks, b = (c + 1) * k / chunks;
+    part.reserve((b - a) * 2048);  // ~1.6 kB per 3 x 3 pair: no regrowth
+    for (size_t i = a; i < b; ++i) {
+      part.append(i ? ",\n" : "\n");
+      put_measurement(&part, set.measurements[i], what + ": measurements[" + std::to_string(i) + "]", &quoted);
+    }
+  });
+  size_t total = out.size() + 4096 + set.receivers.size() * 512;
+  for (const auto& p : parts) total += p.size();
+  out.reserve(total);
+  for (auto& p : parts) {
+    out.append(p);
+    std::string().swap(p);
   }
   out.append("\n],\n\"opmloc_version\":").append(Json(kVersion).dump());
   if (!set.receivers.empty()) out.append(",\n\"receivers\":").append(set.receivers.dump());

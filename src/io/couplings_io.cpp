@@ -7,6 +7,7 @@
 #include "io/couplings_fast.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
+#include "io/stage_timer.h"
 
 namespace opmloc {
 
@@ -238,8 +239,17 @@ void check_readable(const CouplingSet& set, const Layout* layout, const std::str
 }
 
 void write_couplings(const std::string& path, const CouplingSet& set, const Layout* layout) {
-  check_readable(set, layout, path);
-  write_text_file(path, couplings_text(set, path));
+  {
+    StageTimer t("write: check");
+    check_readable(set, layout, path);
+  }
+  std::string text;
+  {
+    StageTimer t("write: text");
+    text = couplings_text(set, path);
+  }
+  StageTimer t("write: file");
+  write_text_file(path, text);
 }
 
 void write_couplings(const std::string& path, const CouplingSet& set) { write_couplings(path, set, nullptr); }
