@@ -2,7 +2,6 @@
 #include <optional>
 #include <sstream>
 
-#include "io/stage_timer.h"
 #include "acquisition/demodulator.h"
 #include "acquisition/motion.h"
 #include "acquisition/raw_input.h"
@@ -10,6 +9,7 @@
 #include "acquisition/schedule.h"
 #include "cli/commands.h"
 #include "io/couplings_check.h"
+#include "io/stage_timer.h"
 
 namespace opmloc::cli {
 
@@ -156,6 +156,7 @@ Command register_demodulate(CLI::App& app) {
   c->add_option("--line-frequency", o->demod.line_frequency, "Hz (default: from the recording, else 50)");
   c->add_option("--settle-ms", o->demod.settle_ms, "ms left out after every switch of the drives (default: from the estimated response)");
   c->add_flag("--no-response", o->demod.no_response, "do not estimate or correct the receivers' response (in-phase only)");
+  c->add_option("--jobs", o->demod.jobs, "threads over spans and pairs (default: OPMLOC_JOBS, else 2)")->check(CLI::Range(1, 256));
   return {c, [o] {
             check_output(o->output, {o->input, o->layout, o->schedule});
             RawInputOptions ri;

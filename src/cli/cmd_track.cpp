@@ -1,6 +1,7 @@
 // `opmloc track`.
 #include "acquisition/raw_input.h"
 #include "cli/commands.h"
+#include "io/stage_timer.h"
 #include "tracking/tracker.h"
 
 namespace opmloc::cli {
@@ -27,6 +28,8 @@ Command register_track(CLI::App& app) {
   c->add_flag("--single-model", [o](std::int64_t) { o->t.multiple_model = false; },
               "follow each sensor with the moving model alone (default with fixed sources: a moving and a still model, mixed)");
   c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
+  c->add_option("--jobs", o->t.demod.jobs, "threads over windows and sensor filters (default: OPMLOC_JOBS, else 2)")
+      ->check(CLI::Range(1, 256));
   c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
   return {c, [o] {
             check_output(o->output, {o->layout, o->recording});
@@ -35,7 +38,10 @@ Command register_track(CLI::App& app) {
             std::vector<double> samples;
             RawInputOptions ri;
             ri.layout = o->layout;
-            const RecordingInfo rec = read_any_recording(o->recording, ri, &samples);
+            const RecordingInfo rec = [&] {
+              StageTimer timer("track: read recording");
+              return read_any_recording(o->recording, ri, &samples);
+            }();
             TrackerOptions t = o->t;
             if (o->qp >= 0 || o->qr >= 0) {
               if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)
@@ -48,7 +54,10 @@ Command register_track(CLI::App& app) {
             t.ekf.gate_probability = o->gate;
             t.progress = [](double f) { progress("track", f); };
             const TrackResult R = track_recording(L, rec, samples, t);
-            write_track(o->output, L, R);
+            {
+              StageTimer timer("track: write");
+              write_track(o->output, L, R);
+            }
             if (!o->head_pos.empty()) write_head_pos(o->head_pos, R.head);
             int rejected = 0;
             for (const auto& u : R.updates) rejected += !u.accepted;

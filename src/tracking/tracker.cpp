@@ -12,6 +12,8 @@
 #include "estimation/closed_loop_terms.h"
 #include "estimation/gauge.h"
 #include "io/file_util.h"
+#include "io/parallel.h"
+#include "io/stage_timer.h"
 #include "network/localize.h"
 #include "tracking/head_tracker.h"
 #include "tracking/model_pair.h"
@@ -177,30 +179,55 @@ void closed_loop_offsets(const Layout& L, const Filters& F, std::vector<Edge>* e
 }
 
 // Fuses one window; appends one row per sensor.
-void fuse_window(const Layout& L, const Demodulator& demod, const Window& w, double t, long hop,
+// The updates of one window. With fixed sources only (every filter its own sensor's,
+// every edge from a fixed emitter) the filters are independent: each runs its own edges,
+// in their order, on its own thread, and the logs are kept in edge order; otherwise
+// (sensors as sources: a filter reads another's pose) one after the other.
+std::vector<UpdateLog> update_filters(const std::vector<Edge>& edges, bool independent, int jobs, Filters* F,
+                                      std::vector<Pose>* poses) {
+  std::vector<UpdateLog> logs(edges.size());
+  std::vector<char> done(edges.size(), 0);
+  if (independent) {
+    std::vector<std::vector<size_t>> of_filter(F->size());
+    for (size_t k = 0; k < edges.size(); ++k)
+      if (!edges[k].source.is_head_coil() && !edges[k].source.is_sensor())
+        of_filter[F->of[edges[k].receiver.value]].push_back(k);
+    parallel_for(of_filter.size(), jobs, [&](size_t f) {
+      for (size_t k : of_filter[f]) {
+        logs[k] = F->update(edges[k].receiver.value, edges[k], *poses);
+        done[k] = 1;
+      }
+    });
+  }
+  for (size_t k = 0; k < edges.size(); ++k) {
+    const Edge& e = edges[k];
+    if (done[k] || e.source.is_head_coil()) continue;  // head coils: the head tracker's
+    const int ir = e.receiver.value;
+    // The other end of the measurement, if a sensor tracked by another filter.
+    if (e.source.is_sensor() && F->of[e.source.index] != F->of[ir])
+      (*poses)[e.source.index] = F->pose(e.source.index);
+    logs[k] = F->update(ir, e, *poses);
+    done[k] = 1;
+  }
+  return logs;
+}
+
+// Fuses one window's measurements (demodulated beforehand); appends one row per sensor.
+void fuse_window(const Layout& L, std::vector<Measurement> ms, double t, const TrackerOptions& o, bool independent,
                  Filters* F, std::vector<Pose>* poses, std::vector<bool>* ever, HeadTracker* head,
                  TrackResult* out) {
   const int N = L.num_sensors();
   std::vector<double> nis(N, 0.0);
   std::vector<int> dof(N, 0), acc(N, 0), rej(N, 0);
-  const auto td = Clock::now();
-  std::vector<Measurement> ms = demod.interval(w.a, w.b, *w.group);
-  // Overlapping windows share samples: inflate the noise so that the filter does not
-  // count the same information twice (W / H for a stationary sequence).
-  const double overlap = std::max(1.0, static_cast<double>(w.b - w.a) / hop);
-  if (overlap > 1.0)
-    for (auto& m : ms) m.covariance *= overlap;
-  out->demod_seconds += since(td);
   std::vector<Edge> edges;
   for (const Measurement& m : ms) edges.push_back(MeasurementGraph::make_edge(L, m));
   if (any_closed_loop(L)) closed_loop_offsets(L, *F, &edges);
-  for (const Edge& e : edges) {
-    if (e.source.is_head_coil()) continue;  // the head tracker's, below
+  std::vector<UpdateLog> logs = update_filters(edges, independent, o.demod.jobs, F, poses);
+  for (size_t k = 0; k < edges.size(); ++k) {
+    const Edge& e = edges[k];
+    if (e.source.is_head_coil()) continue;
     const int ir = e.receiver.value;
-    // The other end of the measurement, if a sensor tracked by another filter.
-    if (e.source.is_sensor() && F->of[e.source.index] != F->of[ir])
-      (*poses)[e.source.index] = F->pose(e.source.index);
-    UpdateLog u = F->update(ir, e, *poses);
+    UpdateLog& u = logs[k];
     if (std::isfinite(u.nis)) nis[ir] += u.nis;  // (a non-finite innovation is gated out)
     dof[ir] += u.dof;
     (u.accepted ? acc : rej)[ir] += 1;
@@ -287,7 +314,10 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   out.mode = fixed_only ? "independent" : "joint";
   out.duration = info.samples / fs;
   Demodulator demod(info, samples, o.demod, &L);
-  demod.identify();
+  {
+    StageTimer timer("track: identification pass");
+    demod.identify();
+  }
 
   std::vector<Pose> poses;
   std::vector<Mat6d> prior_cov;
@@ -295,7 +325,10 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   // Head coils: the batch start also gives their constellation, converged with the sensors.
   const bool batch = o.init == "batch" || (o.init == "auto" && (!fixed_only || L.num_head_coils() > 0));
   std::vector<HeadCoilState> head_start;
-  if (batch && !windows.empty()) batch_start(L, info, demod, windows, fixed_only, &poses, &prior_cov, &head_start);
+  if (batch && !windows.empty()) {
+    StageTimer timer_start("track: start (batch solve)");
+    batch_start(L, info, demod, windows, fixed_only, &poses, &prior_cov, &head_start);
+  }
   const EkfOptions eo = filter_options(o, fixed_only);
   // Fixed sources: every sensor followed by a moving and a still model (the smoother
   // runs on one model, the moving one).
@@ -305,6 +338,24 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   std::vector<bool> ever(N, false);
   HeadTracker head(L);
   head.start(head_start);
+  // Every window demodulated first, on every core: a window's couplings do not depend on
+  // the filters. Overlapping windows share samples: the noise inflated so that the
+  // filter does not count the same information twice (W / H for a stationary sequence).
+  std::vector<std::vector<Measurement>> window_ms(windows.size());
+  {
+    StageTimer timer("track: demodulate windows");
+    const auto td = Clock::now();
+    parallel_for(windows.size(), o.demod.jobs, [&](size_t wi) {
+      const Window& w = windows[wi];
+      window_ms[wi] = demod.interval(w.a, w.b, *w.group);
+      const double overlap = std::max(1.0, static_cast<double>(w.b - w.a) / H);
+      if (overlap > 1.0)
+        for (auto& m : window_ms[wi]) m.covariance *= overlap;
+    });
+    out.demod_seconds += since(td);
+  }
+  StageTimer timer("track: filters");
+  const bool independent = fixed_only && F.of.size() == F.size();
   double t_prev = windows.empty() ? 0.0 : 0.5 * (windows[0].a + windows[0].b) / fs;
   for (size_t wi = 0; wi < windows.size(); ++wi) {
     const Window& w = windows[wi];
@@ -319,7 +370,7 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
         F.Pp[f].push_back(F.f[f].P());
       }
     }
-    fuse_window(L, demod, w, t, H, &F, &poses, &ever, &head, &out);
+    fuse_window(L, std::move(window_ms[wi]), t, o, independent, &F, &poses, &ever, &head, &out);
     if (o.smooth)
       for (size_t f = 0; f < F.f.size(); ++f) {
         F.xf[f].push_back(F.f[f].state());
