@@ -14,7 +14,9 @@
 #include "physics/coupling_jacobian.h"
 #include "estimation/joint_solver.h"
 #include "estimation/pair_estimator.h"
+#include "io/couplings_fast.h"
 #include "io/helmet_presets.h"
+#include "io/json_util.h"
 #include "network/localize.h"
 #include "acquisition/motion.h"
 #include "tracking/tracker.h"
@@ -234,5 +236,88 @@ static void BM_Track128(benchmark::State& state) {
   state.counters["realtime_x"] = benchmark::Counter(rec.acquisition_time * state.iterations(), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_Track128)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+// ---- issue 25: whole-command pieces, the same work with 1 and 2 threads (Arg: jobs).
+namespace {
+const SimulatedRecording& rec128() {
+  static const SimulatedRecording rec = [] {
+    RecordingSimOptions o;
+    o.duration_per_source = 0.1;  // 12.8 s, 384 channels: bench/commands.sh's recording
+    return simulate_recording(helmet_preset("adult128"), o);
+  }();
+  return rec;
+}
+const CouplingSet& couplings128() {
+  static const CouplingSet C = demodulate(rec128().info, rec128().samples);
+  return C;
+}
+}  // namespace
+
+static void BM_DemodulateJobs128(benchmark::State& state) {
+  DemodOptions d;
+  d.jobs = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    CouplingSet C = demodulate(rec128().info, rec128().samples, d);
+    benchmark::DoNotOptimize(C);
+  }
+  state.counters["realtime_x"] = benchmark::Counter(rec128().acquisition_time * state.iterations(),
+                                                    benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_DemodulateJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+// The couplings file's text: the JSON tree dumped (before issue 25) against the direct writer.
+static void BM_CouplingsTextTree128(benchmark::State& state) {
+  for (auto _ : state) {
+    std::string t = couplings_to_json(couplings128()).dump(1);
+    benchmark::DoNotOptimize(t);
+  }
+}
+BENCHMARK(BM_CouplingsTextTree128)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+static void BM_CouplingsTextDirect128(benchmark::State& state) {
+  size_t bytes = 0;
+  for (auto _ : state) {
+    std::string t = couplings_text(couplings128(), "bench");
+    bytes = t.size();
+    benchmark::DoNotOptimize(t);
+  }
+  state.counters["MB"] = static_cast<double>(bytes) / 1e6;
+}
+BENCHMARK(BM_CouplingsTextDirect128)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+// Reading it back (what localize does with C.json).
+static void BM_CouplingsParse128(benchmark::State& state) {
+  const std::string text = couplings_text(couplings128(), "bench");
+  const Layout L = helmet_preset("adult128");
+  for (auto _ : state) {
+    CouplingSet C = parse_couplings(parse_json_text(text, "bench"), "bench", L);
+    benchmark::DoNotOptimize(C);
+  }
+}
+BENCHMARK(BM_CouplingsParse128)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+static void BM_TrackJobs128(benchmark::State& state) {
+  static Layout truth = [] {
+    Layout L = helmet_preset("adult128");
+    add_external_sources(&L, 3);
+    return L;
+  }();
+  static const SimulatedRecording rec = [] {
+    RecordingSimOptions o;
+    o.duration = 10;
+    o.continuous_fixed_sources = true;
+    MotionSpec m;
+    o.layout_at = [m](double t) { return moved_layout(truth, m, t); };
+    return simulate_recording(truth, o);
+  }();
+  TrackerOptions t;
+  t.demod.jobs = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    TrackResult r = track_recording(truth, rec.info, rec.samples, t);
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["realtime_x"] = benchmark::Counter(rec.acquisition_time * state.iterations(), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_TrackJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 BENCHMARK_MAIN();

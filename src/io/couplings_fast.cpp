@@ -17,7 +17,6 @@ namespace opmloc {
 
 namespace {
 
-constexpr const char* kCompanionFormat = "opmloc.couplings-npz/1";
 
 // ----------------------------------------------------------------- the JSON text
 // A number as nlohmann writes it: shortest round trip, integral values with ".0".
@@ -118,13 +117,6 @@ std::string couplings_text(const CouplingSet& set, const std::string& what) {
   if (!set.receivers.empty()) out.append(",\n\"receivers\":").append(set.receivers.dump());
   out.append("}\n");
   return out;
-}
-
-std::string companion_path(const std::string& json_path) {
-  const std::string ext = ".json";
-  if (json_path.size() > ext.size() && json_path.compare(json_path.size() - ext.size(), ext.size(), ext) == 0)
-    return json_path.substr(0, json_path.size() - ext.size()) + ".npz";
-  return json_path + ".npz";
 }
 
 }  // namespace opmloc
