@@ -140,13 +140,13 @@ TEST(Recording, SidecarWithOnlyFnvStillReadsAndChangedSamplesAreRefused) {
   const std::string dir = workdir("perf_tie");
   write_recording(dir, rec.info, rec.samples);
   Json j = load(dir + "/recording.json");
-  ASSERT_TRUE(j["samples_npy"].contains("hash64"));
-  ASSERT_TRUE(j["samples_npy"].contains("fnv1a64"));
+  ASSERT_TRUE(j.contains("samples_hash64"));
+  ASSERT_EQ(j["samples_npy"].size(), 2u);  // bytes and fnv1a64 only: older readers compare it whole
   std::vector<double> y;
   EXPECT_NO_THROW(read_recording(dir, &y));
   ASSERT_EQ(y.size(), rec.samples.size());
   EXPECT_EQ(std::memcmp(y.data(), rec.samples.data(), y.size() * sizeof(double)), 0);  // NaNs included
-  j["samples_npy"].erase("hash64");  // a recording written before issue 25
+  j.erase("samples_hash64");  // a recording written before issue 25
   save(dir + "/recording.json", j);
   EXPECT_NO_THROW(read_recording(dir, &y));
   std::vector<double> changed = rec.samples;
@@ -156,7 +156,7 @@ TEST(Recording, SidecarWithOnlyFnvStillReadsAndChangedSamplesAreRefused) {
                              std::filesystem::copy_options::overwrite_existing);
   EXPECT_THROW(read_recording(dir, &y), InputError);  // checked with FNV-1a
   Json k = load(dir + "_b/recording.json");
-  k["samples_npy"]["hash64"] = "0000000000000000";
+  k["samples_hash64"] = "0000000000000000";
   save(dir + "_b/recording.json", k);
   EXPECT_THROW(read_recording(dir + "_b", &y), InputError);  // checked with the fast hash
 }

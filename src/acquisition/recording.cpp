@@ -229,28 +229,29 @@ void validate_recording(const RecordingInfo& info, const Layout& L, const std::s
 }
 
 namespace {
-// The recording's parts tied together: the samples' size and hashes in the sidecar, so
-// that a directory with new samples beside an old sidecar is refused. FNV-1a (what older
-// readers check) and opmloc's content hash (what this reader checks when present: it
-// runs at memory speed, FNV-1a at ~0.3 s per 100 MB; issue 25).
-Json samples_tie(const std::vector<double>& samples, bool with_fnv) {
-  const size_t n = samples.size() * sizeof(double);
-  Json j{{"bytes", n}, {"hash64", content_hash_hex(samples.data(), n)}};
-  if (!with_fnv) return j;
+// The recording's parts tied together: the samples' size and FNV-1a hash in the sidecar
+// (`samples_npy`, what every reader checks), and beside it opmloc's content hash
+// (`samples_hash64`, what this reader checks when present: it runs at memory speed,
+// FNV-1a at ~0.3 s per 100 MB; issue 25). A new key, not a new member of samples_npy:
+// older readers compare samples_npy whole.
+Json samples_tie(const std::vector<double>& samples) {
   uint64_t h = 1469598103934665603ULL;
   const auto* p = reinterpret_cast<const unsigned char*>(samples.data());
+  const size_t n = samples.size() * sizeof(double);
   for (size_t k = 0; k < n; ++k) h = (h ^ p[k]) * 1099511628211ULL;
-  j["fnv1a64"] = strformat("%016llx", static_cast<unsigned long long>(h));
-  return j;
+  return Json{{"bytes", n}, {"fnv1a64", strformat("%016llx", static_cast<unsigned long long>(h))}};
 }
 
-// The tie holds: the fast hash when the sidecar has it, else FNV-1a.
-bool tie_holds(const Json& want, const std::vector<double>& samples) {
-  if (!want.is_object()) return false;
-  const bool fast = want.contains("hash64");
-  Json got = samples_tie(samples, !fast);
-  if (fast) return want.value("bytes", Json()) == got["bytes"] && want["hash64"] == got["hash64"];
-  return want.value("bytes", Json()) == got["bytes"] && want.value("fnv1a64", Json()) == got["fnv1a64"];
+std::string samples_hash(const std::vector<double>& samples) {
+  return content_hash_hex(samples.data(), samples.size() * sizeof(double));
+}
+
+// The tie holds: size and the fast hash when the sidecar has it, else FNV-1a.
+bool tie_holds(const Json& j, const std::vector<double>& samples) {
+  const Json& tie = j["samples_npy"];
+  if (!j.contains("samples_hash64")) return samples_tie(samples) == tie;
+  return tie.is_object() && tie.value("bytes", Json()) == Json(samples.size() * sizeof(double)) &&
+         j["samples_hash64"] == Json(samples_hash(samples));
 }
 }  // namespace
 
@@ -262,7 +263,8 @@ void write_recording(const std::string& dir, const RecordingInfo& info,
   // Samples first: a failed write (full disk) then leaves no recording.json that
   // announces samples which are not there.
   Json j = recording_to_json(info);
-  j["samples_npy"] = samples_tie(samples, true);
+  j["samples_npy"] = samples_tie(samples);
+  j["samples_hash64"] = samples_hash(samples);
   recording_from_json(j, dir + "/recording.json");  // what demodulate and track read: checked first
   write_npy(dir + "/samples.npy", samples.data(), info.samples, static_cast<long>(info.channels.size()));
   write_json_file(dir + "/recording.json", j);
@@ -288,7 +290,7 @@ RecordingInfo read_recording(const std::string& dir, std::vector<double>* sample
       throw InputError(dir + "/samples.npy: sample " + std::to_string(k / std::max<size_t>(1, info.channels.size())) +
                        ", channel " + std::to_string(k % std::max<size_t>(1, info.channels.size())) + ": " +
                        format_number(a.data[k], "%g") + " T is not a magnetometer reading (beyond 0.01 T)");
-  if (j.contains("samples_npy") && !tie_holds(j["samples_npy"], a.data))
+  if (j.contains("samples_npy") && !tie_holds(j, a.data))
     throw InputError(npy + ": not the samples recording.json was written with (samples_npy: size or hash differs; "
                      "a write interrupted between the two files?)");
   *samples = std::move(a.data);
