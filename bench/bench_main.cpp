@@ -256,6 +256,7 @@ const CouplingSet& couplings128() {
 static void BM_DemodulateJobs128(benchmark::State& state) {
   DemodOptions d;
   d.jobs = static_cast<int>(state.range(0));
+  rec128();  // simulated outside the timed loop
   for (auto _ : state) {
     CouplingSet C = demodulate(rec128().info, rec128().samples, d);
     benchmark::DoNotOptimize(C);
@@ -263,10 +264,12 @@ static void BM_DemodulateJobs128(benchmark::State& state) {
   state.counters["realtime_x"] = benchmark::Counter(rec128().acquisition_time * state.iterations(),
                                                     benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_DemodulateJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(3);
+// UseRealTime: with threads, x real time is per second of wall clock, not of CPU.
+BENCHMARK(BM_DemodulateJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(3)->UseRealTime();
 
 // The couplings file's text: the JSON tree dumped (before issue 25) against the direct writer.
 static void BM_CouplingsTextTree128(benchmark::State& state) {
+  couplings128();  // demodulated outside the timed loop
   for (auto _ : state) {
     std::string t = couplings_to_json(couplings128()).dump(1);
     benchmark::DoNotOptimize(t);
@@ -275,6 +278,7 @@ static void BM_CouplingsTextTree128(benchmark::State& state) {
 BENCHMARK(BM_CouplingsTextTree128)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 static void BM_CouplingsTextDirect128(benchmark::State& state) {
+  couplings128();
   size_t bytes = 0;
   for (auto _ : state) {
     std::string t = couplings_text(couplings128(), "bench");
@@ -318,6 +322,6 @@ static void BM_TrackJobs128(benchmark::State& state) {
   }
   state.counters["realtime_x"] = benchmark::Counter(rec.acquisition_time * state.iterations(), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_TrackJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(2);
+BENCHMARK(BM_TrackJobs128)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(2)->UseRealTime();
 
 BENCHMARK_MAIN();
