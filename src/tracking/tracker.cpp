@@ -256,6 +256,25 @@ void fuse_window(const Layout& L, std::vector<Measurement> ms, double t, const T
   }
 }
 
+// Every window demodulated first, on every core: a window's couplings do not depend on
+// the filters. Overlapping windows share samples: the noise inflated so that the filter
+// does not count the same information twice (W / H for a stationary sequence).
+std::vector<std::vector<Measurement>> demodulate_windows(const Demodulator& demod, const std::vector<Window>& windows,
+                                                         long hop, int jobs, TrackResult* out) {
+  StageTimer timer("track: demodulate windows");
+  const auto td = Clock::now();
+  std::vector<std::vector<Measurement>> ms(windows.size());
+  parallel_for(windows.size(), jobs, [&](size_t wi) {
+    const Window& w = windows[wi];
+    ms[wi] = demod.interval(w.a, w.b, *w.group);
+    const double overlap = std::max(1.0, static_cast<double>(w.b - w.a) / hop);
+    if (overlap > 1.0)
+      for (auto& m : ms[wi]) m.covariance *= overlap;
+  });
+  out->demod_seconds += since(td);
+  return ms;
+}
+
 void smooth(const Layout& L, Filters* F, const std::vector<double>& dts, TrackResult* out) {
   const int N = L.num_sensors();
   for (size_t f = 0; f < F->f.size(); ++f) {
@@ -338,22 +357,7 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   std::vector<bool> ever(N, false);
   HeadTracker head(L);
   head.start(head_start);
-  // Every window demodulated first, on every core: a window's couplings do not depend on
-  // the filters. Overlapping windows share samples: the noise inflated so that the
-  // filter does not count the same information twice (W / H for a stationary sequence).
-  std::vector<std::vector<Measurement>> window_ms(windows.size());
-  {
-    StageTimer timer("track: demodulate windows");
-    const auto td = Clock::now();
-    parallel_for(windows.size(), o.demod.jobs, [&](size_t wi) {
-      const Window& w = windows[wi];
-      window_ms[wi] = demod.interval(w.a, w.b, *w.group);
-      const double overlap = std::max(1.0, static_cast<double>(w.b - w.a) / H);
-      if (overlap > 1.0)
-        for (auto& m : window_ms[wi]) m.covariance *= overlap;
-    });
-    out.demod_seconds += since(td);
-  }
+  std::vector<std::vector<Measurement>> window_ms = demodulate_windows(demod, windows, H, o.demod.jobs, &out);
   StageTimer timer("track: filters");
   const bool independent = fixed_only && F.of.size() == F.size();
   double t_prev = windows.empty() ? 0.0 : 0.5 * (windows[0].a + windows[0].b) / fs;
