@@ -58,6 +58,7 @@ add_library(opmloc_io STATIC
   src/io/json_util.cpp
   src/io/layout.cpp
   src/io/couplings_io.cpp
+  src/io/couplings_fast.cpp
   src/io/poses_io.cpp
   src/io/exports.cpp
   src/io/tsv_table.cpp
@@ -66,7 +67,7 @@ add_library(opmloc_io STATIC
   src/io/fif_reader.cpp
   src/io/fif_writer.cpp
   src/io/fil_reader.cpp)
-target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_json PRIVATE PkgConfig::MATIO)
+target_link_libraries(opmloc_io PUBLIC opmloc_physics nlohmann_json::nlohmann_json Threads::Threads PRIVATE PkgConfig::MATIO)
 
 # acquisition: coupling-level simulator (and, later, recordings and demodulation).
 add_library(opmloc_acquisition STATIC

@@ -9,6 +9,7 @@
 #include "acquisition/schedule.h"
 #include "cli/commands.h"
 #include "io/couplings_check.h"
+#include "io/stage_timer.h"
 
 namespace opmloc::cli {
 
@@ -161,6 +162,7 @@ Command register_demodulate(CLI::App& app) {
   c->add_option("--line-frequency", o->demod.line_frequency, "Hz (default: from the recording, else 50)");
   c->add_option("--settle-ms", o->demod.settle_ms, "ms left out after every switch of the drives (default: from the estimated response)");
   c->add_flag("--no-response", o->demod.no_response, "do not estimate or correct the receivers' response (in-phase only)");
+  c->add_option("--jobs", o->demod.jobs, "threads over spans and pairs (default: OPMLOC_JOBS, else 2)")->check(CLI::Range(1, 256));
   return {c, [o] {
             check_output(o->output, {o->input, o->layout, o->schedule});
             RawInputOptions ri;
@@ -172,21 +174,30 @@ Command register_demodulate(CLI::App& app) {
             std::vector<std::string> input_warnings;
             ri.warnings = &input_warnings;
             std::vector<double> samples;
-            const RecordingInfo rec = read_any_recording(o->input, ri, &samples);
+            const RecordingInfo rec = [&] {
+              StageTimer t("demodulate: read input");
+              return read_any_recording(o->input, ri, &samples);
+            }();
             for (const auto& w : input_warnings) info("warning: %s\n", w.c_str());
             DemodReport rep;
             DemodOptions d = o->demod;
             d.progress = [](double f) { progress("demodulate", f); };
             std::optional<Layout> L;
             if (!o->layout.empty()) L = read_layout_within_limits(o->layout);
-            CouplingSet set = demodulate(rec, samples, d, &rep, L ? &*L : nullptr);
+            CouplingSet set = [&] {
+              StageTimer t("demodulate: demodulate()");
+              return demodulate(rec, samples, d, &rep, L ? &*L : nullptr);
+            }();
             const int left_out = conform_couplings(&set, rec, L ? &*L : nullptr, &rep.warnings);
             if (set.measurements.empty())
               throw InputError(o->input + ": no pair could be demodulated (" + std::to_string(rep.pairs_dropped + left_out) +
                                " dropped: too few valid samples or values no magnetometer's; check the line frequency, "
                                "the sample rate, time 0 and the samples)");
             rep.pairs = static_cast<int>(set.measurements.size());
-            write_couplings(o->output, set, L ? &*L : nullptr);
+            {
+              StageTimer t("demodulate: write couplings");
+              write_couplings(o->output, set, L ? &*L : nullptr);
+            }
             info("demodulated %d pairs (%d dropped: too few valid samples), %ld samples excluded; response: %s; "
                  "%.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded, rep.response.c_str(), rep.seconds,
                  o->output.c_str());
