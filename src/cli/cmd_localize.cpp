@@ -2,6 +2,7 @@
 #include <cmath>
 
 #include "cli/commands.h"
+#include "math/stage_timer.h"
 #include "estimation/crb.h"
 #include "network/localize.h"
 
@@ -68,7 +69,7 @@ Command register_localize(CLI::App& app) {
             check_output(o->output, {o->layout, o->couplings});
             if (!o->write_layout.empty()) check_output(o->write_layout, {o->layout, o->couplings, o->output});
             const Layout L = read_layout_within_limits(o->layout);
-            const CouplingSet C = read_couplings(o->couplings, L);
+            const CouplingSet C = [&] { StageTimer t("cli: read couplings"); return read_couplings(o->couplings, L); }();
             LocalizeOptions lo = o->lo;
             lo.model = field_model(o->model);
             lo.calibration = calibration_level(o->calibrate, "--calibrate");
@@ -77,8 +78,8 @@ Command register_localize(CLI::App& app) {
               throw InputError("--write-layout: needs --calibrate gains or full");
             lo.progress = progress;
             Layout calibrated;
-            const PosesFile P = localize(L, C, lo, o->write_layout.empty() ? nullptr : &calibrated);
-            write_poses(o->output, P);
+            const PosesFile P = [&] { StageTimer t("cli: localize"); return localize(L, C, lo, o->write_layout.empty() ? nullptr : &calibrated); }();
+            { StageTimer t("cli: write poses"); write_poses(o->output, P); }
             if (!o->write_layout.empty()) write_layout_checked(o->write_layout, calibrated);
             int ok = 0;
             for (const auto& e : P.sensors) ok += e.ok();

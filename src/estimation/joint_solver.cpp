@@ -4,6 +4,7 @@
 
 #include "estimation/closed_loop_terms.h"
 #include "physics/coupling_jacobian.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
@@ -353,14 +354,17 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   so.huber_delta = opt.huber_delta;
   so.progress = opt.progress;
   int passes = 0;
-  const SolveReport rep = solve_with_feedback(L, &graph, po, so, opt.max_closed_loop_passes, &out.state, &passes);
+  const SolveReport rep = [&] {
+    StageTimer t("joint: ceres solves");
+    return solve_with_feedback(L, &graph, po, so, opt.max_closed_loop_passes, &out.state, &passes);
+  }();
   const NetworkProblem problem(L, graph, po);
 
-  NetworkCovariance cov(L, graph, po, out.state, gauge);
+  NetworkCovariance cov = [&] { StageTimer t("joint: covariance"); return NetworkCovariance(L, graph, po, out.state, gauge); }();
   out.summary = summarize(problem, out.state, rep, gauge);
   out.summary.closed_loop_passes = passes;
   effective_dof(problem, cov, &out.summary);
-  account_for_model_error(L, graph, po, out.state, &cov, &out.summary);
+  { StageTimer t("joint: model error"); account_for_model_error(L, graph, po, out.state, &cov, &out.summary); }
   out.sensors = estimates_of(L, out.state, cov, opt.calibration);
   out.head_coils = head_estimates_of(L, out.state, cov);
   if (out.summary.unit_weights) {
@@ -369,7 +373,7 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   }
   out.summary.rms_position = rms_position_std(out.sensors);
   if (opt.calibration != CalibrationLevel::kNone)
-    out.summary.rms_position_known_calibration = known_calibration_bound(L, graph, po, out.state, gauge);
+    { StageTimer t("joint: known-calibration bound"); out.summary.rms_position_known_calibration = known_calibration_bound(L, graph, po, out.state, gauge); }
   SE3 T;
   if (gauge.kind == GaugeKind::kFitToNominal)
     T = fit_to_layout(out.sensors, L, opt.nominal_place.empty() ? nullptr : &opt.nominal_place);

@@ -6,6 +6,7 @@
 #include <array>
 
 #include "physics/rotation.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
@@ -369,6 +370,7 @@ double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
 }
 
 Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
+  StageTimer t("problem: information");
   const ParameterIndex& ix = index_;
   Eigen::MatrixXd F = Eigen::MatrixXd::Zero(ix.dimension(), ix.dimension());
   const bool calib = opt_.calibration != CalibrationLevel::kNone || estimates_chain();
@@ -597,6 +599,7 @@ void NetworkProblem::add_manifolds_and_priors(SolveBlocks* b) const {
 
 SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
   const int N = L_.num_sensors();
+  StageTimer tb("problem: build + solve");
   SolveBlocks b(problem_options());
   b.p = params_of(*x);
   b.chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
@@ -611,7 +614,11 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   ProgressCallback cb(so.progress);
   if (so.progress) o.callbacks.push_back(&cb);
   ceres::Solver::Summary sum;
-  ceres::Solve(o, &b.problem, &sum);
+  {
+    StageTimer t("problem: ceres::Solve");
+    ceres::Solve(o, &b.problem, &sum);
+  }
+  if (std::getenv("OPMLOC_CERES_REPORT")) std::fprintf(stderr, "%s\n", sum.FullReport().c_str());
 
   store(b.p, x);
   x->chain = b.chain;

@@ -10,6 +10,7 @@
 #include "estimation/edge_model.h"
 #include "estimation/gauge.h"
 #include "math/statistics.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
@@ -49,6 +50,7 @@ namespace {
 // median, at least 1 (a few faulty edges do not move it; a model error of the whole
 // array does).
 double robust_inflation(const Layout& L, const MeasurementGraph& G, const NetworkState& x) {
+  StageTimer t("faults: robust_inflation");
   std::vector<double> v;
   EdgeLinearization lin;
   for (const Edge& e : G.edges()) {
@@ -70,6 +72,7 @@ struct Work {
 };
 
 JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) {
+  StageTimer t("faults: solve (graph+joint)");
   const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
   if (previous) {
     jo.initial = previous->state.pose;
@@ -88,7 +91,9 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
     for (int s : w.moved) skip[s] = true;
     Diagnostic d;
     SplitTest t;
-    if (!find_moved(w.L, G, j->state, robust_inflation(w.L, G, j->state), skip, o, &d, &t)) return;
+    const double infl = robust_inflation(w.L, G, j->state);
+    const bool found = [&] { StageTimer st("faults: find_moved"); return find_moved(w.L, G, j->state, infl, skip, o, &d, &t); }();
+    if (!found) return;
     const int s = w.L.sensor_index(d.sensors[0], "moved").value;
     w.moved.push_back(s);
     w.moved_estimate.push_back(j->sensors[s]);
@@ -108,7 +113,9 @@ void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, Joint
   for (int round = 0; round < o.max_outlier_rounds; ++round) {
     const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
     std::vector<Diagnostic> found;
-    const std::vector<int> edges = find_outliers(w.L, G, j->state, robust_inflation(w.L, G, j->state), o, &found);
+    const double infl = robust_inflation(w.L, G, j->state);
+    StageTimer st("faults: find_outliers");
+    const std::vector<int> edges = find_outliers(w.L, G, j->state, infl, o, &found);
     if (edges.empty()) return;
     for (int k : edges) w.keep[G.edges()[k].measurement] = false;
     for (auto& d : found) d.repaired = true;
@@ -140,9 +147,9 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
 JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
                                  const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
   Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}};
-  JointResult j = solve(w, jo, nullptr);
-  remove_moved(w, jo, o, &j, diags);
-  remove_outliers(w, jo, o, &j, diags);
+  JointResult j = [&] { StageTimer t("faults: first solve"); return solve(w, jo, nullptr); }();
+  { StageTimer t("faults: remove_moved"); remove_moved(w, jo, o, &j, diags); }
+  { StageTimer t("faults: remove_outliers"); remove_outliers(w, jo, o, &j, diags); }
   const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == "swapped"; });
   if (!swapped) repair_swaps(L, o, &j, diags);
   for (size_t k = 0; k < w.moved.size(); ++k) {

@@ -11,6 +11,7 @@
 #include "network/faults.h"
 #include "io/file_util.h"
 #include "math/statistics.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
@@ -233,7 +234,7 @@ JointOptions joint_start(const Layout& L, const MeasurementGraph& graph, const P
 // opt.repair is off, then the raw data's estimate with the same diagnostics.
 JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const ChannelRepair& repair,
                            const PatentResult& patent, const LocalizeOptions& opt, std::vector<Diagnostic>* diags) {
-  const MeasurementGraph graph = MeasurementGraph::build(repair.start, repair.couplings, repair.mask);
+  const MeasurementGraph graph = [&] { StageTimer t("localize: graph build"); return MeasurementGraph::build(repair.start, repair.couplings, repair.mask); }();
   JointResult j =
       solve_with_diagnosis(L, repair, joint_start(repair.start, graph, patent, opt), opt.diagnosis, diags);
   if (opt.repair) return j;
@@ -288,9 +289,12 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   if (!opt.reference.empty()) layout.sensor_index(opt.reference, "reference");
   if (couplings_in.measurements.empty()) throw InputError("couplings: measurements: no measurements");
   CouplingSet couplings = couplings_in;
-  resolve(&couplings, layout, "couplings");
   PosesFile out;
-  count_evidence_once(&couplings, &out.diagnostics);
+  {
+    StageTimer t("localize: resolve + evidence");
+    resolve(&couplings, layout, "couplings");
+    count_evidence_once(&couplings, &out.diagnostics);
+  }
   out.frame = layout.frame;
   out.method = opt.method;
   PatentOptions po = opt.patent;
@@ -302,8 +306,8 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   if (opt.method == "patent" && po.propagation_draws <= 0) po.propagation_draws = kPatentPropagationDraws;
   if (opt.progress) opt.progress("patent", 0.0);
   const DiagnosisOptions dopt = opt.diagnosis;
-  const ChannelRepair repair = repair_channels(layout, couplings, dopt);
-  const PatentResult patent = patent_start(repair, po);
+  const ChannelRepair repair = [&] { StageTimer t("localize: repair_channels"); return repair_channels(layout, couplings, dopt); }();
+  const PatentResult patent = [&] { StageTimer t("localize: patent start"); return patent_start(repair, po); }();
   for (size_t k = 0; k < couplings.diagnostics.size(); ++k)  // what the acquisition saw
     out.diagnostics.push_back(diagnostic_from_json(couplings.diagnostics[k], "couplings: diagnostics[" + std::to_string(k) + "]"));
   out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
@@ -314,6 +318,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.summary["time_s"] = patent.summary.seconds;
     patent_consistency(layout, couplings, &out);
   } else {
+    StageTimer tj("localize: joint_estimate");
     const JointResult j = joint_estimate(layout, couplings, repair, patent, opt, &out.diagnostics);
     out.sensors = j.sensors;
     out.head_coils = j.head_coils;
