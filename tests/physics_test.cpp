@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <ceres/jet.h>
 
 #include "physics/coupling.h"
@@ -132,6 +134,56 @@ TEST(LoopField, JetsAreFiniteExactlyOnTheAxis) {
   }
   // dBx/dx on the axis equals -1/2 dBz/dz (div B = 0, axial symmetry).
   EXPECT_NEAR(B(0).v(0), -0.5 * B(2).v(2), 1e-9 * std::abs(B(2).v(2)));
+}
+
+namespace {
+// The Jet<3> gradient of loop_field (the reference the analytic one replaced).
+void jet_loop_gradient(const Vec3d& u, const Vec3d& d, Vec3d* B, Mat3d* G) {
+  using J3 = ceres::Jet<double, 3>;
+  const Vec3<J3> dj(J3(d(0), 0), J3(d(1), 1), J3(d(2), 2));
+  const Vec3<J3> b = loop_field<J3>(kA, kI, u, dj);
+  for (int r = 0; r < 3; ++r) {
+    (*B)(r) = b(r).a;
+    G->row(r) = b(r).v.transpose();
+  }
+}
+void expect_gradient_matches(const Vec3d& u, const Vec3d& d) {
+  Vec3d B, Bj;
+  Mat3d G, Gj;
+  loop_field_gradient(kA, kI, u, d, &B, &G);
+  jet_loop_gradient(u, d, &Bj, &Gj);
+  EXPECT_LE((B - Bj).norm(), 1e-14 * Bj.norm()) << "d = " << d.transpose();
+  EXPECT_LE((G - Gj).norm(), 1e-12 * Gj.norm()) << "d = " << d.transpose();
+  // Central differences of the value (independent of both derivative paths).
+  const double h = 1e-7 * std::max(d.norm(), kA);
+  Mat3d Gn;
+  for (int k = 0; k < 3; ++k) {
+    const Vec3d e = h * Vec3d::Unit(k);
+    Gn.col(k) = (loop_field<double>(kA, kI, u, Vec3d(d + e)) - loop_field<double>(kA, kI, u, Vec3d(d - e))) / (2 * h);
+  }
+  EXPECT_LE((G - Gn).norm(), 1e-6 * G.norm()) << "d = " << d.transpose();
+}
+}  // namespace
+
+TEST(LoopField, AnalyticGradientMatchesJetAndDifferencesAtRandomPoints) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> r(0.0075, 0.3);
+  for (int t = 0; t < 200; ++t) {
+    const Vec3d u = random_unit(rng);
+    expect_gradient_matches(u, r(rng) * random_unit(rng));
+  }
+}
+
+TEST(LoopField, AnalyticGradientMatchesJetOnAndNearTheAxisAndInThePlane) {
+  const Vec3d u = Vec3d(0.3, -0.2, 0.9).normalized();
+  const Vec3d w = u.unitOrthogonal();
+  for (double dist : {0.008, 0.03, 0.2}) {
+    expect_gradient_matches(u, dist * u);                            // on the axis exactly
+    expect_gradient_matches(u, -dist * u);
+    expect_gradient_matches(u, dist * u + 1e-9 * w);                 // next to it
+    expect_gradient_matches(u, dist * w);                            // in the loop's plane
+    expect_gradient_matches(u, Vec3d(dist * w + 1e-9 * dist * u));   // next to the plane
+  }
 }
 
 namespace {

@@ -4,8 +4,9 @@
 //
 //   C_ij = g_i A_i . B_j,   A_i = R_rcv a_i,   B_j = s_j R_src b_j(q),   q = R_src^T (p_rcv - p_src),
 //
-// b_j and its gradient G_j = db_j/dq come from coil_field<Jet<double, 3>> (the same code
-// the value uses); with left perturbations R -> Exp(d) R about the outer axes:
+// b_j and its gradient G_j = db_j/dq come from coil_field_gradient (loops: the scalar
+// expressions of loop_field differentiated in (rho, z) by a two-component dual number;
+// dipoles: coil_field<Jet<double, 3>>); with left perturbations R -> Exp(d) R about the outer axes:
 //   dC_ij/dp_rcv = g_i A_i^T R_src G_j R_src^T = -dC_ij/dp_src
 //   dC_ij/dd_rcv = g_i (A_i x B_j)^T
 //   dC_ij/dd_src = g_i A_i^T (R_src G_j R_src^T [p_rcv - p_src]x - [B_j]x)
@@ -47,18 +48,38 @@ struct CouplingDerivatives {
 /// Field b of coil `c` at the receiver cell centre q (source frame), averaged over the
 /// receiver's cell (points rotated by R_src_rcv), its gradient G = db/dq and
 /// H = sum_k w_k G_k [u_k]x (u_k the k-th cell point in the source frame; 0 for a point
-/// cell), from the Jet<3> field.
-inline void cell_field_gradient(const Coil& c, const Vec3d& q, const Mat3d& R_src_rcv, const ReceiverAxes& rcv,
-                                FieldModel model, Vec3d* b, Mat3d* G, Mat3d* H) {
-  using J3 = ceres::Jet<double, 3>;
-  auto field = [&](const Vec3d& x, Vec3d* bx, Mat3d* Gx) {
-    const Vec3<J3> xj(J3(x(0), 0), J3(x(1), 1), J3(x(2), 2));
+/// cell), from coil_field_gradient.
+/// Field b of coil `c` at p (source frame) and its gradient G = db/dp: the loops
+/// analytically (loop_field_gradient), a dipole through the Jet<3> of coil_field.
+inline void coil_field_gradient(const Coil& c, const Vec3d& p, FieldModel model, Vec3d* b, Mat3d* G) {
+  if (model == FieldModel::kDipole || c.type == CoilType::kDipole) {
+    using J3 = ceres::Jet<double, 3>;
+    const Vec3<J3> xj(J3(p(0), 0), J3(p(1), 1), J3(p(2), 2));
     const Vec3<J3> bj = coil_field<J3>(c, xj, model);
     for (int r = 0; r < 3; ++r) {
-      (*bx)(r) = bj(r).a;
-      Gx->row(r) = bj(r).v.transpose();
+      (*b)(r) = bj(r).a;
+      G->row(r) = bj(r).v.transpose();
     }
-  };
+    return;
+  }
+  const Vec3d d = p - c.offset;
+  const double I = c.turns * c.current;
+  if (c.type == CoilType::kLoop) {
+    loop_field_gradient(c.radius, I, c.axis, d, b, G);
+    return;
+  }
+  const Vec3d h = 0.5 * c.radius * c.axis;  // Helmholtz: two coaxial loops at +-radius/2
+  Vec3d b2;
+  Mat3d G2;
+  loop_field_gradient(c.radius, I, c.axis, Vec3d(d - h), b, G);
+  loop_field_gradient(c.radius, I, c.axis, Vec3d(d + h), &b2, &G2);
+  *b += b2;
+  *G += G2;
+}
+
+inline void cell_field_gradient(const Coil& c, const Vec3d& q, const Mat3d& R_src_rcv, const ReceiverAxes& rcv,
+                                FieldModel model, Vec3d* b, Mat3d* G, Mat3d* H) {
+  auto field = [&](const Vec3d& x, Vec3d* bx, Mat3d* Gx) { coil_field_gradient(c, x, model, bx, Gx); };
   if (!rcv.cell) {
     field(q, b, G);
     H->setZero();

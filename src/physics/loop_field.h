@@ -85,6 +85,74 @@ inline Vec3<T> loop_field(double a, double I, const Vec3<U>& u, const Vec3<T>& d
 
 /// Field (T) at r of a point dipole of moment `mom` (A m^2, vector) at the origin:
 /// B = mu0 / (4 pi |r|^5) (3 (mom.r) r - |r|^2 mom).
+// Forward-mode derivative in two variables (rho, z) with plain inline arithmetic: the
+// scalar part of the loop field differentiated without ceres::Jet's Eigen vector (the
+// field gradient of every Jacobian of the estimators goes through here).
+struct Dual2 {
+  double a = 0, dr = 0, dz = 0;
+  Dual2() = default;
+  Dual2(double v) : a(v) {}  // NOLINT: a constant, as Jet's T(x)
+  Dual2(double v, double r, double z) : a(v), dr(r), dz(z) {}
+  Dual2& operator+=(const Dual2& y) { a += y.a; dr += y.dr; dz += y.dz; return *this; }
+};
+inline Dual2 operator+(const Dual2& x, const Dual2& y) { return {x.a + y.a, x.dr + y.dr, x.dz + y.dz}; }
+inline Dual2 operator-(const Dual2& x, const Dual2& y) { return {x.a - y.a, x.dr - y.dr, x.dz - y.dz}; }
+inline Dual2 operator*(const Dual2& x, const Dual2& y) { return {x.a * y.a, x.dr * y.a + x.a * y.dr, x.dz * y.a + x.a * y.dz}; }
+inline Dual2 operator*(double k, const Dual2& x) { return {k * x.a, k * x.dr, k * x.dz}; }
+inline Dual2 operator*(const Dual2& x, double k) { return k * x; }
+inline Dual2 operator+(const Dual2& x, double k) { return {x.a + k, x.dr, x.dz}; }
+inline Dual2 operator+(double k, const Dual2& x) { return x + k; }
+inline Dual2 operator-(const Dual2& x, double k) { return {x.a - k, x.dr, x.dz}; }
+inline Dual2 operator-(double k, const Dual2& x) { return {k - x.a, -x.dr, -x.dz}; }
+inline Dual2 operator/(const Dual2& x, const Dual2& y) {
+  const double q = x.a / y.a, iy = 1.0 / y.a;
+  return {q, (x.dr - q * y.dr) * iy, (x.dz - q * y.dz) * iy};
+}
+inline Dual2 operator/(const Dual2& x, double k) { return (1.0 / k) * x; }
+inline Dual2 operator/(double k, const Dual2& y) {
+  const double q = k / y.a, g = -q / y.a;
+  return {q, g * y.dr, g * y.dz};
+}
+inline Dual2 sqrt(const Dual2& x) {
+  const double s = std::sqrt(x.a), h = 0.5 / s;
+  return {s, h * x.dr, h * x.dz};
+}
+inline double scalar_part(const Dual2& x) { return x.a; }
+
+/// Bz and F = B_rho / rho of a loop (radius a, current I) at cylindrical (rho, z): the
+/// scalar core of loop_field (same expressions), templated for Dual2.
+template <class T>
+inline void loop_field_cylindrical(double a, double I, const T& rho, const T& z, T* Bz, T* F) {
+  using std::sqrt;
+  const T alpha2 = (rho - a) * (rho - a) + z * z;
+  const T beta2 = (rho + a) * (rho + a) + z * z;
+  const T beta = sqrt(beta2);
+  const T m = 4.0 * a * rho / beta2;
+  const T kc = sqrt(alpha2) / beta;
+  T K, s;
+  loop_agm(m, kc, &K, &s);
+  const T pref = (kMu0 * I * a / kPi) * K / (alpha2 * beta);
+  *Bz = pref * (a + rho * m * s - (a + rho) * m * (1.0 + m * s) * 0.5);
+  *F = pref * (2.0 * a) * z * (1.0 - 2.0 * s + m * s) / beta2;
+}
+
+/// Field B of a loop (axis u, centre at the origin) at d and its gradient G = dB/dd,
+/// analytically from the cylindrical derivatives (B = Bz u + F rho_vec, rho_vec = d - z u):
+///   G = u (dBz/dz u + dBz/drho rho_hat)^T + rho_vec (dF/dz u + dF/drho rho_hat)^T + F (I - u u^T).
+/// On the axis (rho = 0) rho is held at 0 as in loop_field: the field is even in rho.
+inline void loop_field_gradient(double a, double I, const Vec3d& u, const Vec3d& d, Vec3d* B, Mat3d* G) {
+  const double z = u.dot(d);
+  const Vec3d rv = d - z * u;
+  const double rho2 = rv.squaredNorm();
+  const double rho = rho2 > 0.0 ? std::sqrt(rho2) : 0.0;
+  Dual2 Bz, F;
+  loop_field_cylindrical<Dual2>(a, I, Dual2(rho, 1.0, 0.0), Dual2(z, 0.0, 1.0), &Bz, &F);
+  *B = Bz.a * u + F.a * rv;
+  const Vec3d rhat = rho > 0.0 ? Vec3d(rv / rho) : Vec3d::Zero();
+  const Vec3d gBz = Bz.dz * u + Bz.dr * rhat, gF = F.dz * u + F.dr * rhat;
+  *G = u * gBz.transpose() + rv * gF.transpose() + F.a * (Mat3d::Identity() - u * u.transpose());
+}
+
 template <class T, class U>
 inline Vec3<T> dipole_field(const Vec3<U>& mom, const Vec3<T>& r) {
   using std::sqrt;
