@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "estimation/edge_model.h"
+#include "math/parallel_for.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -28,7 +29,7 @@ std::vector<SensorEdge> sensor_edges(const Layout& L, const MeasurementGraph& G,
     if (!emits && e.receiver != s) continue;
     linearize_edge(L, x, e, FieldModel::kExact, EdgeJacobians::kPoses, &lin);
     const auto& J = emits ? lin.J_src_geom : lin.J_rcv_pose;
-    out.push_back({&e, emits, J.transpose() * J, J.transpose() * lin.residual});
+    out.push_back({&e, emits, J.transpose().lazyProduct(J), J.transpose() * lin.residual});
   }
   std::stable_sort(out.begin(), out.end(),
                    [](const SensorEdge& a, const SensorEdge& b) { return a.edge->measurement < b.edge->measurement; });
@@ -49,7 +50,7 @@ double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vecto
       chi2 += lin.residual.squaredNorm();
       if (!jac) continue;
       const auto& J = e->receiver == s ? lin.J_rcv_pose : lin.J_src_geom;
-      *A += J.transpose() * J;
+      *A += J.transpose().lazyProduct(J);
       *b += J.transpose() * lin.residual;
     }
     return chi2;
@@ -157,11 +158,15 @@ SplitTest split_test(const Layout& L, const MeasurementGraph& G, const NetworkSt
 bool find_moved(const Layout& L, const MeasurementGraph& G, const NetworkState& x, double inflation,
                 const std::vector<bool>& skip, const DiagnosisOptions& o, Diagnostic* found, SplitTest* best) {
   std::vector<SplitTest> tests(L.num_sensors());
+  // One split test per sensor, independent of the others: on both cores.
+  parallel_for(L.num_sensors(), [&](int s) {
+    if (skip.empty() || !skip[s]) tests[s] = split_test(L, G, x, SensorIndex(s), inflation, o);
+  });
   std::vector<double> all;
   int who = -1, passing = 0;
   for (int s = 0; s < L.num_sensors(); ++s) {
     if (!skip.empty() && skip[s]) continue;
-    const SplitTest& t = tests[s] = split_test(L, G, x, SensorIndex(s), inflation, o);
+    const SplitTest& t = tests[s];
     all.push_back(t.statistic);
     if (!(t.statistic > t.threshold && t.separation > o.min_move_distance)) continue;
     ++passing;

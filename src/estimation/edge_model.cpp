@@ -30,7 +30,7 @@ void receiver_calibration(const Element& rcv, const Edge& e, const EdgeEnds& end
       J.block<1, 2>(row, cr.axis_tilt(i)) = D.axis_rot.row(row) * T;
     }
   }
-  out->J_rcv_calib.noalias() = e.noise.whitener() * J;
+  out->J_rcv_calib.noalias() = e.noise.whitener().lazyProduct(J);
 }
 
 void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
@@ -53,22 +53,22 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
       J.block<1, 2>(row, cs.coil_tilt(j)) = D.coil_rot.row(row) * T;
     }
   }
-  out->J_src_calib.noalias() = e.noise.whitener() * J;
+  out->J_src_calib.noalias() = e.noise.whitener().lazyProduct(J);
 }
 
 void geometry_columns(const Edge& e, const EdgeEnds& ends, const CouplingDerivatives& D,
                       EdgeLinearization* out) {
   const SmallMatrix& W = e.noise.whitener();
-  out->J_rcv_pose.noalias() = W * D.rcv_pose;
+  out->J_rcv_pose.noalias() = W.lazyProduct(D.rcv_pose);  // (small: no GEMM kernel)
   if (e.source.is_sensor()) {
     out->src_geom_size = 6;
-    out->J_src_geom.noalias() = W * D.src_pose;
+    out->J_src_geom.noalias() = W.lazyProduct(D.src_pose);
   } else if (e.source.is_head_coil()) {
     out->src_geom_size = 5;
     Eigen::Matrix<double, Eigen::Dynamic, 5, 0, 9, 5> G(e.entries(), 5);
     G.leftCols<3>() = D.src_pose.leftCols<3>();
     G.rightCols<2>() = D.coil_rot * tangent_basis(ends.coils.coil[0].axis);
-    out->J_src_geom.noalias() = W * G;
+    out->J_src_geom.noalias() = W.lazyProduct(G);
   } else {
     out->src_geom_size = 0;
     out->J_src_geom.resize(e.residuals(), 0);
@@ -137,8 +137,8 @@ void linearize_edge(const Layout& L, const Edge& e, const EdgeEnds& ends, FieldM
       Jc(i * e.m + j) = base / ends.chain[j];
       Jr(i * e.m + j) = base / ends.rcv_chain[j];
     }
-  out->J_chain.noalias() = e.noise.whitener() * Jc;
-  out->J_rcv_curvature.noalias() = e.noise.whitener() * Jr;
+  out->J_chain.noalias() = e.noise.whitener().lazyProduct(Jc);
+  out->J_rcv_curvature.noalias() = e.noise.whitener().lazyProduct(Jr);
   receiver_calibration(L.sensor(e.receiver), e, ends, D, out);
   source_calibration(L.element(e.source), e, ends, D, out);
 }

@@ -53,7 +53,7 @@ struct PairTerm {
     for (int a = 0; a < r.size(); ++a) res[a] = r(a);
     if (!J) return;
     if (w.squaredNorm() > 0) D.rcv_pose.rightCols<3>() = D.rcv_pose.rightCols<3>() * so3_left_jacobian(w);
-    const Eigen::Matrix<double, Eigen::Dynamic, 6, 0, 9, 6> Jw = noise.whitener() * D.rcv_pose;
+    const Eigen::Matrix<double, Eigen::Dynamic, 6, 0, 9, 6> Jw = noise.whitener().lazyProduct(D.rcv_pose);
     for (int a = 0; a < Jw.rows(); ++a)
       for (int k = 0; k < 6; ++k) J[a * 6 + k] = Jw(a, k);
   }
