@@ -156,6 +156,33 @@ static void BM_LocalizeJoint(benchmark::State& s) { joint_bench(s, true); }
 BENCHMARK(BM_JointSolve)->Arg(64)->Arg(128)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_LocalizeJoint)->Arg(64)->Arg(128)->Unit(benchmark::kMillisecond)->Iterations(3);
 
+// `opmloc localize` on a miscalibrated 128-sensor helmet (tolerances 3 %, 2 degrees; the
+// truth drawn within them), calibration none (Arg 0) or full (Arg 2): the diagnosis, the
+// fault loop, the covariance and, with none, the model-error inflation included.
+static void BM_LocalizeMiscalibrated128(benchmark::State& state) {
+  static const auto data = [] {
+    Tolerances t;
+    t.gain = t.moment = 0.03;
+    t.axis = t.coil_axis = 2.0 * kPi / 180;
+    Layout nominal = helmet_preset("adult128");
+    Layout truth = miscalibrate(perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 1), t, 1);
+    set_tolerances(&nominal, t);
+    set_tolerances(&truth, t);
+    CouplingSimOptions o;
+    o.noise_density = 200e-15;
+    o.window = 0.2;
+    return std::make_pair(nominal, simulate_couplings(truth, o));
+  }();
+  LocalizeOptions lo;
+  lo.calibration = state.range(0) == 2 ? CalibrationLevel::kFull : CalibrationLevel::kNone;
+  for (auto _ : state) {
+    PosesFile P = localize(data.first, data.second, lo);
+    benchmark::DoNotOptimize(P);
+  }
+  state.SetLabel(state.range(0) == 2 ? "calibrate full" : "calibrate none");
+}
+BENCHMARK(BM_LocalizeMiscalibrated128)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(2);
+
 // Demodulation of a 128-sensor tri-axial recording at 2 kHz (fdm, 0.2 s per source:
 // 25.6 s of recording, 384 channels). Reports the real-time factor on one core.
 static void BM_Demodulate128(benchmark::State& state) {
