@@ -16,7 +16,7 @@
 
 #include "io/file_util.h"
 #include "io/parallel.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 #include "math/statistics.h"
 
 namespace opmloc {

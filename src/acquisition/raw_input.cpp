@@ -11,7 +11,7 @@
 #include "io/fil_reader.h"
 #include "io/couplings_check.h"
 #include "io/file_util.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 

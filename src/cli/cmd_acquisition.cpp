@@ -9,7 +9,7 @@
 #include "acquisition/schedule.h"
 #include "cli/commands.h"
 #include "io/couplings_check.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 
 namespace opmloc::cli {
 

@@ -1,7 +1,7 @@
 // `opmloc track`.
 #include "acquisition/raw_input.h"
 #include "cli/commands.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 #include "tracking/tracker.h"
 
 namespace opmloc::cli {

@@ -7,7 +7,7 @@
 #include "io/couplings_fast.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 

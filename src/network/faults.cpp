@@ -12,6 +12,7 @@
 #include "estimation/edge_model.h"
 #include "estimation/gauge.h"
 #include "math/statistics.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
@@ -51,6 +52,7 @@ namespace {
 // median, at least 1 (a few faulty edges do not move it; a model error of the whole
 // array does).
 double robust_inflation(const Layout& L, const MeasurementGraph& G, const NetworkState& x) {
+  StageTimer t("faults: robust_inflation");
   std::vector<double> v;
   EdgeLinearization lin;
   for (const Edge& e : G.edges()) {
@@ -72,6 +74,7 @@ struct Work {
 };
 
 JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) {
+  StageTimer t("faults: solve (graph+joint)");
   const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
   if (previous) {
     jo.initial = previous->state.pose;
@@ -90,7 +93,9 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
     for (int s : w.moved) skip[s] = true;
     Diagnostic d;
     SplitTest t;
-    if (!find_moved(w.L, G, j->state, robust_inflation(w.L, G, j->state), skip, o, &d, &t)) return;
+    const double infl = robust_inflation(w.L, G, j->state);
+    const bool found = [&] { StageTimer st("faults: find_moved"); return find_moved(w.L, G, j->state, infl, skip, o, &d, &t); }();
+    if (!found) return;
     const int s = w.L.sensor_index(d.sensors[0], "moved").value;
     w.moved.push_back(s);
     w.moved_estimate.push_back(j->sensors[s]);
@@ -110,7 +115,9 @@ void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, Joint
   for (int round = 0; round < o.max_outlier_rounds; ++round) {
     const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
     std::vector<Diagnostic> found;
-    const std::vector<int> edges = find_outliers(w.L, G, j->state, robust_inflation(w.L, G, j->state), o, &found);
+    const double infl = robust_inflation(w.L, G, j->state);
+    StageTimer st("faults: find_outliers");
+    const std::vector<int> edges = find_outliers(w.L, G, j->state, infl, o, &found);
     if (edges.empty()) return;
     for (int k : edges) w.keep[G.edges()[k].measurement] = false;
     for (auto& d : found) d.repaired = true;
@@ -142,7 +149,7 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
 JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
                                  const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
   Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}};
-  JointResult j = solve(w, jo, nullptr);
+  JointResult j = [&] { StageTimer t("faults: first solve"); return solve(w, jo, nullptr); }();
   // Reversals the calibration absorbed (a coil turned by 180 degrees against a prior of
   // a few): undone, and everything solved again on the rewired data.
   if (std::vector<Diagnostic> rev = absorbed_reversals(repair.start, j.state, jo.calibration, o); !rev.empty()) {
@@ -155,8 +162,8 @@ JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, J
     once.absorbed_sigmas = HUGE_VAL;  // decided: never a second time
     return solve_with_diagnosis(L, rewired, jo, once, diags);
   }
-  remove_moved(w, jo, o, &j, diags);
-  remove_outliers(w, jo, o, &j, diags);
+  { StageTimer t("faults: remove_moved"); remove_moved(w, jo, o, &j, diags); }
+  { StageTimer t("faults: remove_outliers"); remove_outliers(w, jo, o, &j, diags); }
   const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == "swapped"; });
   if (!swapped) repair_swaps(L, o, &j, diags);
   for (size_t k = 0; k < w.moved.size(); ++k) {

@@ -13,7 +13,7 @@
 #include "estimation/gauge.h"
 #include "io/file_util.h"
 #include "io/parallel.h"
-#include "io/stage_timer.h"
+#include "math/stage_timer.h"
 #include "network/localize.h"
 #include "tracking/head_tracker.h"
 #include "tracking/model_pair.h"
