@@ -112,13 +112,24 @@ test "${PIPESTATUS[0]}" -eq 0
 import sys, warnings
 import numpy as np, scipy.io
 from mne.io.fieldtrip.utils import _create_info
+from mne.transforms import rotation3d_align_z_axis
 g = scipy.io.loadmat(sys.argv[1] + "/cgrad.mat", simplify_cells=True)["grad"]
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # "without an info dict from the original file": the point here
     info = _create_info({"label": list(g["label"]), "fsample": 1000.0, "grad": g}, None)
 loc = np.array([c["loc"] for c in info["chs"]])
 assert np.abs(loc[:, :3] - g["chanpos"]).max() < 1e-12, "MNE: positions"
-assert np.abs(loc[:, 9:12] - g["chanori"]).max() < 1e-12, "MNE: sensing axes"
+# MNE's reader replaces an orientation whose frame fails its own precision check (an axis
+# within round-off of -z) by the identity: those channels are MNE's, not the export's.
+def mne_frames(v):
+    try:
+        rotation3d_align_z_axis(v)
+        return True
+    except AssertionError:
+        return False
+good = np.array([mne_frames(v) for v in g["chanori"]])
+assert good.sum() >= len(good) - 2, "MNE: %d channels without a frame" % (len(good) - good.sum())
+assert np.abs(loc[good, 9:12] - g["chanori"][good]).max() < 1e-12, "MNE: sensing axes"
 assert all(c["unit"] == 112 for c in info["chs"]), "MNE: tesla"  # FIFF_UNIT_T
 print("MNE's FieldTrip reader: %d channels at chanpos along the calibrated chanori" % len(info["chs"]))
 PY

@@ -135,7 +135,7 @@ TEST(ContentHash, ChangesWithOneBitAndWithTheLength) {
 
 TEST(Recording, SidecarWithOnlyFnvStillReadsAndChangedSamplesAreRefused) {
   RecordingSimOptions o;
-  o.duration_per_source = 0.05;
+  o.duration_per_source = 0.1;  // at least one cycle of the lowest carrier (span_check.h)
   const SimulatedRecording rec = simulate_recording(helmet_preset("adult16"), o);
   const std::string dir = workdir("perf_tie");
   write_recording(dir, rec.info, rec.samples);

@@ -13,16 +13,6 @@ namespace {
 
 constexpr double kFloorT = 1e-18;  // T: identical below this whatever the channel's scale
 
-std::vector<std::pair<long, long>> merged(std::vector<std::pair<long, long>> iv) {
-  std::sort(iv.begin(), iv.end());
-  std::vector<std::pair<long, long>> out;
-  for (const auto& x : iv) {
-    if (!out.empty() && x.first <= out.back().second) out.back().second = std::max(out.back().second, x.second);
-    else out.push_back(x);
-  }
-  return out;
-}
-
 // Calls f(n) for every sample of [0, samples) outside the sorted, disjoint `blind`.
 template <class F>
 void for_seen(long samples, const std::vector<std::pair<long, long>>& blind, F f) {
@@ -191,7 +181,7 @@ ChannelHealth check_channel_health(const RecordingInfo& info, const std::vector<
     if (f.kind == "blind" && f.channel >= 0 && f.channel < C) blind[f.channel].push_back({f.start, f.stop});
   long dropouts = 0;
   for (int c = 0; c < C; ++c) {
-    blind[c] = merged(std::move(blind[c]));
+    blind[c] = merged_intervals(std::move(blind[c]));
     judge_channel(info, L, c, channel_runs(y, info.samples, C, c, blind[c], o), o, &h, &dropouts);
   }
   if (dropouts > 0)

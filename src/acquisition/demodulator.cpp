@@ -546,16 +546,6 @@ long uncovered(long a, long b, const std::vector<std::pair<long, long>>& iv) {
   return n;
 }
 
-std::vector<std::pair<long, long>> merged(std::vector<std::pair<long, long>> iv) {
-  std::sort(iv.begin(), iv.end());
-  std::vector<std::pair<long, long>> out;
-  for (const auto& x : iv) {
-    if (!out.empty() && x.first <= out.back().second) out.back().second = std::max(out.back().second, x.second);
-    else out.push_back(x);
-  }
-  return out;
-}
-
 }  // namespace
 
 void note_driven_exclusions(const RecordingInfo& info, DemodReport* rep) {
@@ -580,8 +570,8 @@ FlagSummary summarize_flags(const RecordingInfo& info) {
   for (const SampleFlag& f : info.flags)
     if (f.kind == "blind") blind[f.channel].push_back({f.start, f.stop});
   for (const Span& s : info.schedule) driven.push_back({s.start, s.stop});
-  for (auto& b : blind) b = merged(std::move(b));
-  driven = merged(std::move(driven));
+  for (auto& b : blind) b = merged_intervals(std::move(b));
+  driven = merged_intervals(std::move(driven));
   FlagSummary out;
   for (const SampleFlag& f : info.flags) {
     if (f.kind != "saturated" && f.kind != "nonlinear") continue;

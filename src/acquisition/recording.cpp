@@ -35,6 +35,16 @@ double drive_quadrature(const Drive& d, double n, double fs) {
          std::cos(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
 }
 
+std::vector<std::pair<long, long>> merged_intervals(std::vector<std::pair<long, long>> iv) {
+  std::sort(iv.begin(), iv.end());
+  std::vector<std::pair<long, long>> out;
+  for (const auto& x : iv) {
+    if (!out.empty() && x.first <= out.back().second) out.back().second = std::max(out.back().second, x.second);
+    else out.push_back(x);
+  }
+  return out;
+}
+
 std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info) {
   std::vector<std::vector<size_t>> groups;
   for (size_t si = 0; si < info.schedule.size(); ++si) {

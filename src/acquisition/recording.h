@@ -79,6 +79,9 @@ double drive_value(const Drive& d, double n, double fs);
 /// Its quadrature: the same drive 90 degrees behind, -cos(2 pi f n / fs + phase).
 double drive_quadrature(const Drive& d, double n, double fs);
 
+/// Sample intervals [start, stop) sorted and merged where they overlap or touch.
+std::vector<std::pair<long, long>> merged_intervals(std::vector<std::pair<long, long>> intervals);
+
 /// Groups of spans with identical [start, stop): sources that emit together.
 std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info);
 

@@ -58,6 +58,23 @@ inline void loop_agm(const T& m, const T& kc, T* K, T* s) {
   *s = sum;
 }
 
+/// Bz and F = B_rho / rho of a loop (radius a, current I) at cylindrical (rho, z): the
+/// scalar core of loop_field, templated for Dual2.
+template <class T>
+inline void loop_field_cylindrical(double a, double I, const T& rho, const T& z, T* Bz, T* F) {
+  using std::sqrt;
+  const T alpha2 = (rho - a) * (rho - a) + z * z;
+  const T beta2 = (rho + a) * (rho + a) + z * z;
+  const T beta = sqrt(beta2);
+  const T m = 4.0 * a * rho / beta2;
+  const T kc = sqrt(alpha2) / beta;
+  T K, s;
+  loop_agm(m, kc, &K, &s);
+  const T pref = (kMu0 * I * a / kPi) * K / (alpha2 * beta);
+  *Bz = pref * (a + rho * m * s - (a + rho) * m * (1.0 + m * s) * 0.5);
+  *F = pref * (2.0 * a) * z * (1.0 - 2.0 * s + m * s) / beta2;
+}
+
 /// Field (T) at d of a loop of radius `a` (m) with axis `u` (unit) and current `I` (A).
 /// Singular only on the wire itself.
 template <class T, class U>
@@ -70,21 +87,11 @@ inline Vec3<T> loop_field(double a, double I, const Vec3<U>& u, const Vec3<T>& d
   // On the axis exactly, rho has no derivative; the field is even in rho, so a constant
   // 0 gives the right value and the right first derivatives.
   const T rho = scalar_part(rho2) > 0.0 ? T(sqrt(rho2)) : T(0.0);
-  const T alpha2 = (rho - a) * (rho - a) + z * z;
-  const T beta2 = (rho + a) * (rho + a) + z * z;
-  const T beta = sqrt(beta2);
-  const T m = 4.0 * a * rho / beta2;
-  const T kc = sqrt(alpha2) / beta;
-  T K, s;
-  loop_agm(m, kc, &K, &s);
-  const T pref = (kMu0 * I * a / kPi) * K / (alpha2 * beta);
-  const T Bz = pref * (a + rho * m * s - (a + rho) * m * (1.0 + m * s) * 0.5);
-  const T F = pref * (2.0 * a) * z * (1.0 - 2.0 * s + m * s) / beta2;
+  T Bz, F;
+  loop_field_cylindrical(a, I, rho, z, &Bz, &F);
   return Bz * uT + F * rho_vec;
 }
 
-/// Field (T) at r of a point dipole of moment `mom` (A m^2, vector) at the origin:
-/// B = mu0 / (4 pi |r|^5) (3 (mom.r) r - |r|^2 mom).
 // Forward-mode derivative in two variables (rho, z) with plain inline arithmetic: the
 // scalar part of the loop field differentiated without ceres::Jet's Eigen vector (the
 // field gradient of every Jacobian of the estimators goes through here).
@@ -119,22 +126,6 @@ inline Dual2 sqrt(const Dual2& x) {
 }
 inline double scalar_part(const Dual2& x) { return x.a; }
 
-/// Bz and F = B_rho / rho of a loop (radius a, current I) at cylindrical (rho, z): the
-/// scalar core of loop_field (same expressions), templated for Dual2.
-template <class T>
-inline void loop_field_cylindrical(double a, double I, const T& rho, const T& z, T* Bz, T* F) {
-  using std::sqrt;
-  const T alpha2 = (rho - a) * (rho - a) + z * z;
-  const T beta2 = (rho + a) * (rho + a) + z * z;
-  const T beta = sqrt(beta2);
-  const T m = 4.0 * a * rho / beta2;
-  const T kc = sqrt(alpha2) / beta;
-  T K, s;
-  loop_agm(m, kc, &K, &s);
-  const T pref = (kMu0 * I * a / kPi) * K / (alpha2 * beta);
-  *Bz = pref * (a + rho * m * s - (a + rho) * m * (1.0 + m * s) * 0.5);
-  *F = pref * (2.0 * a) * z * (1.0 - 2.0 * s + m * s) / beta2;
-}
 
 /// Field B of a loop (axis u, centre at the origin) at d and its gradient G = dB/dd,
 /// analytically from the cylindrical derivatives (B = Bz u + F rho_vec, rho_vec = d - z u):
@@ -153,6 +144,8 @@ inline void loop_field_gradient(double a, double I, const Vec3d& u, const Vec3d&
   *G = u * gBz.transpose() + rv * gF.transpose() + F.a * (Mat3d::Identity() - u * u.transpose());
 }
 
+/// Field (T) at r of a point dipole of moment `mom` (A m^2, vector) at the origin:
+/// B = mu0 / (4 pi |r|^5) (3 (mom.r) r - |r|^2 mom).
 template <class T, class U>
 inline Vec3<T> dipole_field(const Vec3<U>& mom, const Vec3<T>& r) {
   using std::sqrt;
