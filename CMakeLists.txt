@@ -152,7 +152,7 @@ if(OPMLOC_BUILD_PYTHON)
   set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python for the bindings")
   find_package(pybind11 CONFIG REQUIRED)
   pybind11_add_module(opmloc_python NO_EXTRAS src/python/bindings.cpp)
-  target_link_libraries(opmloc_python PRIVATE opmloc_tracking opmloc_network opmloc_layouts opmloc_acquisition)
+  target_link_libraries(opmloc_python PRIVATE opmloc_tracking opmloc_planning opmloc_network opmloc_layouts opmloc_acquisition)
   set_target_properties(opmloc_python PROPERTIES OUTPUT_NAME _core
     LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python/opmloc)
   file(GLOB OPMLOC_PY_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/opmloc/*.py)

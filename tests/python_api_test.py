@@ -119,6 +119,24 @@ class Commands(unittest.TestCase):
             self.assertEqual(json.load(f)["spans"], s["spans"])
         self.assertTrue(os.path.exists(os.path.join(self.tmp, "w", "waveforms.json")))
 
+    def test_plan_emits_several_sources_at_once_and_predicts_its_bound(self):
+        out = os.path.join(self.tmp, "plan.json")
+        nominal, _ = opmloc.layout("adult16", head_coils=3, seed=4)  # head coils emit in every group
+        s = opmloc.plan(nominal, target_position=150e-6, target_axis=np.deg2rad(0.5), output=out)
+        p = s["plan"]
+        self.assertLessEqual(p["rms_position"], 150e-6)
+        self.assertTrue(p["targets_met"])
+        together = {}
+        for x in s["spans"]:
+            together.setdefault((x["t_start"], x["t_stop"]), []).append(x["source"])
+        self.assertGreater(max(len(v) for v in together.values()), 1)  # sources at once
+        self.assertAlmostEqual(max(x["t_stop"] for x in s["spans"]), p["duration"], places=9)
+        self.assertLess(p["duration"], p["sequential_duration"])
+        with open(out) as f:
+            self.assertEqual(json.load(f)["plan"], p)
+        with self.assertRaisesRegex(opmloc.InputError, "target_position"):
+            opmloc.plan(nominal, target_position=-1.0)
+
     def test_export_writes_the_fieldtrip_and_fil_files(self):
         import scipy.io
         p = opmloc.localize(NOMINAL, NOISY)

@@ -33,7 +33,7 @@ from . import _core
 from ._core import InputError
 from ._version import __version__
 
-__all__ = ["layout", "couplings", "simulate", "schedule", "demodulate", "read_raw", "localize", "crb", "track",
+__all__ = ["layout", "couplings", "simulate", "schedule", "plan", "demodulate", "read_raw", "localize", "crb", "track",
            "export", "InputError", "__version__"]
 
 # "--noise-density: ..." (a library message written for the command line) -> "noise_density: ...".
@@ -555,6 +555,63 @@ def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_sourc
                                        _text(motion or "", "motion"),
                                        0.0 if duration is None else _number(duration, "duration"), bar.callback())
     return samples, json.loads(info)
+
+
+@_input_errors
+def plan(layout, *, target_position=100e-6, target_axis=np.deg2rad(0.1), calibrate="none", noise_density=200e-15,
+         ambient="shielded", band=None, max_duration=0.0, output=None, verbose=None):
+    """The shortest drive program that meets the targets (``opmloc plan``, docs/plan.md).
+
+    Several sources emit at once, each coil on its own carrier; a spread subset of the
+    sensors emits, the others only receive; the prediction is the Cramer-Rao bound of the
+    program (Bayesian with the layout's tolerances when calibrating).
+
+    Parameters
+    ----------
+    layout : str | os.PathLike | dict
+        The nominal opmloc.layout/1.
+    target_position : float
+        RMS position bound to reach (m).
+    target_axis : float
+        RMS sensing-axis bound to reach (rad).
+    calibrate : str
+        ``"none"``, ``"gains"`` or ``"full"``: the bound of the calibrated problem.
+    noise_density : float
+        White noise per axis (T/sqrt(Hz)).
+    ambient : str
+        ``"shielded"``, ``"unshielded"`` or ``"none"`` (the guard at the line harmonics).
+    band : tuple of float or None
+        (lo, hi) Hz kept free of carriers (the brain band).
+    max_duration : float
+        > 0: the best bound within this many seconds instead.
+    output : str or os.PathLike or None
+        Also write the schedule file there (atomically).
+    verbose : bool | str | int | None
+        Verbosity, as in MNE.
+
+    Returns
+    -------
+    dict
+        The opmloc.schedule/1 document; ``plan`` holds the prediction (``duration`` s,
+        ``rms_position`` m, ``rms_sensing_axis`` rad, ``targets_met``, ...).
+
+    Raises
+    ------
+    InputError
+        A malformed layout, a target or option out of range, an unwritable output.
+
+    Examples
+    --------
+    >>> s = opmloc.plan("nominal.json", calibrate="full", output="plan.json")
+    >>> s["plan"]["duration"], s["plan"]["rms_position"]
+    """
+    _level(verbose)
+    lo, hi = (0.0, 0.0) if band is None else (_number(band[0], "band"), _number(band[1], "band"))
+    doc = _core.plan(_document(layout, "layout"), _number(target_position, "target_position"),
+                     _number(target_axis, "target_axis"), _text(calibrate, "calibrate"),
+                     _number(noise_density, "noise_density"), _text(ambient, "ambient"), lo, hi,
+                     _number(max_duration, "max_duration"), _optional_path(output, "output"))
+    return json.loads(doc)
 
 
 @_input_errors

@@ -12,6 +12,7 @@
 #include "acquisition/raw_input.h"
 #include "acquisition/recording_simulator.h"
 #include "acquisition/schedule.h"
+#include "planning/plan.h"
 #include "estimation/crb.h"
 #include "io/exports.h"
 #include "io/fif_reader.h"
@@ -234,6 +235,26 @@ py::tuple layout_(const std::string& preset, int external_sources, int head_coil
   return py::make_tuple(layout_to_json(nominal).dump(), layout_to_json(truth).dump());
 }
 
+// The shortest drive program meeting the targets (as `opmloc plan`); the schedule file
+// written when `output` names one.
+std::string plan_(const std::string& layout, double target_position, double target_axis, const std::string& calibrate,
+                  double noise_density, const std::string& ambient, double band_lo, double band_hi, double max_duration,
+                  const std::string& output) {
+  const Layout L = layout_of(layout);
+  PlanOptions o;
+  o.target_position = target_position;
+  o.target_axis = target_axis;
+  o.calibration = calibration_level(calibrate, "calibrate");
+  o.noise_density = noise_density;
+  o.ambient = ambient;
+  o.band_lo = band_lo;
+  o.band_hi = band_hi;
+  o.max_duration = max_duration;
+  const PlanResult r = plan_drives(L, o);
+  if (!output.empty()) write_schedule(output, r.schedule);
+  return schedule_to_json(r.schedule).dump();
+}
+
 // The drive program of an acquisition (as `opmloc schedule`); waveforms written when
 // `waveforms` names a directory, the schedule file when `output` names one.
 std::string schedule_(const std::string& layout, const std::string& protocol, const std::string& ambient,
@@ -398,6 +419,7 @@ PYBIND11_MODULE(_core, m) {
   m.def("demodulate_vendor", &demodulate_vendor_);
   m.def("layout", &layout_);
   m.def("schedule", &schedule_);
+  m.def("plan", &plan_);
   m.def("export_poses", &export_);
   m.def("track", &track_);
   m.attr("version") = kVersion;
