@@ -77,7 +77,7 @@ Command register_plan(CLI::App& app) {
                                                      "(0: flat)")->capture_default_str();
   c->add_option("--sample-rate", o->plan.sample_rate, "Hz")->capture_default_str();
   c->add_option("--settle-ms", o->settle_ms, "ms left out after each switch")->capture_default_str();
-  c->add_option("--linear-range", o->plan.linear_range, "T, receivers' linear range")->capture_default_str();
+  auto* range = c->add_option("--linear-range", o->plan.linear_range, "T, receivers' linear range (default: the layout's, else 4e-9)");
   c->add_option("--headroom", o->plan.headroom, "fraction of the linear range the drives may use at a receiver "
                                                 "(predicted at the nominal layout)")->capture_default_str();
   c->add_option("--min-amplitude", o->plan.min_amplitude, "drives turned down to this fraction of nominal at most "
@@ -87,11 +87,13 @@ Command register_plan(CLI::App& app) {
   c->add_option("--max-duration", o->plan.max_duration, "s: the best bound within this time instead");
   c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
   c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
-  return {c, [o] {
+  return {c, [o, range] {
             check_output(o->output, {o->layout});
             if (!o->waveforms.empty()) check_output(o->waveforms, {o->layout});
             const Layout L = read_layout_within_limits(o->layout);
             PlanOptions p = o->plan;
+            if (range->count() == 0 && !L.sensors().empty() && L.sensors().front().model.linear_range)
+              p.linear_range = *L.sensors().front().model.linear_range;
             if (!(o->target_um > 0)) throw InputError("--target-position-um: must be positive");
             if (!(o->target_deg > 0)) throw InputError("--target-axis-deg: must be positive");
             p.target_position = o->target_um * 1e-6;
