@@ -51,8 +51,14 @@ struct CouplingDerivatives {
 /// cell), from coil_field_gradient.
 /// Field b of coil `c` at p (source frame) and its gradient G = db/dp: the loops
 /// analytically (loop_field_gradient), a dipole through the Jet<3> of coil_field.
+/// The analytic loop path is off (kAnalyticLoopGradient): with it, `localize` failed on a
+/// 128-sensor plan recording (every sensor implausible, no convergence) that the Jet path
+/// localizes at its bound; its unit tests against the Jet path pass, so the case that
+/// differs is still to be found (issue 25).
+inline constexpr bool kAnalyticLoopGradient = false;
+
 inline void coil_field_gradient(const Coil& c, const Vec3d& p, FieldModel model, Vec3d* b, Mat3d* G) {
-  if (model == FieldModel::kDipole || c.type == CoilType::kDipole) {
+  if (!kAnalyticLoopGradient || model == FieldModel::kDipole || c.type == CoilType::kDipole) {
     using J3 = ceres::Jet<double, 3>;
     const Vec3<J3> xj(J3(p(0), 0), J3(p(1), 1), J3(p(2), 2));
     const Vec3<J3> bj = coil_field<J3>(c, xj, model);
