@@ -239,22 +239,34 @@ static void BM_Simulate128(benchmark::State& state) {
 }
 BENCHMARK(BM_Simulate128)->Unit(benchmark::kMillisecond)->Iterations(1);
 
-// Tracking 128 sensors with 3 fixed external coil sets (fdm, nod), 10 s at 2 kHz: sliding
-// 0.2 s windows every 0.1 s, demodulation + EKF updates; reports the real-time factor.
-static void BM_Track128(benchmark::State& state) {
-  static Layout truth = [] {
-    Layout L = helmet_preset("adult128");
-    add_external_sources(&L, 3);
-    return L;
-  }();
-  static const SimulatedRecording rec = [] {
+// The tracking input of BM_Track128 and BM_TrackJobs128: 128 sensors, 3 fixed external
+// coil sets emitting continuously (fdm), 10 s of nodding at 2 kHz; built once.
+struct Track128Input {
+  Layout truth;
+  SimulatedRecording rec;
+};
+static const Track128Input& track128_input() {
+  static const Track128Input in = [] {
+    Track128Input x;
+    x.truth = helmet_preset("adult128");
+    add_external_sources(&x.truth, 3);
     RecordingSimOptions o;
     o.duration = 10;
     o.continuous_fixed_sources = true;
     MotionSpec m;
-    o.layout_at = [m](double t) { return moved_layout(truth, m, t); };
-    return simulate_recording(truth, o);
+    const Layout& L = x.truth;
+    o.layout_at = [m, &L](double t) { return moved_layout(L, m, t); };
+    x.rec = simulate_recording(x.truth, o);
+    return x;
   }();
+  return in;
+}
+
+// Tracking 128 sensors with 3 fixed external coil sets (fdm, nod), 10 s at 2 kHz: sliding
+// 0.2 s windows every 0.1 s, demodulation + EKF updates; reports the real-time factor.
+static void BM_Track128(benchmark::State& state) {
+  const Layout& truth = track128_input().truth;
+  const SimulatedRecording& rec = track128_input().rec;
   TrackerOptions t;
   for (auto _ : state) {
     TrackResult r = track_recording(truth, rec.info, rec.samples, t);
@@ -328,19 +340,8 @@ static void BM_CouplingsParse128(benchmark::State& state) {
 BENCHMARK(BM_CouplingsParse128)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 static void BM_TrackJobs128(benchmark::State& state) {
-  static Layout truth = [] {
-    Layout L = helmet_preset("adult128");
-    add_external_sources(&L, 3);
-    return L;
-  }();
-  static const SimulatedRecording rec = [] {
-    RecordingSimOptions o;
-    o.duration = 10;
-    o.continuous_fixed_sources = true;
-    MotionSpec m;
-    o.layout_at = [m](double t) { return moved_layout(truth, m, t); };
-    return simulate_recording(truth, o);
-  }();
+  const Layout& truth = track128_input().truth;
+  const SimulatedRecording& rec = track128_input().rec;
   TrackerOptions t;
   t.demod.jobs = static_cast<int>(state.range(0));
   for (auto _ : state) {
