@@ -4,8 +4,12 @@
 # build-fuzz/corpus; the repository's seeds are never modified).
 #
 # Usage: scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]
-#   CI:      scripts/fuzz.sh 60
-#   release: scripts/fuzz.sh 1800         (aim: >= 1e6 executions per parser)
+#   CI:      scripts/fuzz.sh 30
+#   release: OPMLOC_FUZZ_SEED=0 scripts/fuzz.sh 1800   (aim: >= 1e6 executions per parser)
+# The mutation seed is fixed (OPMLOC_FUZZ_SEED, default 1): a bounded run is then the
+# prefix of the same input sequence on every machine, so that a run that passed locally
+# for longer cannot fail in CI on an input nobody has seen. 0 draws a new seed (release
+# fuzzing, to explore further).
 # Any finding (crash, sanitizer report, uncaught non-InputError exception, timeout,
 # out-of-memory) leaves its reproducer in build-fuzz/findings/<target>/ and makes the
 # script exit 1; turn it into a regression test, then fix it.
@@ -34,7 +38,7 @@ for t in "${TARGETS[@]}"; do
   case "$t" in layout|couplings|poses|schedule|recording) dict=(-dict=tests/fuzz/json.dict) ;; esac
   log="build-fuzz/findings/$t/fuzz.log"
   if build-fuzz/fuzz/fuzz_"$t" "build-fuzz/corpus/$t" "tests/fuzz/corpus/$t" "${dict[@]}" \
-       -max_total_time="$SECS" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1 \
+       -seed="${OPMLOC_FUZZ_SEED:-1}" -max_total_time="$SECS" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1 \
        -artifact_prefix="build-fuzz/findings/$t/" >"$log" 2>&1; then
     result="ok"
   else

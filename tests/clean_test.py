@@ -139,6 +139,57 @@ def main():
     every = mne.Epochs(filtered, events, tmin=0, tmax=0.4, baseline=None, reject_by_annotation=False, preload=True)
     assert len(every) == len(events) and len(kept) < len(every)
     print(f"[ clean fif ] ok; epochs: {len(kept)} of {len(every)} clear of every BAD_ annotation")
+    fil_input(p, orig, clean, names, layout, meg)
+
+
+def fil_input(p, orig, clean, names, layout, meg):
+    """The same recording as a FIL/BIDS one (fT, big-endian float32, one channel marked
+    bad): `clean` writes a new FIF whose samples and annotations are those of the FIF
+    input's clean, with the layout's positions as loc; the three input files unchanged."""
+    root = p("sub-01_task-loc")
+    x = orig.get_data().T
+    units = np.array([1e15] * len(names) + [1.0])
+    (x * units).astype(">f4").tofile(root + "_meg.bin")
+    bad = names[-1]  # a layout channel: left as it is, and listed as bad
+    with open(root + "_channels.tsv", "w") as f:
+        f.write("name\ttype\tunits\tstatus\n")
+        for n in names:
+            f.write(f"{n}\tMEGMAG\tfT\t{'bad' if n == bad else 'good'}\n")
+        f.write("STI101\tTRIG\tV\tgood\n")
+    with open(root + "_meg.json", "w") as f:
+        json.dump({"SamplingFrequency": orig.info["sfreq"], "PowerLineFrequency": 50}, f)
+    digests = {e: hashlib.sha256(open(root + e, "rb").read()).hexdigest() for e in ("_meg.bin", "_channels.tsv", "_meg.json")}
+    run("clean", root + "_meg.bin", "--layout", p("layout_ch.json"), "--schedule", p("rec", "schedule.json"),
+        "--trigger", "STI101", "--output", p("clean_fil_raw.fif"))
+    for e, d in digests.items():
+        assert hashlib.sha256(open(root + e, "rb").read()).hexdigest() == d, f"{e} changed"
+    got = mne.io.read_raw_fif(p("clean_fil_raw.fif"), preload=True)
+    assert got.ch_names == clean.ch_names and got.info["bads"] == [bad], (got.ch_names[:3], got.info["bads"])
+    assert got.info["sfreq"] == clean.info["sfreq"] and got.info["line_freq"] == 50
+    assert mne.pick_types(got.info, meg=True, exclude=[]).tolist() == meg.tolist(), "the magnetometers"
+    assert got.get_channel_types()[-1] == "stim"
+    # The same cleaned samples (the bad channel's sensor apart: the bad axis not cleaned,
+    # the sensor's response identified without it), float32 storage apart.
+    sid = bad.rsplit("-", 1)[0]
+    good = [k for k in meg if not got.ch_names[k].startswith(sid + "-")]
+    np.testing.assert_allclose(got.get_data(picks=good), clean.get_data(picks=good), rtol=0, atol=2e-15)
+    k_bad = got.ch_names.index(bad)
+    np.testing.assert_allclose(got.get_data(picks=[k_bad]), orig.get_data(picks=[k_bad]), rtol=1e-6, atol=1e-18)
+    # The same annotations (FIF onsets count from the file's first sample, here 0).
+    def listed(raw):
+        return [(a["onset"] - raw.first_time, a["duration"], a["description"], tuple(a["ch_names"]))
+                for a in raw.annotations if not any(c.startswith(sid + "-") for c in a["ch_names"])]
+    want, have = listed(clean), listed(got)
+    assert len(have) == len(want) and all(h[2:] == w[2:] and abs(h[0] - w[0]) < 1e-4 and abs(h[1] - w[1]) < 1e-4
+                                          for h, w in zip(have, want)), (have[:2], want[:2])
+    # loc: the layout's nominal position and sensing axis (ez) of each magnetometer.
+    sensors = {s["id"]: s for s in layout["sensors"]}
+    ch = got.info["chs"][0]
+    s0 = sensors[names[0].rsplit("-", 1)[0]]
+    np.testing.assert_allclose(ch["loc"][:3], s0["position"], atol=1e-6)
+    assert abs(np.linalg.norm(ch["loc"][9:12]) - 1) < 1e-6 and abs(np.dot(ch["loc"][3:6], ch["loc"][9:12])) < 1e-6
+    print(f"[ clean fil ] {len(got.ch_names)} channels, {len(have)} annotations, bads {got.info['bads']}: "
+          f"the FIF input's clean, within float32")
 
 
 if __name__ == "__main__":

@@ -540,4 +540,17 @@ TEST(Hardening2, AFifDataSkipTagCannotCostGigabytes) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("FIFF_DATA_SKIP"), std::string::npos) << e.what();
   }
+  // The limit counts values (samples x channels, 4e6: 32 MB), not samples: a gap just
+  // under it is filled, one just over it refused.
+  const FifRaw F = parse_fif_raw(f, "seed.fif");
+  const long nch = static_cast<long>(F.channels.size());
+  const long ns = i32(buf + 8) / (fif_sample_bytes(i32(buf + 4)) * nch);
+  auto with_gap = [&](long k) {
+    const std::string sk = be(301) + be(3) + be(4) + be(0) + be(static_cast<int32_t>(k));
+    return f.substr(0, buf + buf_len) + sk + f.substr(buf, buf_len) + f.substr(buf + buf_len);
+  };
+  const long k_over = 4'000'000 / (nch * ns) + 1, k_under = 4'000'000 / (nch * ns) - 1;
+  ASSERT_GT(k_under * ns, 10 * F.samples + 10 * ns) << "the seed is too long for this case";
+  EXPECT_EQ(parse_fif_raw(with_gap(k_under), "under.fif").samples, F.samples + ns + k_under * ns);
+  EXPECT_THROW(parse_fif_raw(with_gap(k_over), "over.fif"), InputError);
 }

@@ -1,9 +1,11 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/fif_writer.h"
 #include "io/helmet_presets.h"
 #include "io/layout.h"
 #include "test_util.h"
@@ -189,4 +191,43 @@ TEST(Cli, MissingFileGivesOneLineAndNonZeroExit) {
   const int rc = run_cli("couplings --layout /nonexistent/L.json --output " + testing::TempDir() + "/c_missing.json", &err);
   EXPECT_EQ(rc, 2);
   EXPECT_EQ(err, "opmloc: /nonexistent/L.json: cannot open file for reading\n");
+}
+
+// A new FIF file (a FIL recording cleaned): what the reader gets back is what was written
+// (names longer than the struct's 15 characters through the extended channel info,
+// float32 samples, calibration), and bad input is refused by name.
+TEST(FifWriter, NewFileReadsBackWithLongNamesAndFloat32Samples) {
+  NewFifRaw f;
+  f.sample_rate = 1200;
+  f.line_frequency = 60;
+  const std::vector<std::string> names{"G2-17-TAN", "a-channel-name-of-24-chs", "TRIG1"};
+  for (size_t k = 0; k < names.size(); ++k) {
+    FifChannel c;
+    c.name = names[k];
+    c.kind = k < 2 ? 1 : 3;
+    c.unit = k < 2 ? 112 : 107;
+    c.coil_type = k < 2 ? 8002 : 0;
+    c.cal = k == 2 ? 0.5f : 1.0f;
+    c.loc[2] = 0.09f;
+    f.channels.push_back(c);
+  }
+  f.samples = 2500;  // three data buffers of at most one second
+  std::vector<double> x(f.samples * names.size());
+  for (size_t i = 0; i < x.size(); ++i) x[i] = (i % 3 == 2 ? 5.0 : 1e-12) * std::sin(0.01 * static_cast<double>(i));
+  f.data = &x;
+  f.bads = {"G2-17-TAN"};
+  const std::string bytes = new_fif_raw(f, {{0.5, 0.25, "BAD_x", {"G2-17-TAN"}}}, "new.fif");
+  const FifRaw back = parse_fif_raw(bytes, "new.fif");
+  ASSERT_EQ(back.channels.size(), names.size());
+  for (size_t k = 0; k < names.size(); ++k) EXPECT_EQ(back.channels[k].name, names[k]);
+  EXPECT_EQ(back.channels[0].coil_type, 8002);
+  EXPECT_FLOAT_EQ(back.channels[0].loc[2], 0.09f);
+  EXPECT_EQ(back.sample_rate, 1200);
+  ASSERT_EQ(back.samples, f.samples);
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_NEAR(back.data[i], x[i], 1e-7 * std::abs(x[i]) + 1e-30) << i;
+  f.channels[1].name = "has:colon";
+  EXPECT_THROW(new_fif_raw(f, {}, "new.fif"), InputError);
+  f.channels[1].name = "ok";
+  f.samples = 10;
+  EXPECT_THROW(new_fif_raw(f, {}, "new.fif"), InputError);
 }

@@ -4,11 +4,13 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <mutex>
 #include <set>
 
 #include <Eigen/Dense>
 
 #include "io/file_util.h"
+#include "io/parallel.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -224,17 +226,27 @@ Eigen::MatrixXd window_samples(const Design& d, const FitContext& cx, std::vecto
   return Y;
 }
 
+// One fit's phase observation of a drive (the response's data), kept per window so that
+// the sums are made in window order whatever the number of threads.
+struct PhaseObs {
+  const std::string* sensor;
+  double frequency, I, Q, weight;
+};
+struct FitCounts {
+  long fits = 0, skipped = 0;
+};
+
 // Least squares of every channel on the window's design; excluded samples by rank-one
-// downdates. Phase sums of the fits into `phases` (the response's data).
-WindowFit fit_window(const Design& d, const Window& w, const FitContext& cx, const CleanOptions& o, Phases* phases,
-                     CleanReport* rep) {
+// downdates. The fits' phase observations into `phases`.
+WindowFit fit_window(const Design& d, const Window& w, const FitContext& cx, const CleanOptions& o,
+                     std::vector<PhaseObs>* phases, FitCounts* rep) {
   const int C = static_cast<int>(cx.info.channels.size());
   WindowFit out;
   out.coef = Eigen::MatrixXd::Zero(2 * d.nd, C);
   out.sigma = Eigen::MatrixXd::Zero(w.drives.size(), C);
   out.ok.assign(C, 0);
   if (!d.ok) {
-    rep->channel_fits_skipped += C;
+    rep->skipped += C;
     return out;
   }
   std::vector<std::vector<long>> excl;
@@ -244,7 +256,7 @@ WindowFit fit_window(const Design& d, const Window& w, const FitContext& cx, con
   for (int c = 0; c < C; ++c) {
     const long nvalid = d.kept - static_cast<long>(excl[c].size());
     if (nvalid < o.demod.min_valid_fraction * d.kept || nvalid <= d.p + 2) {
-      ++rep->channel_fits_skipped;
+      ++rep->skipped;
       continue;
     }
     Eigen::VectorXd beta;
@@ -258,7 +270,7 @@ WindowFit fit_window(const Design& d, const Window& w, const FitContext& cx, con
       bool seen = true;
       for (int j = 0; j < 2 * d.nd; ++j) seen = seen && Gc(j, j) >= kMinColumnEnergy * d.G(j, j);
       if (!seen) {
-        ++rep->channel_fits_skipped;
+        ++rep->skipped;
         continue;
       }
       Eigen::LDLT<Eigen::MatrixXd> part(Gc);
@@ -268,18 +280,18 @@ WindowFit fit_window(const Design& d, const Window& w, const FitContext& cx, con
     }
     const double s2 = (yy(c) - beta.dot(XtY.col(c))) / static_cast<double>(nvalid - d.p);
     if (!beta.allFinite() || !std::isfinite(s2)) {
-      ++rep->channel_fits_skipped;
+      ++rep->skipped;
       continue;
     }
     out.coef.col(c) = beta.head(2 * d.nd);
     out.ok[c] = 1;
-    ++rep->channel_fits;
+    ++rep->fits;
     const std::string& sensor = cx.info.channels[c].sensor;
     for (size_t j = 0; j < w.drives.size(); ++j) {
       const int i0 = 2 * static_cast<int>(j) * w.env;  // the envelope's mean
       const double v = s2 * 0.5 * ((*cinv)(i0, i0) + (*cinv)(i0 + 1, i0 + 1));
       out.sigma(j, c) = std::sqrt(std::max(0.0, v));
-      if (v > 0) (*phases)[sensor][w.drives[j]->frequency].add(beta(i0), beta(i0 + 1), 1.0 / v);
+      if (v > 0) phases->push_back({&sensor, w.drives[j]->frequency, beta(i0), beta(i0 + 1), 1.0 / v});
     }
   }
   return out;
@@ -389,38 +401,55 @@ struct SensorPlan {
   double shift = 0;  // samples
   size_t w = 0;      // current window
   std::vector<std::vector<double>> ab;  // [window]: (a, b) per (drive, envelope term, channel), flat
+  double x1[3] = {0, 0, 0}, y1[3] = {0, 0, 0};  // the low-pass's state per channel
 };
 
-// Subtracts, from every channel, the drives rebuilt at the source with the fitted
-// amplitudes, delayed and low-passed through its sensor's realised response; sample by
-// sample (the file's row order), each drive's carrier computed once per sample.
-void subtract_all(const Subtraction& s, std::vector<SensorPlan>* plans, std::vector<double>* y, double* removed2,
-                  long* count) {
+// Every drive of the recording, numbered once, and each window's drives by that number:
+// the carrier of a drive is computed once per sample for all the sensors that need it.
+struct DriveIndex {
+  size_t count = 0;
+  std::vector<std::vector<int>> of_window;
+};
+DriveIndex drive_index(const std::vector<Window>& windows) {
+  std::map<const Drive*, int> index;
+  for (const Window& W : windows)
+    for (const Drive* d : W.drives) index.emplace(d, static_cast<int>(index.size()));
+  DriveIndex out;
+  out.count = index.size();
+  out.of_window.resize(windows.size());
+  for (size_t w = 0; w < windows.size(); ++w)
+    for (const Drive* d : windows[w].drives) out.of_window[w].push_back(index.at(d));
+  return out;
+}
+
+struct Removed {
+  double sum2 = 0;
+  long count = 0;
+};
+
+// The plans [p0, p1) over the whole recording: their channels only (sensors are
+// disjoint, so ranges of plans run on separate threads).
+void subtract_plans(const Subtraction& s, const DriveIndex& D, SensorPlan* p0, SensorPlan* p1, std::vector<double>* y,
+                    Removed* out) {
   const RecordingInfo& info = s.info;
   const double fs = info.sample_rate;
   const size_t C = info.channels.size();
-  std::map<const Drive*, int> index;
-  for (const Window& W : s.windows)
-    for (const Drive* d : W.drives) index.emplace(d, static_cast<int>(index.size()));
-  std::vector<std::vector<int>> gidx(s.windows.size());
-  for (size_t w = 0; w < s.windows.size(); ++w)
-    for (const Drive* d : s.windows[w].drives) gidx[w].push_back(index.at(d));
-  std::vector<double> cr(index.size()), cq(index.size()), x1(C, 0.0), y1(C, 0.0);
-  std::vector<long> stamp(index.size(), -1);
+  std::vector<double> cr(D.count), cq(D.count);
+  std::vector<long> stamp(D.count, -1);
   for (long n = 0; n < info.samples; ++n) {
     double* row = &(*y)[static_cast<size_t>(n) * C];
     const char* keep_out = &s.untouched[static_cast<size_t>(n) * C];
-    for (SensorPlan& P : *plans) {
-      const double te = n - P.shift;
-      while (P.w + 1 < s.windows.size() && te >= s.windows[P.w].b) ++P.w;
-      const Window& W = s.windows[P.w];
-      const size_t K = P.chans.size();  // at most 3 (measure axes)
+    for (SensorPlan* P = p0; P != p1; ++P) {
+      const double te = n - P->shift;
+      while (P->w + 1 < s.windows.size() && te >= s.windows[P->w].b) ++P->w;
+      const Window& W = s.windows[P->w];
+      const size_t K = P->chans.size();  // at most 3 (measure axes)
       double u[3] = {0.0, 0.0, 0.0};
       if (te >= W.a && te < W.b)
         for (size_t j = 0; j < W.drives.size(); ++j) {
           const Drive& d = *W.drives[j];
           if (te < d.start || te >= d.stop) continue;
-          const int g = gidx[P.w][j];
+          const int g = D.of_window[P->w][j];
           if (stamp[g] != n) {
             const double scale = d.amplitude / d.nominal_current, ph = kTwoPi * d.frequency * (n / fs) + d.phase;
             cr[g] = scale * std::sin(ph);
@@ -429,26 +458,44 @@ void subtract_all(const Subtraction& s, std::vector<SensorPlan>* plans, std::vec
           }
           const double code = d.code.empty() ? 1.0 : code_at(d, te);
           const double x = W.env > 1 && W.b - W.a > 1 ? 2.0 * (te - W.a) / (W.b - W.a - 1) - 1.0 : 0.0;
-          const double* ab = &P.ab[P.w][2 * K * (j * W.env)];
+          const double* ab = &P->ab[P->w][2 * K * (j * W.env)];
           for (int e = 0; e < W.env; ++e, ab += 2 * K) {
             const double env = code * (e == 0 ? 1.0 : legendre(e, x)), r = env * cr[g], q = env * cq[g];
             for (size_t k = 0; k < K; ++k) u[k] += ab[2 * k] * r + ab[2 * k + 1] * q;
           }
         }
       for (size_t k = 0; k < K; ++k) {
-        const int c = P.chans[k];
+        const int c = P->chans[k];
         double v = u[k];
-        if (P.R.k > 0) {
-          v = (u[k] + x1[c] - (1.0 - P.R.k) * y1[c]) / (1.0 + P.R.k);
-          x1[c] = u[k];
-          y1[c] = v;
+        if (P->R.k > 0) {
+          v = (u[k] + P->x1[k] - (1.0 - P->R.k) * P->y1[k]) / (1.0 + P->R.k);
+          P->x1[k] = u[k];
+          P->y1[k] = v;
         }
         if (v == 0.0 || keep_out[c]) continue;
         row[c] -= v;
-        *removed2 += v * v;
-        ++*count;
+        out->sum2 += v * v;
+        ++out->count;
       }
     }
+  }
+}
+
+// Every sensor's drives, as rebuilt at the source from the fitted (I, Q) and its
+// amplitudes, delayed and low-passed through its sensor's realised response; sample by
+// sample (the file's row order), sensors split in contiguous ranges over the threads.
+void subtract_all(const Subtraction& s, std::vector<SensorPlan>* plans, std::vector<double>* y, double* removed2,
+                  long* count, int jobs) {
+  const DriveIndex D = drive_index(s.windows);
+  const size_t T = std::max<size_t>(1, std::min<size_t>(static_cast<size_t>(resolve_jobs(jobs)), plans->size()));
+  std::vector<Removed> parts(T);
+  parallel_for(T, static_cast<int>(T), [&](size_t t) {
+    SensorPlan* base = plans->data();
+    subtract_plans(s, D, base + plans->size() * t / T, base + plans->size() * (t + 1) / T, y, &parts[t]);
+  });
+  for (const Removed& r : parts) {
+    *removed2 += r.sum2;
+    *count += r.count;
   }
 }
 
@@ -560,17 +607,28 @@ std::vector<char> untouched_mask(const RecordingInfo& info, const std::vector<do
   return m;
 }
 
-// The fits of every window (and the response's phase data).
+// The fits of every window (and the response's phase data), windows on both cores.
 std::vector<WindowFit> fit_windows(const RecordingInfo& info, const std::vector<double>& y, const std::vector<Window>& W,
                                    const CleanOptions& o, long settle, Phases* phases, CleanReport* rep) {
   const double line = o.line_frequency > 0 ? o.line_frequency : info.line_frequency > 0 ? info.line_frequency : 50.0;
   const auto bad = bad_runs(info, settle);
   const FitContext cx{info, y, bad};
-  std::vector<WindowFit> fits;
-  for (size_t w = 0; w < W.size(); ++w) {
-    if (o.progress) o.progress(0.1 + 0.6 * w / std::max<size_t>(1, W.size()));
+  std::vector<WindowFit> fits(W.size());
+  std::vector<std::vector<PhaseObs>> obs(W.size());
+  std::vector<FitCounts> counts(W.size());
+  std::mutex progress_mutex;
+  size_t done = 0;
+  parallel_for(W.size(), o.demod.jobs, [&](size_t w) {
     const Design d = make_design(W[w], info, o, line, settle);
-    fits.push_back(fit_window(d, W[w], cx, o, phases, rep));
+    fits[w] = fit_window(d, W[w], cx, o, &obs[w], &counts[w]);
+    if (!o.progress) return;
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    o.progress(0.1 + 0.6 * static_cast<double>(++done) / static_cast<double>(W.size()));
+  });
+  for (size_t w = 0; w < W.size(); ++w) {
+    for (const PhaseObs& p : obs[w]) (*phases)[*p.sensor][p.frequency].add(p.I, p.Q, p.weight);
+    rep->channel_fits += counts[w].fits;
+    rep->channel_fits_skipped += counts[w].skipped;
   }
   return fits;
 }
@@ -600,7 +658,7 @@ CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samp
   if (o.progress) o.progress(0.7);
   if (!windows.empty()) {
     std::vector<SensorPlan> plans = sensor_plans(sub, channels_by_sensor(info));
-    subtract_all(sub, &plans, samples, &removed2, &count);
+    subtract_all(sub, &plans, samples, &removed2, &count, o.demod.jobs);
   }
   const double settle_annot = o.annotate_settle_s > 0 ? o.annotate_settle_s : resp.settle_time(o.demod.settle_time_constants);
   const long settle_a = std::max(settle, static_cast<long>(std::ceil(settle_annot * info.sample_rate)) + 1);

@@ -121,4 +121,13 @@ CleanReport clean_fif_file(const std::string& input, const std::string& layout, 
                            const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
                            std::vector<std::string>* warnings);
 
+/// `opmloc clean` on a FIL/BIDS recording (`input` ends in _meg.bin; io/fil_reader.h):
+/// reads it, cleans it, writes `output` (atomically) as a new FIF raw file (io/fif_writer.h
+/// new_fif_raw): every channel, float32, in SI; magnetometers with the layout's nominal
+/// position and sensing axis as loc; the _channels.tsv's bad channels as the FIF's bads
+/// (left as they are); the annotations. The input's three files are only read.
+CleanReport clean_fil_file(const std::string& input, const std::string& layout, const std::string& schedule,
+                           const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
+                           std::vector<std::string>* warnings);
+
 }  // namespace opmloc

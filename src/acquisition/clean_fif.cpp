@@ -1,10 +1,12 @@
 // `opmloc clean` for vendor files: the layout's channels of a vendor's samples cleaned,
-// the result written back into a copy of the FIF file.
+// the result written back into a copy of the FIF file, or, for a FIL/BIDS recording, into
+// a new FIF file.
 #include <map>
 
 #include "acquisition/clean.h"
 #include "io/fif_reader.h"
 #include "io/fif_writer.h"
+#include "io/fil_reader.h"
 #include "io/file_util.h"
 
 namespace opmloc {
@@ -41,6 +43,81 @@ VendorClean clean_vendor(const VendorSamples& v, const Layout& L, const Schedule
   return out;
 }
 
+namespace {
+
+std::vector<FifAnnotation> fif_annotations(const VendorClean& vc) {
+  std::vector<FifAnnotation> an;
+  for (const auto& a : vc.annotations) an.push_back({a.onset, a.duration, a.description, a.channels});
+  return an;
+}
+
+// A FIL channel as a FIF channel: MEGMAG a magnetometer (the layout's coil type, else
+// MNE's QuSpin type 8002; loc the layout's nominal position and sensing axis as ez),
+// TRIG a stimulus channel, EEG an electrode, anything else miscellaneous.
+FifChannel fif_channel(const std::string& name, const std::string& type, const Layout& L,
+                       const std::map<std::string, std::pair<SensorIndex, int>>& of_name) {
+  FifChannel c;
+  c.name = name;
+  if (type == "MEGMAG" || type == "MEGGRADAXIAL" || type == "MEGREFMAG") {
+    c.kind = 1;  // FIFFV_MEG_CH
+    c.unit = 112;  // FIFF_UNIT_T
+    c.coil_type = L.default_model.coil_type.value_or(8002);
+    const auto it = of_name.find(name);
+    if (it != of_name.end()) {
+      const Element& e = L.sensor(it->second.first);
+      const SensorModel& m = e.model;
+      if (m.coil_type) c.coil_type = *m.coil_type;
+      const Vec3d ez = (e.pose.R * m.measure_axes[it->second.second]).normalized();
+      const Vec3d ex = ez.unitOrthogonal(), ey = ez.cross(ex);
+      for (int k = 0; k < 3; ++k) {
+        c.loc[k] = static_cast<float>(e.pose.position[k]);
+        c.loc[3 + k] = static_cast<float>(ex[k]);
+        c.loc[6 + k] = static_cast<float>(ey[k]);
+        c.loc[9 + k] = static_cast<float>(ez[k]);
+      }
+    }
+  } else {
+    c.kind = type == "TRIG" ? 3 : type == "EEG" ? 2 : 502;  // FIFFV_STIM_CH, FIFFV_EEG_CH, FIFFV_MISC_CH
+    c.coil_type = type == "EEG" ? 1 : 0;
+    c.unit = 107;  // FIFF_UNIT_V
+  }
+  return c;
+}
+
+}  // namespace
+
+CleanReport clean_fil_file(const std::string& input, const std::string& layout, const std::string& schedule,
+                           const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
+                           std::vector<std::string>* warnings) {
+  if (layout.empty()) throw InputError(input + ": --layout: a FIL recording needs the layout (its channel names)");
+  if (schedule.empty()) throw InputError(input + ": --schedule: a FIL recording needs the drive program (opmloc.schedule/1)");
+  const FilRaw B = read_fil_raw(input);
+  const Layout L = read_layout(layout);
+  const ScheduleFile S = read_schedule(schedule, L);
+  std::vector<std::string> notes;
+  const VendorSamples v = fil_vendor_samples(B, input, &notes);
+  VendorClean vc = clean_vendor(v, L, S, raw, options, input, schedule);
+  std::map<std::string, std::pair<SensorIndex, int>> of_name;
+  for (int s = 0; s < L.num_sensors(); ++s)
+    for (int a = 0; a < L.sensor(SensorIndex(s)).model.n(); ++a)
+      of_name.emplace(L.channel_name(SensorIndex(s), a), std::pair{SensorIndex(s), a});
+  NewFifRaw f;
+  f.sample_rate = B.sample_rate;
+  f.line_frequency = B.line_frequency;
+  f.samples = B.samples;
+  f.data = &vc.samples;
+  for (size_t c = 0; c < B.names.size(); ++c) {
+    f.channels.push_back(fif_channel(B.names[c], c < B.types.size() ? B.types[c] : "", L, of_name));
+    if (c < B.status.size() && B.status[c] == "bad") f.bads.push_back(B.names[c]);
+  }
+  write_binary_file(output, new_fif_raw(f, fif_annotations(vc), output));
+  if (warnings) {
+    warnings->insert(warnings->end(), notes.begin(), notes.end());
+    warnings->insert(warnings->end(), vc.warnings.begin(), vc.warnings.end());
+  }
+  return vc.report;
+}
+
 CleanReport clean_fif_file(const std::string& input, const std::string& layout, const std::string& schedule,
                            const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
                            std::vector<std::string>* warnings) {
@@ -57,9 +134,7 @@ CleanReport clean_fif_file(const std::string& input, const std::string& layout, 
   v.data = &F.data;
   v.gaps = F.skips;
   VendorClean vc = clean_vendor(v, L, S, raw, options, input, schedule);
-  std::vector<FifAnnotation> an;
-  for (const auto& a : vc.annotations) an.push_back({a.onset, a.duration, a.description, a.channels});
-  write_binary_file(output, rewrite_fif_raw(bytes, input, vc.samples, vc.replaced, an));
+  write_binary_file(output, rewrite_fif_raw(bytes, input, vc.samples, vc.replaced, fif_annotations(vc)));
   if (warnings) warnings->insert(warnings->end(), vc.warnings.begin(), vc.warnings.end());
   return vc.report;
 }

@@ -218,6 +218,26 @@ int conform_couplings(CouplingSet* set, const RecordingInfo& info, const Layout*
   return dropped;
 }
 
+VendorSamples fil_vendor_samples(const FilRaw& B, const std::string& path, std::vector<std::string>* warnings) {
+  VendorSamples v;
+  v.names = B.names;
+  std::string bad;  // status=bad in _channels.tsv: left out (no name the layout can pick)
+  int n_bad = 0;
+  for (size_t c = 0; c < v.names.size(); ++c)
+    if (c < B.status.size() && B.status[c] == "bad") {
+      if (n_bad++ < 5) bad += (bad.empty() ? "" : ", ") + v.names[c];
+      v.names[c].clear();
+    }
+  if (n_bad > 0 && warnings)
+    warnings->push_back(std::to_string(n_bad) + " channels marked bad in the _channels.tsv of " + path + " (" + bad +
+                        (n_bad > 5 ? ", ..." : "") + "): left out");
+  v.sample_rate = B.sample_rate;
+  v.line_frequency = B.line_frequency;
+  v.samples = B.samples;
+  v.data = &B.data;
+  return v;
+}
+
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& o, std::vector<double>* samples) {
   if (!(o.linear_range >= 0 && o.linear_range <= 1)) throw InputError("linear_range: expected 0 (the layout's) to 1 T");
   if (!std::isnan(o.t0) && !(o.t0 >= 0 && o.t0 <= 1e6)) throw InputError("t0: expected 0 to 1e6 s");
@@ -251,21 +271,7 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
     v.gaps = F.skips;
   } else {
     B = read_fil_raw(path);
-    v.names = B.names;
-    std::string bad;  // status=bad in _channels.tsv: left out (no name the layout can pick)
-    int n_bad = 0;
-    for (size_t c = 0; c < v.names.size(); ++c)
-      if (c < B.status.size() && B.status[c] == "bad") {
-        if (n_bad++ < 5) bad += (bad.empty() ? "" : ", ") + v.names[c];
-        v.names[c].clear();
-      }
-    if (n_bad > 0 && o.warnings)
-      o.warnings->push_back(std::to_string(n_bad) + " channels marked bad in the _channels.tsv of " + path + " (" + bad +
-                            (n_bad > 5 ? ", ..." : "") + "): left out");
-    v.sample_rate = B.sample_rate;
-    v.line_frequency = B.line_frequency;
-    v.samples = B.samples;
-    v.data = &B.data;
+    v = fil_vendor_samples(B, path, o.warnings);
   }
   StageTimer t("read: schedule, channels, flags");
   return vendor_recording(v, L, o.schedule, o, path, samples);

@@ -18,6 +18,7 @@
 #include "acquisition/recording.h"
 #include "acquisition/schedule.h"
 #include "io/couplings_io.h"
+#include "io/fil_reader.h"
 #include "io/layout.h"
 
 namespace opmloc {
@@ -47,6 +48,10 @@ struct VendorSamples {
   const std::vector<double>* data = nullptr;  ///< [samples, names], T for magnetometers
   std::vector<std::pair<long, long>> gaps;    ///< sample ranges with no data (FIF skips)
 };
+
+/// A FIL/BIDS recording's samples as a vendor's: channels with status "bad" in its
+/// _channels.tsv get an empty name (no layout picks them; one warning lists them).
+VendorSamples fil_vendor_samples(const FilRaw& fil, const std::string& path, std::vector<std::string>* warnings);
 
 /// The recording the demodulator needs from a vendor's samples: the layout's channels
 /// picked by name (missing ones reported in `warnings`), the schedule placed at time 0

@@ -17,8 +17,10 @@ Command register_clean(CLI::App& app) {
   auto* c = app.add_subcommand("clean",
       "remove every drive of the schedule (sensors' coils, head coils, external coils) from every channel, through "
       "each receiver's estimated response; the emitters' own channels marked BAD_ as MNE annotations (docs/clean.md)");
-  c->add_option("recording", o->input, "FIF raw file (.fif), as recorded while the schedule played")->required();
-  c->add_option("--output", o->output, "cleaned FIF file to write (a copy of the input: cleaned samples, annotations)")->required();
+  c->add_option("recording", o->input, "FIF raw file (.fif) or FIL/BIDS recording (<root>_meg.bin beside its _channels.tsv and "
+                "_meg.json), as recorded while the schedule played")->required();
+  c->add_option("--output", o->output, "cleaned FIF file to write (a FIF input: its copy with the cleaned samples and "
+                "the annotations; a FIL input: a new FIF, float32, loc from the layout)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names")->required();
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1)")->required();
   c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
@@ -28,15 +30,22 @@ Command register_clean(CLI::App& app) {
   c->add_option("--line-frequency", o->clean.line_frequency, "Hz, for the nuisance model (default 50)");
   c->add_option("--slice", o->clean.slice, "s: longer emissions (continuous head tracking) are fitted in slices "
                 "at least this long, each drive's amplitude a polynomial over the slice")->capture_default_str();
+  c->add_option("--jobs", o->clean.demod.jobs, "threads over windows and sensors (default: OPMLOC_JOBS, else 2)")
+      ->check(CLI::Range(1, 256));
   return {c, [o] {
-            check_output(o->output, {o->input, o->layout, o->schedule});
+            std::vector<std::string> inputs{o->input, o->layout, o->schedule};
+            if (o->input.size() > 8 && o->input.compare(o->input.size() - 8, 8, "_meg.bin") == 0) {
+              const std::string root = o->input.substr(0, o->input.size() - 8);
+              inputs.insert(inputs.end(), {root + "_channels.tsv", root + "_meg.json"});
+            }
+            check_output(o->output, inputs);
             const auto ends = [&](const char* s) {
               const std::string t(s);
               return o->input.size() >= t.size() && o->input.compare(o->input.size() - t.size(), t.size(), t) == 0;
             };
-            if (!ends(".fif"))
-              throw InputError(o->input + ": expected a .fif raw file (a FIL/BIDS recording: read it with "
-                               "mne.io.read_raw_fil and use opmloc.mne.clean)");
+            const bool fil = ends("_meg.bin");
+            if (!ends(".fif") && !fil)
+              throw InputError(o->input + ": expected a .fif raw file or a FIL/BIDS recording's _meg.bin");
             RawInputOptions ri;
             ri.trigger = o->trigger;
             ri.t0 = o->t0;
@@ -44,7 +53,8 @@ Command register_clean(CLI::App& app) {
             CleanOptions opt = o->clean;
             opt.progress = [](double f) { progress("clean", f); };
             std::vector<std::string> warnings;
-            const CleanReport r = clean_fif_file(o->input, o->layout, o->schedule, ri, opt, o->output, &warnings);
+            const CleanReport r = (fil ? clean_fil_file : clean_fif_file)(o->input, o->layout, o->schedule, ri, opt,
+                                                                          o->output, &warnings);
             for (const auto& w : warnings) info("warning: %s\n", w.c_str());
             info("cleaned %ld channel fits in %d windows (%ld skipped), %.3g T rms removed; %zu annotations; "
                  "response: %s; %.2f s -> %s\n", r.channel_fits, r.windows, r.channel_fits_skipped, r.removed_rms,

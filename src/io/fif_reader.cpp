@@ -141,9 +141,11 @@ void fill_samples(const Reader& r, const Buffers& B, FifRaw* out) {
     if (total * static_cast<long>(nch) > kMaxValues) r.fail(B.tags[k].data, "more samples than opmloc reads at once");
   }
   // A gap is filled (flagged dead) to keep the time axis; one far longer than the data
-  // it separates is no recording's pause (a 20-byte tag must not cost gigabytes).
-  constexpr long kMaxGapFactor = 10, kMinGapAllowance = 1'000'000;
-  if (skipped > kMinGapAllowance && skipped > kMaxGapFactor * (total - skipped))
+  // it separates is no recording's pause (a 20-byte tag must not cost gigabytes). The
+  // allowance counts values (samples x channels, 32 MB of doubles): a 1e6-sample gap in
+  // a 300-channel file of a few kilobytes would otherwise fill 2.4 GB.
+  constexpr long kMaxGapFactor = 10, kMinGapAllowance = 4'000'000;
+  if (skipped * static_cast<long>(nch) > kMinGapAllowance && skipped > kMaxGapFactor * (total - skipped))
     r.fail(0, "FIFF_DATA_SKIP: gaps of " + std::to_string(skipped) + " samples around " +
                   std::to_string(total - skipped) + " recorded ones; refusing to fill them");
   resize_large(&out->data, static_cast<size_t>(total) * nch);

@@ -7,6 +7,7 @@
 #include <limits>
 
 #include "io/fif_reader.h"
+#include "io/file_guard.h"
 #include "io/file_util.h"
 #include "io/json_util.h"
 
@@ -302,6 +303,124 @@ std::string rewrite_fif_raw(const std::string& bytes, const std::string& what, c
   if (!written) throw InputError(what + ": no raw data block to put the annotations before");
   if (!tags.empty() && tags.back().next == -1) put32(&out, last_at + 12, static_cast<uint32_t>(-1));
   return out;
+}
+
+}  // namespace opmloc
+
+namespace opmloc {
+
+namespace {
+
+enum : int {
+  kFileId = 100, kMeasBlock = 100, kNchan = 200, kSfreq = 201, kChInfo = 203, kFirstSample = 208, kLineFreq = 235,
+  kNop = 108, kBadChannelsBlock = 359, kChNameList = 3507, kChInfoBlock = 113, kDacqName = 258,
+};
+enum : int { kTChInfo = 30, kTIdStruct = 31 };
+constexpr int kStructName = 15;  // characters of a name in the channel info struct
+
+void append_tag(std::string* b, int kind, int type, const std::string& payload) {
+  append_header(b, kind, type, static_cast<int>(payload.size()), 0);
+  *b += payload;
+}
+std::string int_payload(std::initializer_list<int32_t> v) {
+  std::string p;
+  for (int32_t x : v) append32(&p, static_cast<uint32_t>(x));
+  return p;
+}
+std::string float_payload(double v) {
+  std::string p;
+  append32(&p, float_bits(static_cast<float>(v)));
+  return p;
+}
+void block(std::string* b, int kind, int which) { append_tag(b, kind, kTInt, int_payload({which})); }
+
+// fiffChInfoRec: scan no, log no, kind, range, cal, coil type, loc[12], unit, unit mul, name[16].
+std::string channel_struct(const FifChannel& c, int k) {
+  std::string p = int_payload({k + 1, k + 1, c.kind});
+  append32(&p, float_bits(c.range));
+  append32(&p, float_bits(c.cal));
+  append32(&p, static_cast<uint32_t>(c.coil_type));
+  for (float v : c.loc) append32(&p, float_bits(v));
+  append32(&p, static_cast<uint32_t>(c.unit));
+  append32(&p, 0);
+  std::string name = c.name.substr(0, kStructName);
+  name.resize(16, '\0');
+  return p + name;
+}
+
+void check_new(const NewFifRaw& r, const std::string& what) {
+  if (!(r.sample_rate > 0 && r.sample_rate <= 1e7)) throw InputError(what + ": sample rate: expected 0 to 1e7 Hz");
+  if (r.channels.empty()) throw InputError(what + ": no channels to write");
+  if (!r.data || r.samples < 0 || r.data->size() != static_cast<size_t>(r.samples) * r.channels.size())
+    throw InputError(what + ": the samples do not match " + std::to_string(r.samples) + " x " +
+                     std::to_string(r.channels.size()));
+  for (const FifChannel& c : r.channels) {
+    const std::string why = name_problem(c.name);
+    if (!why.empty() || c.name.find(':') != std::string::npos)
+      throw InputError(what + ": channel \"" + c.name + "\": " + (why.empty() ? "':' cannot be written in a FIF name list" : why));
+    const double k = static_cast<double>(c.range) * static_cast<double>(c.cal);
+    if (!(k != 0 && std::isfinite(k))) throw InputError(what + ": channel " + c.name + ": zero calibration");
+  }
+}
+
+void append_meas_info(std::string* b, const NewFifRaw& r) {
+  block(b, kBlockStart, kMeasInfoBlock);
+  append_tag(b, kNchan, kTInt, int_payload({static_cast<int32_t>(r.channels.size())}));
+  append_tag(b, kSfreq, kTFloat, float_payload(r.sample_rate));
+  if (r.line_frequency > 0) append_tag(b, kLineFreq, kTFloat, float_payload(r.line_frequency));
+  for (size_t k = 0; k < r.channels.size(); ++k) append_tag(b, kChInfo, kTChInfo, channel_struct(r.channels[k], static_cast<int>(k)));
+  if (!r.bads.empty()) {
+    std::string list;
+    for (const auto& n : r.bads) list += (list.empty() ? "" : ":") + n;
+    block(b, kBlockStart, kBadChannelsBlock);
+    append_tag(b, kChNameList, kTString, list);
+    block(b, kBlockEnd, kBadChannelsBlock);
+  }
+  const bool long_names = std::any_of(r.channels.begin(), r.channels.end(),
+                                      [](const FifChannel& c) { return c.name.size() > kStructName; });
+  for (size_t k = 0; long_names && k < r.channels.size(); ++k) {
+    block(b, kBlockStart, kChInfoBlock);
+    append_tag(b, kDacqName, kTString, r.channels[k].name);
+    block(b, kBlockEnd, kChInfoBlock);
+  }
+  block(b, kBlockEnd, kMeasInfoBlock);
+}
+
+void append_raw_data(std::string* b, const NewFifRaw& r) {
+  const size_t C = r.channels.size();
+  std::vector<double> inv(C);
+  for (size_t c = 0; c < C; ++c) inv[c] = 1.0 / (static_cast<double>(r.channels[c].range) * static_cast<double>(r.channels[c].cal));
+  block(b, kBlockStart, kRawBlock);
+  append_tag(b, kFirstSample, kTInt, int_payload({0}));
+  const long per = std::max(1L, std::min(static_cast<long>(std::ceil(r.sample_rate)), static_cast<long>(1 << 24) / static_cast<long>(C)));
+  for (long s0 = 0; s0 < r.samples; s0 += per) {
+    const long ns = std::min(per, r.samples - s0);
+    append_header(b, kDataBuffer, kTFloat, static_cast<int>(4 * ns * C), 0);
+    const size_t at = b->size();
+    b->resize(at + 4 * static_cast<size_t>(ns) * C);
+    for (long s = 0; s < ns; ++s)
+      for (size_t c = 0; c < C; ++c)
+        put32(b, at + 4 * (static_cast<size_t>(s) * C + c),
+              float_bits(static_cast<float>((*r.data)[static_cast<size_t>(s0 + s) * C + c] * inv[c])));
+  }
+  block(b, kBlockEnd, kRawBlock);
+}
+
+}  // namespace
+
+std::string new_fif_raw(const NewFifRaw& r, const std::vector<FifAnnotation>& annotations, const std::string& what) {
+  check_new(r, what);
+  std::string b;
+  b.reserve(4 * r.data->size() + 4096 + 120 * r.channels.size());
+  append_tag(&b, kFileId, kTIdStruct, int_payload({(1 << 16) | 3, 0, 0, 0, 0}));  // FIFFC_VERSION 1.3, no machine, no time
+  append_tag(&b, kDirPointer, kTInt, int_payload({-1}));
+  block(&b, kBlockStart, kMeasBlock);
+  append_meas_info(&b, r);
+  if (!annotations.empty()) b += annotation_block(Existing{}, annotations, 0.0);
+  append_raw_data(&b, r);
+  block(&b, kBlockEnd, kMeasBlock);
+  append_header(&b, kNop, kTInt, 0, -1);  // FIFFV_NEXT_NONE: the last tag
+  return b;
 }
 
 }  // namespace opmloc

@@ -18,6 +18,8 @@
 #include <string>
 #include <vector>
 
+#include "io/fif_reader.h"
+
 namespace opmloc {
 
 struct FifAnnotation {
@@ -32,5 +34,22 @@ struct FifAnnotation {
 /// InputError "what: reason" for a file it cannot rewrite (shape mismatch, ...).
 std::string rewrite_fif_raw(const std::string& bytes, const std::string& what, const std::vector<double>& data,
                             const std::vector<char>& replace, const std::vector<FifAnnotation>& annotations);
+
+/// A new FIF raw file (for a recording that was not a FIF, e.g. a FIL/BIDS one cleaned):
+/// file id, measurement info (channel count, sampling rate, line frequency when > 0, the
+/// channels' info structs, the bad channels, and MNE's extended channel info blocks with
+/// the full names when a name exceeds the struct's 15 characters), the annotations, then
+/// the raw data as float32 buffers of at most one second (first sample 0). `channels[c]`
+/// gives name, kind, coil type, unit and loc; range and cal are written as given and the
+/// samples stored as value / (range x cal). MNE reads it with mne.io.read_raw_fif.
+/// Throws InputError "what: reason" for a shape mismatch, a bad rate or name.
+struct NewFifRaw {
+  double sample_rate = 0, line_frequency = 0;  ///< Hz
+  std::vector<FifChannel> channels;
+  long samples = 0;
+  const std::vector<double>* data = nullptr;   ///< [samples, channels], SI
+  std::vector<std::string> bads;               ///< channel names
+};
+std::string new_fif_raw(const NewFifRaw& raw, const std::vector<FifAnnotation>& annotations, const std::string& what);
 
 }  // namespace opmloc
