@@ -11,6 +11,7 @@
 
 #include "io/file_util.h"
 #include "io/parallel.h"
+#include "math/stage_timer.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -344,7 +345,9 @@ struct Subtraction {
   const std::vector<Window>& windows;
   const std::vector<WindowFit>& fits;
   const ResponseEstimate& response;
-  std::vector<char> untouched;  // per (sample, channel): blind or dead, left as it is
+  // Per channel: sorted runs of samples flagged blind or dead, left as they are (as is
+  // any non-finite sample).
+  std::vector<std::vector<std::pair<long, long>>> untouched;
   double quadrature_sigmas = 0;
 };
 
@@ -402,6 +405,7 @@ struct SensorPlan {
   size_t w = 0;      // current window
   std::vector<std::vector<double>> ab;  // [window]: (a, b) per (drive, envelope term, channel), flat
   double x1[3] = {0, 0, 0}, y1[3] = {0, 0, 0};  // the low-pass's state per channel
+  size_t run[3] = {0, 0, 0};                     // the next untouched run per channel
 };
 
 // Every drive of the recording, numbered once, and each window's drives by that number:
@@ -438,7 +442,6 @@ void subtract_plans(const Subtraction& s, const DriveIndex& D, SensorPlan* p0, S
   std::vector<long> stamp(D.count, -1);
   for (long n = 0; n < info.samples; ++n) {
     double* row = &(*y)[static_cast<size_t>(n) * C];
-    const char* keep_out = &s.untouched[static_cast<size_t>(n) * C];
     for (SensorPlan* P = p0; P != p1; ++P) {
       const double te = n - P->shift;
       while (P->w + 1 < s.windows.size() && te >= s.windows[P->w].b) ++P->w;
@@ -472,7 +475,10 @@ void subtract_plans(const Subtraction& s, const DriveIndex& D, SensorPlan* p0, S
           P->x1[k] = u[k];
           P->y1[k] = v;
         }
-        if (v == 0.0 || keep_out[c]) continue;
+        if (v == 0.0 || !std::isfinite(row[c])) continue;
+        const auto& runs = s.untouched[c];
+        while (P->run[k] < runs.size() && runs[P->run[k]].second <= n) ++P->run[k];
+        if (P->run[k] < runs.size() && runs[P->run[k]].first <= n) continue;
         row[c] -= v;
         out->sum2 += v * v;
         ++out->count;
@@ -499,29 +505,35 @@ void subtract_all(const Subtraction& s, std::vector<SensorPlan>* plans, std::vec
   }
 }
 
-std::vector<SensorPlan> sensor_plans(const Subtraction& s, const std::map<std::string, std::vector<int>>& by_sensor) {
-  std::vector<SensorPlan> plans;
+SensorPlan sensor_plan(const Subtraction& s, const std::string& id, const std::vector<int>& chans) {
+  if (chans.size() > 3) throw InputError("channels: sensor " + id + " has more than 3 channels");
   const double fs = s.info.sample_rate;
-  for (const auto& [id, chans] : by_sensor) {
-    if (chans.size() > 3) throw InputError("channels: sensor " + id + " has more than 3 channels");
-    SensorPlan P;
-    P.chans = chans;
-    P.R = realised_of(s.response, id, fs);
-    P.shift = P.R.delay * fs;
-    const size_t K = chans.size();
-    P.ab.resize(s.windows.size());
-    for (size_t w = 0; w < s.windows.size(); ++w) P.ab[w].assign(2 * K * s.windows[w].drives.size() * s.windows[w].env, 0.0);
-    for (size_t k = 0; k < K; ++k) {
-      auto ab = source_amplitudes(s, chans[k], P.R);
-      rotate_by_delay(&ab, s.windows, P.shift, fs);
-      for (size_t w = 0; w < s.windows.size(); ++w)
-        for (size_t i = 0; i < ab[w].size(); ++i) {
-          P.ab[w][2 * (K * i + k)] = ab[w][i].first;
-          P.ab[w][2 * (K * i + k) + 1] = ab[w][i].second;
-        }
-    }
-    plans.push_back(std::move(P));
+  SensorPlan P;
+  P.chans = chans;
+  P.R = realised_of(s.response, id, fs);
+  P.shift = P.R.delay * fs;
+  const size_t K = chans.size();
+  P.ab.resize(s.windows.size());
+  for (size_t w = 0; w < s.windows.size(); ++w) P.ab[w].assign(2 * K * s.windows[w].drives.size() * s.windows[w].env, 0.0);
+  for (size_t k = 0; k < K; ++k) {
+    auto ab = source_amplitudes(s, chans[k], P.R);
+    rotate_by_delay(&ab, s.windows, P.shift, fs);
+    for (size_t w = 0; w < s.windows.size(); ++w)
+      for (size_t i = 0; i < ab[w].size(); ++i) {
+        P.ab[w][2 * (K * i + k)] = ab[w][i].first;
+        P.ab[w][2 * (K * i + k) + 1] = ab[w][i].second;
+      }
   }
+  return P;
+}
+
+// One plan per sensor, in the map's order, built on every core.
+std::vector<SensorPlan> sensor_plans(const Subtraction& s, const std::map<std::string, std::vector<int>>& by_sensor,
+                                     int jobs) {
+  std::vector<const std::pair<const std::string, std::vector<int>>*> items;
+  for (const auto& e : by_sensor) items.push_back(&e);
+  std::vector<SensorPlan> plans(items.size());
+  parallel_for(items.size(), jobs, [&](size_t i) { plans[i] = sensor_plan(s, items[i]->first, items[i]->second); });
   return plans;
 }
 
@@ -597,14 +609,12 @@ std::vector<CleanAnnotation> make_annotations(const RecordingInfo& info, const s
 }
 
 // Samples left as they are: flagged blind or dead, or not finite.
-std::vector<char> untouched_mask(const RecordingInfo& info, const std::vector<double>& y) {
-  const size_t C = info.channels.size();
-  std::vector<char> m(y.size(), 0);
-  for (size_t i = 0; i < y.size(); ++i) m[i] = !std::isfinite(y[i]);
+std::vector<std::vector<std::pair<long, long>>> untouched_runs(const RecordingInfo& info) {
+  std::vector<std::vector<std::pair<long, long>>> runs(info.channels.size());
   for (const SampleFlag& f : info.flags)
-    if (f.kind == "blind" || f.kind == "dead")
-      for (long n = std::max(0L, f.start); n < std::min(info.samples, f.stop); ++n) m[n * C + f.channel] = 1;
-  return m;
+    if (f.kind == "blind" || f.kind == "dead") runs[f.channel].emplace_back(f.start, f.stop);
+  for (auto& r : runs) r = merged_intervals(std::move(r));
+  return runs;
 }
 
 // The fits of every window (and the response's phase data), windows on both cores.
@@ -641,23 +651,37 @@ CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samp
   if (samples->size() != static_cast<size_t>(info.samples) * info.channels.size())
     throw InputError("samples: expected " + std::to_string(info.samples) + " x " + std::to_string(info.channels.size()) +
                      " values");
+  StageTimer total("clean: total");
   CleanReport rep;
   if (o.progress) o.progress(0.0);
+  StageTimer t_ctor("clean: demodulator set-up");
   Demodulator demod(info, *samples, o.demod);
+  t_ctor.stop();
   DemodReport dr;
-  demod.identify(&dr);
+  {
+    StageTimer t("clean: response probe (demodulator)");
+    demod.identify(&dr);
+  }
   const long settle = demod.settle_samples();
   const std::vector<Window> windows = make_windows(info, o, settle);
   Phases phases;
-  const std::vector<WindowFit> fits = fit_windows(info, *samples, windows, o, settle, &phases, &rep);
+  const std::vector<WindowFit> fits = [&] {
+    StageTimer t("clean: window fits");
+    return fit_windows(info, *samples, windows, o, settle, &phases, &rep);
+  }();
   ResponseEstimate resp = o.demod.no_response ? ResponseEstimate{} : estimate_response(phases, o.demod.delay_prior, info.sample_rate);
   if (!resp.estimated && !o.demod.no_response) resp = demod.response();
-  Subtraction sub{info, windows, fits, resp, untouched_mask(info, *samples), o.quadrature_sigmas};
+  StageTimer t_mask("clean: untouched mask");
+  Subtraction sub{info, windows, fits, resp, untouched_runs(info), o.quadrature_sigmas};
+  t_mask.stop();
   double removed2 = 0;
   long count = 0;
   if (o.progress) o.progress(0.7);
   if (!windows.empty()) {
-    std::vector<SensorPlan> plans = sensor_plans(sub, channels_by_sensor(info));
+    StageTimer t_plans("clean: sensor plans");
+    std::vector<SensorPlan> plans = sensor_plans(sub, channels_by_sensor(info), o.demod.jobs);
+    t_plans.stop();
+    StageTimer t("clean: subtraction");
     subtract_all(sub, &plans, samples, &removed2, &count, o.demod.jobs);
   }
   const double settle_annot = o.annotate_settle_s > 0 ? o.annotate_settle_s : resp.settle_time(o.demod.settle_time_constants);

@@ -44,8 +44,11 @@ class StageTimer {
   explicit StageTimer(const char* stage) : stage_(StageTimes::get().enabled() ? stage : nullptr) {
     if (stage_) t0_ = std::chrono::steady_clock::now();
   }
-  ~StageTimer() {
+  ~StageTimer() { stop(); }
+  /// Ends the stage before the end of the scope (once; the destructor then adds nothing).
+  void stop() {
     if (stage_) StageTimes::get().add(stage_, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count());
+    stage_ = nullptr;
   }
   StageTimer(const StageTimer&) = delete;
   StageTimer& operator=(const StageTimer&) = delete;
