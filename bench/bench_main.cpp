@@ -213,8 +213,11 @@ static void BM_Clean128(benchmark::State& state) {
     o.delay = 1.5e-3;
     return simulate_recording(helmet_preset("adult128"), o);
   }();
+  std::vector<double> y;
   for (auto _ : state) {
-    std::vector<double> y = rec.samples;
+    state.PauseTiming();  // the copy of the input (157 MB) is not the cleaning
+    y = rec.samples;
+    state.ResumeTiming();
     CleanReport r = clean_recording(rec.info, &y);
     benchmark::DoNotOptimize(r);
     benchmark::DoNotOptimize(y.data());
@@ -222,7 +225,8 @@ static void BM_Clean128(benchmark::State& state) {
   state.counters["realtime_x"] = benchmark::Counter(rec.acquisition_time * state.iterations(),
                                                     benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_Clean128)->Unit(benchmark::kMillisecond)->Iterations(3);
+// Wall clock (both cores by default: OPMLOC_JOBS); realtime_x = recorded s per wall s.
+BENCHMARK(BM_Clean128)->Unit(benchmark::kMillisecond)->Iterations(3)->UseRealTime();
 
 // Simulation of the same recording (exact couplings, ambient, white + 1/f noise).
 static void BM_Simulate128(benchmark::State& state) {

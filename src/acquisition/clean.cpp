@@ -402,104 +402,132 @@ struct SensorPlan {
   std::vector<int> chans;
   Realised R;
   double shift = 0;  // samples
-  size_t w = 0;      // current window
+  long next = 0;     // the next sample to subtract from
   std::vector<std::vector<double>> ab;  // [window]: (a, b) per (drive, envelope term, channel), flat
   double x1[3] = {0, 0, 0}, y1[3] = {0, 0, 0};  // the low-pass's state per channel
   size_t run[3] = {0, 0, 0};                     // the next untouched run per channel
 };
-
-// Every drive of the recording, numbered once, and each window's drives by that number:
-// the carrier of a drive is computed once per sample for all the sensors that need it.
-struct DriveIndex {
-  size_t count = 0;
-  std::vector<std::vector<int>> of_window;
-};
-DriveIndex drive_index(const std::vector<Window>& windows) {
-  std::map<const Drive*, int> index;
-  for (const Window& W : windows)
-    for (const Drive* d : W.drives) index.emplace(d, static_cast<int>(index.size()));
-  DriveIndex out;
-  out.count = index.size();
-  out.of_window.resize(windows.size());
-  for (size_t w = 0; w < windows.size(); ++w)
-    for (const Drive* d : windows[w].drives) out.of_window[w].push_back(index.at(d));
-  return out;
-}
 
 struct Removed {
   double sum2 = 0;
   long count = 0;
 };
 
-// The plans [p0, p1) over the whole recording: their channels only (sensors are
-// disjoint, so ranges of plans run on separate threads).
-void subtract_plans(const Subtraction& s, const DriveIndex& D, SensorPlan* p0, SensorPlan* p1, std::vector<double>* y,
-                    Removed* out) {
-  const RecordingInfo& info = s.info;
-  const double fs = info.sample_rate;
-  const size_t C = info.channels.size();
-  std::vector<double> cr(D.count), cq(D.count);
-  std::vector<long> stamp(D.count, -1);
-  for (long n = 0; n < info.samples; ++n) {
+// The carriers (in phase, quadrature; amplitude / nominal current) of a window's drives at
+// samples [n0, n1), computed once for every plan of a thread.
+struct Carriers {
+  long n0 = 0, len = 0;
+  std::vector<double> r, q;  // [drive * len + (n - n0)]
+};
+void window_carriers(const Window& W, long n0, long n1, double fs, Carriers* c) {
+  c->n0 = n0;
+  c->len = std::max(0L, n1 - n0);
+  c->r.resize(W.drives.size() * c->len);
+  c->q.resize(W.drives.size() * c->len);
+  for (size_t j = 0; j < W.drives.size(); ++j) {
+    const Drive& d = *W.drives[j];
+    const double scale = d.amplitude / d.nominal_current;
+    for (long i = 0; i < c->len; ++i) {
+      const double ph = kTwoPi * d.frequency * ((n0 + i) / fs) + d.phase;
+      c->r[j * c->len + i] = scale * std::sin(ph);
+      c->q[j * c->len + i] = -scale * std::cos(ph);
+    }
+  }
+}
+
+// The drives of window W at one sample as plan P's channels see them before the
+// response (u[k]); te = n - shift, the emission time the sensor sees.
+void drives_at(const Window& W, const Carriers& cw, const double* ab, size_t K, long n, double te, double* u) {
+  const long i = n - cw.n0;
+  for (size_t j = 0; j < W.drives.size(); ++j) {
+    const Drive& d = *W.drives[j];
+    if (te < d.start || te >= d.stop) continue;
+    const double r0 = cw.r[j * cw.len + i], q0 = cw.q[j * cw.len + i];
+    const double* a = ab + 2 * K * (j * W.env);
+    if (W.env == 1 && d.code.empty()) {
+      for (size_t k = 0; k < K; ++k) u[k] += a[2 * k] * r0 + a[2 * k + 1] * q0;
+      continue;
+    }
+    const double code = code_at(d, te);
+    const double x = W.env > 1 && W.b - W.a > 1 ? 2.0 * (te - W.a) / (W.b - W.a - 1) - 1.0 : 0.0;
+    for (int e = 0; e < W.env; ++e, a += 2 * K) {
+      const double env = code * (e == 0 ? 1.0 : legendre(e, x)), r = env * r0, q = env * q0;
+      for (size_t k = 0; k < K; ++k) u[k] += a[2 * k] * r + a[2 * k + 1] * q;
+    }
+  }
+}
+
+// Plan P's samples [P->next, hi) in window w: the drives rebuilt (emission times before
+// the window: none, only the response's tail), low-passed, subtracted where the sample
+// is neither non-finite nor in an untouched run.
+void plan_samples(const Subtraction& s, size_t w, const Carriers& cw, long hi, SensorPlan* P, std::vector<double>* y,
+                  Removed* out) {
+  const Window& W = s.windows[w];
+  const size_t C = s.info.channels.size(), K = P->chans.size();  // K: at most 3 (measure axes)
+  const double* ab = P->ab[w].data();
+  const double kk = P->R.k, inv = 1.0 / (1.0 + kk), c1 = 1.0 - kk;
+  for (long n = P->next; n < hi; ++n) {
+    const double te = n - P->shift;
+    double u[3] = {0.0, 0.0, 0.0};
+    if (te >= W.a && te < W.b) drives_at(W, cw, ab, K, n, te, u);
     double* row = &(*y)[static_cast<size_t>(n) * C];
-    for (SensorPlan* P = p0; P != p1; ++P) {
-      const double te = n - P->shift;
-      while (P->w + 1 < s.windows.size() && te >= s.windows[P->w].b) ++P->w;
-      const Window& W = s.windows[P->w];
-      const size_t K = P->chans.size();  // at most 3 (measure axes)
-      double u[3] = {0.0, 0.0, 0.0};
-      if (te >= W.a && te < W.b)
-        for (size_t j = 0; j < W.drives.size(); ++j) {
-          const Drive& d = *W.drives[j];
-          if (te < d.start || te >= d.stop) continue;
-          const int g = D.of_window[P->w][j];
-          if (stamp[g] != n) {
-            const double scale = d.amplitude / d.nominal_current, ph = kTwoPi * d.frequency * (n / fs) + d.phase;
-            cr[g] = scale * std::sin(ph);
-            cq[g] = -scale * std::cos(ph);
-            stamp[g] = n;
-          }
-          const double code = d.code.empty() ? 1.0 : code_at(d, te);
-          const double x = W.env > 1 && W.b - W.a > 1 ? 2.0 * (te - W.a) / (W.b - W.a - 1) - 1.0 : 0.0;
-          const double* ab = &P->ab[P->w][2 * K * (j * W.env)];
-          for (int e = 0; e < W.env; ++e, ab += 2 * K) {
-            const double env = code * (e == 0 ? 1.0 : legendre(e, x)), r = env * cr[g], q = env * cq[g];
-            for (size_t k = 0; k < K; ++k) u[k] += ab[2 * k] * r + ab[2 * k + 1] * q;
-          }
-        }
-      for (size_t k = 0; k < K; ++k) {
-        const int c = P->chans[k];
-        double v = u[k];
-        if (P->R.k > 0) {
-          v = (u[k] + P->x1[k] - (1.0 - P->R.k) * P->y1[k]) / (1.0 + P->R.k);
-          P->x1[k] = u[k];
-          P->y1[k] = v;
-        }
-        if (v == 0.0 || !std::isfinite(row[c])) continue;
-        const auto& runs = s.untouched[c];
-        while (P->run[k] < runs.size() && runs[P->run[k]].second <= n) ++P->run[k];
-        if (P->run[k] < runs.size() && runs[P->run[k]].first <= n) continue;
-        row[c] -= v;
-        out->sum2 += v * v;
-        ++out->count;
+    for (size_t k = 0; k < K; ++k) {
+      const int c = P->chans[k];
+      double v = u[k];
+      if (kk > 0) {
+        v = (u[k] + P->x1[k] - c1 * P->y1[k]) * inv;
+        P->x1[k] = u[k];
+        P->y1[k] = v;
       }
+      if (v == 0.0 || !std::isfinite(row[c])) continue;
+      const auto& runs = s.untouched[c];
+      while (P->run[k] < runs.size() && runs[P->run[k]].second <= n) ++P->run[k];
+      if (P->run[k] < runs.size() && runs[P->run[k]].first <= n) continue;
+      row[c] -= v;
+      out->sum2 += v * v;
+      ++out->count;
+    }
+  }
+  P->next = std::max(P->next, hi);
+}
+
+// The plans [p0, p1) over the whole recording, window by window (the window's rows stay
+// in cache while every plan of the range goes through them); sensors are disjoint, so
+// ranges of plans run on separate threads.
+void subtract_plans(const Subtraction& s, SensorPlan* p0, SensorPlan* p1, std::vector<double>* y, Removed* removed) {
+  const long N = s.info.samples;
+  double smin = 0, smax = 0;
+  for (SensorPlan* P = p0; P != p1; ++P) {
+    smin = std::min(smin, P->shift);
+    smax = std::max(smax, P->shift);
+  }
+  Carriers cw;
+  for (size_t w = 0; w < s.windows.size(); ++w) {
+    const Window& W = s.windows[w];
+    const long n0 = std::clamp<long>(static_cast<long>(std::floor(W.a + smin)) - 1, 0, N);
+    const long n1 = std::clamp<long>(static_cast<long>(std::ceil(W.b + smax)) + 1, n0, N);
+    window_carriers(W, n0, n1, s.info.sample_rate, &cw);
+    for (SensorPlan* P = p0; P != p1; ++P) {
+      const bool last = w + 1 == s.windows.size();
+      const long hi = last ? N : std::clamp<long>(static_cast<long>(std::ceil(W.b + P->shift)), 0, N);
+      plan_samples(s, w, cw, hi, P, y, &removed[P - p0]);
     }
   }
 }
 
 // Every sensor's drives, as rebuilt at the source from the fitted (I, Q) and its
-// amplitudes, delayed and low-passed through its sensor's realised response; sample by
-// sample (the file's row order), sensors split in contiguous ranges over the threads.
+// amplitudes, delayed and low-passed through its sensor's realised response; sensors
+// split in contiguous ranges over the threads. The removed power is summed per sensor,
+// then in sensor order (the same whatever the number of threads).
 void subtract_all(const Subtraction& s, std::vector<SensorPlan>* plans, std::vector<double>* y, double* removed2,
                   long* count, int jobs) {
-  const DriveIndex D = drive_index(s.windows);
   const size_t T = std::max<size_t>(1, std::min<size_t>(static_cast<size_t>(resolve_jobs(jobs)), plans->size()));
-  std::vector<Removed> parts(T);
+  std::vector<Removed> per(plans->size());
   parallel_for(T, static_cast<int>(T), [&](size_t t) {
-    SensorPlan* base = plans->data();
-    subtract_plans(s, D, base + plans->size() * t / T, base + plans->size() * (t + 1) / T, y, &parts[t]);
+    const size_t a = plans->size() * t / T, b = plans->size() * (t + 1) / T;
+    subtract_plans(s, plans->data() + a, plans->data() + b, y, per.data() + a);
   });
-  for (const Removed& r : parts) {
+  for (const Removed& r : per) {
     *removed2 += r.sum2;
     *count += r.count;
   }
