@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Whole commands as users time them (issue 25): wall clock and x real time of
 `demodulate` (128 sensors, 12.8 s: a recording directory and the same recording as a FIF
-file with --layout/--schedule/--trigger) and `track` (128 sensors, 3 external coil sets,
+file with --layout/--schedule/--trigger), `clean` of that FIF (issue 24) and `track` (128 sensors, 3 external coil sets,
 10 s of nodding), for one or two binaries run side by side (before/after in one run).
 
     /usr/bin/python3 bench/commands.py [--before OLD_OPMLOC] [--after build/opmloc]
@@ -94,6 +94,9 @@ def main():
         cases.append(("demodulate fif", duration, lambda b, tag: [
             "demodulate", p("rec_raw.fif"), "--layout", p("Nch.json"), "--schedule", p("rec", "schedule.json"),
             "--trigger", "STI101", "--output", p(f"C_fif_{tag}.json")]))
+        cases.append(("clean fif", duration, lambda b, tag: [
+            "clean", p("rec_raw.fif"), "--layout", p("Nch.json"), "--schedule", p("rec", "schedule.json"),
+            "--trigger", "STI101", "--output", p(f"clean_{tag}_raw.fif")]))
     cases.append(("track nod 3 sets", tduration, lambda b, tag: [
         "track", "--layout", p("TN.json"), "--recording", p("trec"), "--output", p(f"track_{tag}.tsv")]))
     bins = [("before", a.before)] if a.before else []

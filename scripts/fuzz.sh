@@ -6,10 +6,10 @@
 # Usage: scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]
 #   CI:      scripts/fuzz.sh 30
 #   release: OPMLOC_FUZZ_SEED=0 scripts/fuzz.sh 1800   (aim: >= 1e6 executions per parser)
-# The mutation seed is fixed (OPMLOC_FUZZ_SEED, default 1): a bounded run is then the
-# prefix of the same input sequence on every machine, so that a run that passed locally
-# for longer cannot fail in CI on an input nobody has seen. 0 draws a new seed (release
-# fuzzing, to explore further).
+# The mutation seed is fixed (OPMLOC_FUZZ_SEED, default 1), so that CI replays nearly the
+# input sequence a longer local run has passed (not exactly: libFuzzer's comparison
+# dictionary picks up stack and heap addresses, and the runs part after a few thousand
+# inputs). 0 draws a new seed (release fuzzing, to explore further).
 # Any finding (crash, sanitizer report, uncaught non-InputError exception, timeout,
 # out-of-memory) leaves its reproducer in build-fuzz/findings/<target>/ and makes the
 # script exit 1; turn it into a regression test, then fix it.
