@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <complex>
+#include <cstring>
 #include <unsupported/Eigen/FFT>
 
 #include "acquisition/clean.h"
@@ -216,4 +217,30 @@ TEST(Clean, BandKeepsTheCarriersOutAndTrackingAndCleaningWorkOnIt) {
   // their fit takes out is what is left (measured 0.6 x).
   EXPECT_LE(m.residual, 0.75 * m.reference);
   EXPECT_LE(std::abs(m.brain_gain - 1), 0.01);
+}
+
+// Windows and sensors on several threads: the same cleaned samples, bit for bit, and the
+// same report as on one.
+TEST(Clean, ResultDoesNotDependOnTheThreadCount) {
+  RecordingSimOptions o;
+  o.duration_per_source = 0.1;
+  o.bandwidth_lo = 100;
+  o.bandwidth_hi = 300;
+  o.delay = 1.2e-3;
+  o.seed = 11;
+  const SimulatedRecording rec = simulate_recording(helmet_preset("adult32"), o);
+  std::vector<std::vector<double>> y(3, rec.samples);
+  std::vector<CleanReport> r;
+  for (int jobs : {1, 2, 3}) {
+    CleanOptions c;
+    c.demod.jobs = jobs;
+    r.push_back(clean_recording(rec.info, &y[jobs - 1], c));
+  }
+  for (int k : {1, 2}) {
+    ASSERT_EQ(std::memcmp(y[0].data(), y[k].data(), y[0].size() * sizeof(double)), 0) << "jobs " << k + 1;
+    EXPECT_EQ(r[0].removed_rms, r[k].removed_rms);
+    EXPECT_EQ(r[0].channel_fits, r[k].channel_fits);
+    EXPECT_EQ(r[0].annotations.size(), r[k].annotations.size());
+  }
+  EXPECT_GT(r[0].removed_rms, 0);
 }

@@ -466,28 +466,53 @@ void plan_samples(const Subtraction& s, size_t w, const Carriers& cw, long hi, S
   const size_t C = s.info.channels.size(), K = P->chans.size();  // K: at most 3 (measure axes)
   const double* ab = P->ab[w].data();
   const double kk = P->R.k, inv = 1.0 / (1.0 + kk), c1 = 1.0 - kk;
+  const size_t J = W.drives.size();
+  const bool plain = W.env == 1 && std::all_of(W.drives.begin(), W.drives.end(), [&](const Drive* d) {
+    return d->code.empty() && d->start <= W.a && d->stop >= W.b;
+  });
+  // The filter state and the sums in locals: stores through P and out would alias y.
+  double x1[3] = {P->x1[0], P->x1[1], P->x1[2]}, y1[3] = {P->y1[0], P->y1[1], P->y1[2]};
+  double sum2 = 0;
+  long count = 0;
   for (long n = P->next; n < hi; ++n) {
     const double te = n - P->shift;
     double u[3] = {0.0, 0.0, 0.0};
-    if (te >= W.a && te < W.b) drives_at(W, cw, ab, K, n, te, u);
+    if (te >= W.a && te < W.b) {
+      if (plain) {  // every drive on over the whole window, constant amplitude, no code
+        const long i = n - cw.n0;
+        for (size_t j = 0; j < J; ++j) {
+          const double r0 = cw.r[j * cw.len + i], q0 = cw.q[j * cw.len + i];
+          const double* a = ab + 2 * K * j;
+          for (size_t k = 0; k < K; ++k) u[k] += a[2 * k] * r0 + a[2 * k + 1] * q0;
+        }
+      } else {
+        drives_at(W, cw, ab, K, n, te, u);
+      }
+    }
     double* row = &(*y)[static_cast<size_t>(n) * C];
     for (size_t k = 0; k < K; ++k) {
       const int c = P->chans[k];
       double v = u[k];
       if (kk > 0) {
-        v = (u[k] + P->x1[k] - c1 * P->y1[k]) * inv;
-        P->x1[k] = u[k];
-        P->y1[k] = v;
+        v = (u[k] + x1[k] - c1 * y1[k]) * inv;
+        x1[k] = u[k];
+        y1[k] = v;
       }
       if (v == 0.0 || !std::isfinite(row[c])) continue;
       const auto& runs = s.untouched[c];
       while (P->run[k] < runs.size() && runs[P->run[k]].second <= n) ++P->run[k];
       if (P->run[k] < runs.size() && runs[P->run[k]].first <= n) continue;
       row[c] -= v;
-      out->sum2 += v * v;
-      ++out->count;
+      sum2 += v * v;
+      ++count;
     }
   }
+  for (int k = 0; k < 3; ++k) {
+    P->x1[k] = x1[k];
+    P->y1[k] = y1[k];
+  }
+  out->sum2 += sum2;
+  out->count += count;
   P->next = std::max(P->next, hi);
 }
 
