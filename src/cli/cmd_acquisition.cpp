@@ -35,19 +35,6 @@ std::vector<std::string> split_commas(const std::string& s) {
   return out;
 }
 
-/// `--band LO,HI` (Hz) into the options (empty: no band).
-void parse_band(const std::string& band, RecordingSimOptions* s) {
-  if (band.empty()) return;
-  const auto v = split_commas(band);
-  try {
-    if (v.size() != 2) throw std::invalid_argument(band);
-    s->band_lo = std::stod(v[0]);
-    s->band_hi = std::stod(v[1]);
-  } catch (const std::exception&) {
-    throw InputError("--band: expected LO,HI in Hz, got \"" + band + "\"");
-  }
-  if (!(s->band_hi > 0)) throw InputError("--band: HI must be positive");
-}
 
 /// The protocol flags shared by `simulate` and `schedule`, folded into the options.
 RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protocol, const std::string& ambient,
@@ -55,7 +42,7 @@ RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protoc
   s.protocol = protocol;
   s.ambient = ambient;
   if (!order.empty()) s.source_order = split_commas(order);
-  parse_band(band, &s);
+  parse_range(band, "--band", &s.band_lo, &s.band_hi);
   return s;
 }
 
@@ -103,16 +90,7 @@ Command register_simulate(CLI::App& app) {
             }
             s.delay = o->delay_ms * 1e-3;
             s.render_drives = !o->without_drives;
-            if (!o->bandwidth.empty()) {
-              const auto v = split_commas(o->bandwidth);
-              try {
-                if (v.size() != 2) throw std::invalid_argument(o->bandwidth);
-                s.bandwidth_lo = std::stod(v[0]);
-                s.bandwidth_hi = std::stod(v[1]);
-              } catch (const std::exception&) {
-                throw InputError("--bandwidth-hz: expected LO,HI in Hz, got \"" + o->bandwidth + "\"");
-              }
-            }
+            parse_range(o->bandwidth, "--bandwidth-hz", &s.bandwidth_lo, &s.bandwidth_hi, true);
             s.faults = parse_faults(o->faults, L);
             s.progress = [](double f) { progress("simulate", f); };
             MotionSpec motion;
@@ -232,6 +210,24 @@ Command register_schedule(CLI::App& app) {
                  o->output.c_str());
             return 0;
           }};
+}
+
+void parse_range(const std::string& text, const char* flag, double* lo, double* hi, bool equal_ok) {
+  if (text.empty()) return;
+  const size_t comma = text.find(',');
+  try {
+    if (comma == std::string::npos) throw std::invalid_argument(text);
+    size_t used = 0;
+    *lo = std::stod(text.substr(0, comma), &used);
+    if (used != comma) throw std::invalid_argument(text);
+    const std::string rest = text.substr(comma + 1);
+    *hi = std::stod(rest, &used);
+    if (used != rest.size()) throw std::invalid_argument(text);
+  } catch (const std::exception&) {
+    throw InputError(std::string(flag) + ": expected LO,HI in Hz, got \"" + text + "\"");
+  }
+  if (!(*lo >= 0) || !(equal_ok ? *hi >= *lo : *hi > *lo))
+    throw InputError(std::string(flag) + (equal_ok ? ": expected 0 <= LO <= HI" : ": expected 0 <= LO < HI"));
 }
 
 }  // namespace opmloc::cli

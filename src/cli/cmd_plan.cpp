@@ -10,24 +10,6 @@ namespace opmloc::cli {
 
 namespace {
 
-// "LO,HI" (Hz) into two numbers; empty leaves them unchanged.
-void parse_range(const std::string& text, const char* flag, double* lo, double* hi) {
-  if (text.empty()) return;
-  const size_t comma = text.find(',');
-  try {
-    if (comma == std::string::npos) throw std::invalid_argument(text);
-    size_t used = 0;
-    *lo = std::stod(text.substr(0, comma), &used);
-    if (used != comma) throw std::invalid_argument(text);
-    const std::string rest = text.substr(comma + 1);
-    *hi = std::stod(rest, &used);
-    if (used != rest.size()) throw std::invalid_argument(text);
-  } catch (const std::exception&) {
-    throw InputError(std::string(flag) + ": expected LO,HI in Hz, got \"" + text + "\"");
-  }
-  if (!(*lo >= 0) || !(*hi > *lo)) throw InputError(std::string(flag) + ": expected 0 <= LO < HI");
-}
-
 void print_summary(const PlanResult& r, const PlanOptions& o, const std::string& output) {
   const PlanCandidate& c = r.chosen;
   info("plan: %d of %d emitters (%d coils each) in %d groups, carriers %.3g Hz apart, drives down to %.2f x nominal\n",

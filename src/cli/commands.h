@@ -51,6 +51,10 @@ void write_schedule_checked(const std::string& path, const ScheduleFile& schedul
 /// `--model exact|dipole`; anything else is an InputError naming the flag.
 FieldModel field_model(const std::string& s);
 
+/// "LO,HI" (Hz) into two numbers, 0 <= LO < HI (LO <= HI when `equal_ok`); empty text
+/// leaves them unchanged. Throws InputError "FLAG: expected LO,HI in Hz, got ...".
+void parse_range(const std::string& text, const char* flag, double* lo, double* hi, bool equal_ok = false);
+
 Command register_layout(CLI::App& app);
 Command register_couplings(CLI::App& app);
 Command register_simulate(CLI::App& app);
