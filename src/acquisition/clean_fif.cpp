@@ -8,18 +8,23 @@
 #include "io/fif_writer.h"
 #include "io/fil_reader.h"
 #include "io/file_util.h"
+#include "math/stage_timer.h"
 
 namespace opmloc {
 
 VendorClean clean_vendor(const VendorSamples& v, const Layout& L, const ScheduleFile& schedule,
                          const RawInputOptions& input, const CleanOptions& options, const std::string& what,
                          const std::string& schedule_what) {
+  StageTimer t_all("clean: vendor samples in and out (clean included)");
   VendorClean out;
   RawInputOptions in = input;
   in.warnings = &out.warnings;
   std::vector<double> picked;
+  StageTimer t_in("clean: the layout's channels picked, flags");
   const RecordingInfo info = vendor_recording(v, L, schedule, in, what, schedule_what, &picked);
+  t_in.stop();
   out.report = clean_recording(info, &picked, options);
+  StageTimer t_out("clean: cleaned channels put back");
   // The picked channels' columns in the vendor's samples.
   std::map<std::string, size_t> col;
   for (size_t c = 0; c < v.names.size(); ++c) col.emplace(v.names[c], c);
@@ -29,11 +34,15 @@ VendorClean clean_vendor(const VendorSamples& v, const Layout& L, const Schedule
     const RecChannel& ch = info.channels[k];
     cols[k] = col.at(L.channel_name(L.sensor_index(ch.sensor, what), ch.axis));
   }
-  out.samples = *v.data;
   out.replaced.assign(C, 0);
-  for (size_t k = 0; k < M; ++k) {
-    out.replaced[cols[k]] = 1;
-    for (long n = 0; n < v.samples; ++n) out.samples[n * C + cols[k]] = picked[n * M + k];
+  for (size_t k = 0; k < M; ++k) out.replaced[cols[k]] = 1;
+  // Row by row: a column at a time would stride through the whole file once per channel.
+  resize_large(&out.samples, v.data->size());
+  for (long n = 0; n < v.samples; ++n) {
+    const double* in = v.data->data() + static_cast<size_t>(n) * C;
+    double* row = out.samples.data() + static_cast<size_t>(n) * C;
+    std::copy(in, in + C, row);
+    for (size_t k = 0; k < M; ++k) row[cols[k]] = picked[static_cast<size_t>(n) * M + k];
   }
   for (const CleanAnnotation& a : out.report.annotations) {
     VendorClean::Annotation b{a.start / v.sample_rate, (a.stop - a.start) / v.sample_rate, a.description, {}};
@@ -123,10 +132,12 @@ CleanReport clean_fif_file(const std::string& input, const std::string& layout, 
                            std::vector<std::string>* warnings) {
   if (layout.empty()) throw InputError(input + ": --layout: a FIF file needs the layout (its channel names)");
   if (schedule.empty()) throw InputError(input + ": --schedule: a FIF file needs the drive program (opmloc.schedule/1)");
+  StageTimer t_read("clean: read FIF, layout, schedule");
   const std::string bytes = read_file(input);
   const FifRaw F = parse_fif_raw(bytes, input);
   const Layout L = read_layout(layout);
   const ScheduleFile S = read_schedule(schedule, L);
+  t_read.stop();
   VendorSamples v;
   for (const auto& c : F.channels) v.names.push_back(c.name);
   v.sample_rate = F.sample_rate;
@@ -134,7 +145,9 @@ CleanReport clean_fif_file(const std::string& input, const std::string& layout, 
   v.data = &F.data;
   v.gaps = F.skips;
   VendorClean vc = clean_vendor(v, L, S, raw, options, input, schedule);
-  write_binary_file(output, rewrite_fif_raw(bytes, input, vc.samples, vc.replaced, fif_annotations(vc)));
+  StageTimer t_write("clean: write FIF");
+  write_binary_file(output, rewrite_fif_raw(bytes, F, input, vc.samples, vc.replaced, fif_annotations(vc)));
+  t_write.stop();
   if (warnings) warnings->insert(warnings->end(), vc.warnings.begin(), vc.warnings.end());
   return vc.report;
 }

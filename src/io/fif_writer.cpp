@@ -256,7 +256,12 @@ void patch_buffer(RewriteState* st, const Tag& t, std::string* out, size_t out_d
 
 std::string rewrite_fif_raw(const std::string& bytes, const std::string& what, const std::vector<double>& data,
                             const std::vector<char>& replace, const std::vector<FifAnnotation>& annotations) {
-  const FifRaw raw = parse_fif_raw(bytes, what);
+  return rewrite_fif_raw(bytes, parse_fif_raw(bytes, what), what, data, replace, annotations);
+}
+
+std::string rewrite_fif_raw(const std::string& bytes, const FifRaw& raw, const std::string& what,
+                            const std::vector<double>& data, const std::vector<char>& replace,
+                            const std::vector<FifAnnotation>& annotations) {
   const size_t C = raw.channels.size();
   if (data.size() != static_cast<size_t>(raw.samples) * C || replace.size() != C)
     throw InputError(what + ": the cleaned samples do not match the file's " + std::to_string(raw.samples) + " x " +

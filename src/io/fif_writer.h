@@ -34,6 +34,10 @@ struct FifAnnotation {
 /// InputError "what: reason" for a file it cannot rewrite (shape mismatch, ...).
 std::string rewrite_fif_raw(const std::string& bytes, const std::string& what, const std::vector<double>& data,
                             const std::vector<char>& replace, const std::vector<FifAnnotation>& annotations);
+/// The same with the file already parsed (`raw` = parse_fif_raw(bytes, what)).
+std::string rewrite_fif_raw(const std::string& bytes, const FifRaw& raw, const std::string& what,
+                            const std::vector<double>& data, const std::vector<char>& replace,
+                            const std::vector<FifAnnotation>& annotations);
 
 /// A new FIF raw file (for a recording that was not a FIF, e.g. a FIL/BIDS one cleaned):
 /// file id, measurement info (channel count, sampling rate, line frequency when > 0, the
