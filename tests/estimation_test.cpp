@@ -146,6 +146,32 @@ TEST(PairEstimator, ReportsUnderdeterminedPairsWithoutCrashing) {
   EXPECT_EQ(r.status, PairStatus::kUnderdetermined);
 }
 
+// Two of the receiver's three axes left out of this coupling (saturated next to the
+// source: value 0, sigma 0.01, as the demodulator writes them): 3 informative residuals
+// for 6 unknowns. The information is singular to round-off; the pair must say so instead
+// of returning its round-off inverse as a covariance (negative variances, which the
+// chaining turned into NaN poses for the whole helmet).
+TEST(PairEstimator, AReceiverWithTwoAxesLeftOutIsUnderdeterminedNotOk) {
+  const SensorModel m = patent_model();
+  const double sigma = kRho / std::sqrt(kWindow);
+  std::mt19937_64 rng(5);
+  for (int k = 0; k < 20; ++k) {
+    PairDraw d = draw_pair(m, sigma, rng);
+    Eigen::MatrixXd cov = Eigen::MatrixXd::Identity(9, 9) * sigma * sigma;
+    for (int i : {0, 2})
+      for (int j = 0; j < 3; ++j) {
+        d.coupling(i, j) = 0.0;
+        cov(3 * i + j, 3 * i + j) = 1e-4;
+      }
+    PairProblem P{&m, &m, {}, {d.coupling}, {cov}};
+    PairOptions o;
+    o.prior_position = d.truth.position;
+    const PairResult r = estimate_pair(P, o);
+    EXPECT_EQ(r.status, PairStatus::kUnderdetermined) << k << " " << r.message;
+    EXPECT_FALSE(r.chosen.determined);
+  }
+}
+
 namespace {
 struct HelmetRun {
   double ratio_p = 0, ratio_o = 0, nees = 0;

@@ -1,5 +1,6 @@
 #include "estimation/pair_estimator.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <ceres/tiny_solver.h>
 
@@ -58,6 +59,16 @@ struct PairTerm {
       for (int k = 0; k < 6; ++k) J[a * 6 + k] = Jw(a, k);
   }
 };
+
+// Whether the Fisher information F determines every component (kPairSingularRcond).
+bool determined(const Mat6d& F) {
+  const Vec6d d = F.diagonal();
+  if (!d.allFinite() || !(d.minCoeff() > 0)) return false;
+  const Vec6d s = d.cwiseSqrt().cwiseInverse();
+  const Mat6d Fs = s.asDiagonal() * F * s.asDiagonal();
+  const Eigen::LLT<Mat6d> llt(Fs);
+  return llt.info() == Eigen::Success && llt.rcond() > kPairSingularRcond;
+}
 
 PairTerm make_term(const SensorModel& src, const SensorModel& rcv, const std::vector<double>& gains,
                    FieldModel model, const Eigen::MatrixXd& coupling, const Eigen::MatrixXd& cov) {
@@ -134,6 +145,7 @@ PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, dou
     F += Jr.transpose() * Jr;
     chi2 += Eigen::Map<const Eigen::VectorXd>(r, q).squaredNorm();
   }
+  s.determined = determined(F);
   s.covariance = F.inverse();
   const int N = fn.NumResiduals();
   if (unit_weights && N > 6) s.covariance *= chi2 / (N - 6);
@@ -206,9 +218,18 @@ PairResult estimate_pair(const PairProblem& P, const PairOptions& opt) {
     out.message = "no closed form for this n x m and no prior";
     return out;
   }
-  Pose mirror_start = *start;
-  mirror_start.position = -start->position;
   PairSolution a = refine(factors, *start, opt.huber_delta, opt.max_iterations, unit);
+  if (!a.determined && std::isfinite(a.cost)) {  // (converged or not: the null space wanders)
+    out.status = PairStatus::kUnderdetermined;
+    out.message = "the couplings do not determine all 6 pose components (singular information)";
+    out.chosen = a;
+    return out;
+  }
+  // The other hemisphere: a dipole pair's coupling is even in p, so its minimum lies next
+  // to -p with the same rotation; from there (the refined p, not the closed-form guess)
+  // it converges in a few iterations instead of a full refinement.
+  Pose mirror_start = a.converged ? a.pose : *start;
+  mirror_start.position = -mirror_start.position;
   PairSolution b = refine(factors, mirror_start, opt.huber_delta, opt.max_iterations, unit);
   if (!a.converged && !b.converged) {
     out.status = PairStatus::kFailed;

@@ -59,7 +59,17 @@ struct PairSolution {
   double cost = 0.0;                 ///< 1/2 sum of squared whitened residuals
   int iterations = 0;
   bool converged = false;
+  /// The information determines all 6 components (see kPairSingularRcond); when false,
+  /// `covariance` is round-off, not a covariance.
+  bool determined = true;
 };
+
+/// Reciprocal condition number (of the information scaled to unit diagonal) below which a
+/// pair's 6 pose components are not all determined: e.g. a receiver whose other axes are
+/// left out of this coupling (saturated near the source: sigma 0.01) keeps 3 informative
+/// residuals for 6 unknowns; its information is then singular to ~1e-20 and its inverse
+/// round-off (negative variances), whose sign and size any change of rounding flips.
+inline constexpr double kPairSingularRcond = 1e-12;
 
 struct PairResult {
   PairStatus status = PairStatus::kFailed;
