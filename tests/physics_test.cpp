@@ -147,12 +147,12 @@ void jet_loop_gradient(const Vec3d& u, const Vec3d& d, Vec3d* B, Mat3d* G) {
     G->row(r) = b(r).v.transpose();
   }
 }
-void expect_gradient_matches(const Vec3d& u, const Vec3d& d) {
+void expect_gradient_matches(const Vec3d& u, const Vec3d& d, double value_tol = 1e-14) {
   Vec3d B, Bj;
   Mat3d G, Gj;
   loop_field_gradient(kA, kI, u, d, &B, &G);
   jet_loop_gradient(u, d, &Bj, &Gj);
-  EXPECT_LE((B - Bj).norm(), 1e-14 * Bj.norm()) << "d = " << d.transpose();
+  EXPECT_LE((B - Bj).norm(), value_tol * Bj.norm()) << "d = " << d.transpose();
   EXPECT_LE((G - Gj).norm(), 1e-12 * Gj.norm()) << "d = " << d.transpose();
   // Central differences of the value (independent of both derivative paths).
   const double h = 1e-7 * std::max(d.norm(), kA);
@@ -183,6 +183,62 @@ TEST(LoopField, AnalyticGradientMatchesJetOnAndNearTheAxisAndInThePlane) {
     expect_gradient_matches(u, dist * u + 1e-9 * w);                 // next to it
     expect_gradient_matches(u, dist * w);                            // in the loop's plane
     expect_gradient_matches(u, Vec3d(dist * w + 1e-9 * dist * u));   // next to the plane
+  }
+}
+
+// Property: the analytic gradient against the Jet path and central differences over
+// distances from 0.02 to 2000 radii (log-uniform: inside the loop, the near field of the
+// helmet's pairs, the dipole regime), and next to the degenerate places: the axis (rho
+// from 1e-15 to 1e-3 of the distance, and 0 exactly), the loop's plane (z likewise;
+// not within 0.1 radius of the wire, where both paths lose digits to its singularity).
+TEST(LoopField, AnalyticGradientMatchesJetFromInsideTheLoopToFarAndNextToAxisAndPlane) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  for (int t = 0; t < 3000; ++t) {
+    const Vec3d u = random_unit(rng);
+    const Vec3d w = u.unitOrthogonal();
+    const double dist = kA * std::pow(10.0, -1.7 + 5.0 * U(rng));
+    const double eps = std::pow(10.0, -15.0 + 12.0 * U(rng));
+    Vec3d d;
+    switch (t % 4) {
+      case 0: d = dist * random_unit(rng); break;
+      case 1: d = dist * u + eps * dist * w; break;
+      case 2: d = dist * w + eps * dist * u; break;
+      default: d = (U(rng) < 0.5 ? 1.0 : -1.0) * dist * u; break;
+    }
+    const double z = u.dot(d), rho = (d - z * u).norm();
+    if (std::hypot(rho - kA, z) < 0.1 * kA) continue;  // the wire: singular for both paths
+    // Within a radius of the wire the two paths' z = u.d differ in their last bit and
+    // the field's steepness there makes that 4e-14 of the value (measured worst).
+    expect_gradient_matches(u, d, 1e-13);
+  }
+}
+
+// The coil level (coil_field_gradient, the estimators' entry): loops and Helmholtz pairs
+// with offsets and tilted axes, against coil_field<Jet> at random receiver places 5 mm to
+// 30 cm away, both paths selected explicitly.
+TEST(LoopField, CoilFieldGradientMatchesTheJetCoilFieldForLoopsAndHelmholtzPairs) {
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> r(0.005, 0.3);
+  using J3 = ceres::Jet<double, 3>;
+  for (CoilType type : {CoilType::kLoop, CoilType::kHelmholtz}) {
+    for (int t = 0; t < 300; ++t) {
+      Coil c;
+      c.type = type;
+      c.radius = kA;
+      c.axis = random_unit(rng);
+      c.offset = 0.001 * random_unit(rng);
+      const Vec3d p = r(rng) * random_unit(rng);
+      Vec3d b;
+      Mat3d G;
+      coil_field_gradient(c, p, FieldModel::kExact, &b, &G);
+      const Vec3<J3> pj(J3(p(0), 0), J3(p(1), 1), J3(p(2), 2));
+      const Vec3<J3> bj = coil_field<J3>(c, pj, FieldModel::kExact);
+      Mat3d Gj;
+      for (int k = 0; k < 3; ++k) Gj.row(k) = bj(k).v.transpose();
+      EXPECT_LE((b - scalar_vec(bj)).norm(), 1e-14 * b.norm()) << t;
+      EXPECT_LE((G - Gj).norm(), 1e-12 * Gj.norm()) << t;
+    }
   }
 }
 

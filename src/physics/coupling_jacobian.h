@@ -51,11 +51,12 @@ struct CouplingDerivatives {
 /// cell), from coil_field_gradient.
 /// Field b of coil `c` at p (source frame) and its gradient G = db/dp: the loops
 /// analytically (loop_field_gradient), a dipole through the Jet<3> of coil_field.
-/// The analytic loop path is off (kAnalyticLoopGradient): with it, `localize` failed on a
-/// 128-sensor plan recording (every sensor implausible, no convergence) that the Jet path
-/// localizes at its bound; its unit tests against the Jet path pass, so the case that
-/// differs is still to be found (issue 25).
-inline constexpr bool kAnalyticLoopGradient = false;
+/// kAnalyticLoopGradient false selects the Jet path for loops too (the reference of the
+/// tests). The analytic path was once off because `localize` failed with it on 128-sensor
+/// recordings with saturated pairs; the cause was not the gradient (equal to the Jet one to
+/// 1e-12) but pair solves with singular information (pair_estimator.h, kPairSingularRcond)
+/// whose round-off covariances either path could turn into NaN in the chaining.
+inline constexpr bool kAnalyticLoopGradient = true;
 
 inline void coil_field_gradient(const Coil& c, const Vec3d& p, FieldModel model, Vec3d* b, Mat3d* G) {
   if (!kAnalyticLoopGradient || model == FieldModel::kDipole || c.type == CoilType::kDipole) {
