@@ -1,15 +1,18 @@
 #!/usr/bin/python3
 """Whole commands as users time them (issue 25): wall clock and x real time of
 `demodulate` (128 sensors, 12.8 s: a recording directory and the same recording as a FIF
-file with --layout/--schedule/--trigger) and `track` (128 sensors, 3 external coil sets,
-10 s of nodding), for one or two binaries run side by side (before/after in one run).
+file with --layout/--schedule/--trigger), `track` (128 sensors, 3 external coil sets,
+10 s of nodding) and `localize` with --calibrate none and full (a 128-sensor helmet
+miscalibrated 3 %/3 %/2 deg/2 deg, low-pass 100-200 Hz, 1.2 ms delay: docs/performance.md),
+for one or two binaries run side by side (before/after in one run).
 
     /usr/bin/python3 bench/commands.py [--before OLD_OPMLOC] [--after build/opmloc]
                                        [--repeat 3] [--workdir DIR]
 
 Inputs are built once with the --after binary (layout, simulate; the FIF with MNE when
 it is installed). Each figure is the median of --repeat runs; the couplings of the two
-binaries are compared (max abs difference) as the accuracy check. Needs numpy; the FIF
+binaries are compared (max abs difference) as the accuracy check, and the localizations
+by their RMS position error against the truth (bench/plan_check.py: rigid fit). Needs numpy; the FIF
 case needs mne (skipped without it).
 """
 import argparse
@@ -68,27 +71,36 @@ def main():
     ap.add_argument("--after", default="build/opmloc")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--workdir", default=None)
+    ap.add_argument("--only", default=None, help="run only the commands whose name contains this (e.g. localize)")
     a = ap.parse_args()
+    want = lambda name: not a.only or a.only in name
     w = a.workdir or tempfile.mkdtemp(prefix="opmloc_commands_")
     os.makedirs(w, exist_ok=True)
     p = lambda *x: os.path.join(w, *x)
     new = a.after
-    if not os.path.exists(p("rec", "samples.npy")):
+    need_rec = want("demodulate") or want("track")
+    if need_rec and not os.path.exists(p("rec", "samples.npy")):
         run(new, "layout", "--preset", "adult128", "--output", p("N.json"), "--truth", p("T.json"), "--seed", "3")
         run(new, "simulate", "--layout", p("T.json"), "--protocol", "fdm", "--duration-per-source", "0.1",
             "--output", p("rec"))
         run(new, "layout", "--preset", "adult128", "--external-sources", "3", "--output", p("TN.json"),
             "--truth", p("TT.json"), "--seed", "4")
         run(new, "simulate", "--layout", p("TT.json"), "--motion", "nod", "--output", p("trec"))
+    if want("localize") and not os.path.exists(p("LC.json")):
+        run(new, "layout", "--preset", "adult128", "--output", p("LN.json"), "--truth", p("LT.json"),
+            "--miscalibrate", "gain=0.03,moment=0.03,axis_deg=2,coil_axis_deg=2")
+        run(new, "simulate", "--layout", p("LT.json"), "--output", p("lrec"), "--bandwidth-hz", "100,200",
+            "--delay-ms", "1.2", "--ambient", "shielded")
+        run(new, "demodulate", p("lrec"), "--output", p("LC.json"))
     have_fif = os.path.exists(p("rec_raw.fif"))
-    if not have_fif:
+    if not have_fif and want("demodulate fif"):
         try:
             make_fif(p("rec"), p("N.json"), p("Nch.json"), p("rec_raw.fif"))
             have_fif = True
         except ImportError:
             print("mne not installed: the FIF case is skipped", file=sys.stderr)
-    duration = json.load(open(p("rec", "recording.json")))["samples"] / 2000.0
-    tduration = json.load(open(p("trec", "recording.json")))["samples"] / 2000.0
+    duration = json.load(open(p("rec", "recording.json")))["samples"] / 2000.0 if need_rec else 0
+    tduration = json.load(open(p("trec", "recording.json")))["samples"] / 2000.0 if need_rec else 0
     cases = [("demodulate dir", duration, lambda b, tag: ["demodulate", p("rec"), "--output", p(f"C_dir_{tag}.json")])]
     if have_fif:
         cases.append(("demodulate fif", duration, lambda b, tag: [
@@ -96,6 +108,11 @@ def main():
             "--trigger", "STI101", "--output", p(f"C_fif_{tag}.json")]))
     cases.append(("track nod 3 sets", tduration, lambda b, tag: [
         "track", "--layout", p("TN.json"), "--recording", p("trec"), "--output", p(f"track_{tag}.tsv")]))
+    for cal in ("none", "full"):
+        cases.append((f"localize {cal}", None, lambda b, tag, cal=cal: [
+            "localize", "--layout", p("LN.json"), "--couplings", p("LC.json"), "--calibrate", cal,
+            "--output", p(f"P_{cal}_{tag}.json")]))
+    cases = [c for c in cases if want(c[0])]
     bins = [("before", a.before)] if a.before else []
     bins.append(("after", new))
     print(f"{'command':<20} {'binary':<7} {'wall s (median)':>16} {'x real time':>12}")
@@ -106,14 +123,21 @@ def main():
             for _ in range(a.repeat):  # interleaved with the other binary's runs below
                 times.append(run(b, *args(b, tag)))
             results[(name, tag)] = statistics.median(times)
-            print(f"{name:<20} {tag:<7} {results[(name, tag)]:>16.3f} {dur / results[(name, tag)]:>12.1f}")
+            rt = f"{dur / results[(name, tag)]:>12.1f}" if dur else f"{'-':>12}"
+            print(f"{name:<20} {tag:<7} {results[(name, tag)]:>16.3f} {rt}")
         if a.before:
             print(f"{name:<20} ratio   {results[(name, 'before')] / results[(name, 'after')]:>16.2f} x faster")
-    if a.before:
+    if a.before and need_rec:
         for kind in ("dir", "fif") if have_fif else ("dir",):
             print(f"couplings {kind}: max abs difference before/after {max_diff(p(f'C_{kind}_before.json'), p(f'C_{kind}_after.json')):.3g} T")
         same = open(p("track_before.tsv")).read() == open(p("track_after.tsv")).read()
         print(f"track: output identical before/after: {same}")
+    check = os.path.join(os.path.dirname(os.path.abspath(__file__)), "plan_check.py")
+    for cal in ("none", "full") if want("localize") else ():
+        for tag, _ in bins:
+            r = subprocess.run([sys.executable, check, p("LT.json"), p(f"P_{cal}_{tag}.json")],
+                               capture_output=True, text=True, check=True).stdout.strip()
+            print(f"localize {cal} {tag}: {r}")
     print(f"work directory: {w}")
 
 

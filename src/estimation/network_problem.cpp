@@ -499,6 +499,10 @@ ceres::Solver::Options solver_options(const SolveOptions& so) {
   // region would crawl along.
   o.initial_trust_region_radius = 1e10;
   o.logging_type = ceres::SILENT;
+  if (const char* r = std::getenv("OPMLOC_CERES_REPORT"); r && std::string(r) == "2") {
+    o.logging_type = ceres::PER_MINIMIZER_ITERATION;  // every iteration on stdout
+    o.minimizer_progress_to_stdout = true;
+  }
   return o;
 }
 
