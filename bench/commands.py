@@ -79,7 +79,7 @@ def main():
     os.makedirs(w, exist_ok=True)
     p = lambda *x: os.path.join(w, *x)
     new = a.after
-    need_rec = want("demodulate") or want("track")
+    need_rec = want("demodulate") or want("track") or want("clean")
     if need_rec and not os.path.exists(p("rec", "samples.npy")):
         run(new, "layout", "--preset", "adult128", "--output", p("N.json"), "--truth", p("T.json"), "--seed", "3")
         run(new, "simulate", "--layout", p("T.json"), "--protocol", "fdm", "--duration-per-source", "0.1",
@@ -94,7 +94,7 @@ def main():
             "--delay-ms", "1.2", "--ambient", "shielded")
         run(new, "demodulate", p("lrec"), "--output", p("LC.json"))
     have_fif = os.path.exists(p("rec_raw.fif"))
-    if not have_fif and want("demodulate fif"):
+    if not have_fif and (want("demodulate fif") or want("clean fif")):
         try:
             make_fif(p("rec"), p("N.json"), p("Nch.json"), p("rec_raw.fif"))
             have_fif = True
