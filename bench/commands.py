@@ -133,9 +133,15 @@ def main():
             print(f"{name:<20} ratio   {results[(name, 'before')] / results[(name, 'after')]:>16.2f} x faster")
     if a.before and need_rec:
         for kind in ("dir", "fif") if have_fif else ("dir",):
-            print(f"couplings {kind}: max abs difference before/after {max_diff(p(f'C_{kind}_before.json'), p(f'C_{kind}_after.json')):.3g} T")
-        same = open(p("track_before.tsv")).read() == open(p("track_after.tsv")).read()
-        print(f"track: output identical before/after: {same}")
+            if want(f"demodulate {kind}"):
+                print(f"couplings {kind}: max abs difference before/after {max_diff(p(f'C_{kind}_before.json'), p(f'C_{kind}_after.json')):.3g} T")
+        if want("track"):
+            same = open(p("track_before.tsv")).read() == open(p("track_after.tsv")).read()
+            print(f"track: output identical before/after: {same}")
+        if want("clean fif"):
+            import mne
+            x = [mne.io.read_raw_fif(p(f"clean_{t}_raw.fif"), verbose="error").get_data() for t in ("before", "after")]
+            print(f"clean fif: max abs difference before/after {np.abs(x[0] - x[1]).max():.3g} T")
     check = os.path.join(os.path.dirname(os.path.abspath(__file__)), "plan_check.py")
     for cal in ("none", "full") if want("localize") else ():
         for tag, _ in bins:
