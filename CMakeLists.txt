@@ -90,6 +90,7 @@ target_link_libraries(opmloc_acquisition PUBLIC opmloc_io Ceres::ceres)
 # estimation: pair estimator, Fisher information / CRB, rigid fits, joint solver.
 add_library(opmloc_estimation STATIC
   src/estimation/noise_model.cpp
+  src/estimation/loss.cpp
   src/estimation/measurement_graph.cpp
   src/estimation/network_state.cpp
   src/estimation/edge_model.cpp

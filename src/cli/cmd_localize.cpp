@@ -43,7 +43,7 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
 
 Command register_localize(CLI::App& app) {
   struct Opt {
-    std::string layout, couplings, output, model = "exact", calibrate = "none", write_layout;
+    std::string layout, couplings, output, model = "exact", calibrate = "none", write_layout, loss = "none";
     bool no_repair = false;
     LocalizeOptions lo;
   };
@@ -63,7 +63,8 @@ Command register_localize(CLI::App& app) {
   c->add_flag("--no-repair", o->no_repair, "report faults (diagnostics) without repairing swaps and polarities");
   c->add_option("--zone-radius", o->lo.patent.zone_radius, "m, patent emission zone: receivers within this nominal distance")->capture_default_str();
   c->add_option("--zone-hops", o->lo.patent.zone_hops, "patent emission zone as k hops of the nearest-neighbour graph (overrides --zone-radius)");
-  c->add_option("--huber", o->lo.huber_delta, "robust Huber loss on whitened residuals (0: none)");
+  c->add_option("--loss", o->loss, "robust loss on each coupling's whitened residual norm: none (least squares), huber:K, "
+                "student:NU (multivariate Student-t, e.g. student:4) or cauchy:C; K and C in sigma units")->capture_default_str();
   c->add_option("--max-iterations", o->lo.max_iterations, "Levenberg-Marquardt iterations")->capture_default_str();
   return {c, [o] {
             check_output(o->output, {o->layout, o->couplings});
@@ -72,6 +73,7 @@ Command register_localize(CLI::App& app) {
             const CouplingSet C = [&] { StageTimer t("cli: read couplings"); return read_couplings(o->couplings, L); }();
             LocalizeOptions lo = o->lo;
             lo.model = field_model(o->model);
+            lo.loss = parse_loss(o->loss);
             lo.calibration = calibration_level(o->calibrate, "--calibrate");
             lo.repair = !o->no_repair;
             if (!o->write_layout.empty() && lo.calibration == CalibrationLevel::kNone)

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "acquisition/schedule.h"
+#include "estimation/loss.h"
 #include "io/layout.h"
 #include "physics/coupling.h"
 
@@ -50,6 +51,9 @@ void write_schedule_checked(const std::string& path, const ScheduleFile& schedul
 
 /// `--model exact|dipole`; anything else is an InputError naming the flag.
 FieldModel field_model(const std::string& s);
+/// `--loss none|huber:K|student:NU|cauchy:C` (validated); anything else is an InputError
+/// naming the flag.
+Loss parse_loss(const std::string& s);
 
 Command register_layout(CLI::App& app);
 Command register_couplings(CLI::App& app);

@@ -76,6 +76,33 @@ FieldModel field_model(const std::string& s) {
   throw InputError("--model: expected exact or dipole, got \"" + s + "\"");
 }
 
+Loss parse_loss(const std::string& s) {
+  const std::string expected = "--loss: expected none, huber:K, student:NU or cauchy:C, got \"" + s + "\"";
+  if (s == "none") return Loss::gaussian();
+  const auto colon = s.find(':');
+  if (colon == std::string::npos) throw InputError(expected);
+  const std::string kind = s.substr(0, colon), arg = s.substr(colon + 1);
+  double v = 0;
+  try {
+    size_t used = 0;
+    v = std::stod(arg, &used);
+    if (used != arg.size()) throw std::invalid_argument(arg);
+  } catch (const std::exception&) {
+    throw InputError(expected);
+  }
+  Loss l;
+  if (kind == "huber") l = Loss::huber(v);
+  else if (kind == "student") l = Loss::student_t(v);
+  else if (kind == "cauchy") l = Loss::cauchy(v);
+  else throw InputError(expected);
+  try {
+    l.validate();
+  } catch (const InputError& e) {
+    throw InputError(std::string("--") + e.what());  // "loss: ..." -> "--loss: ..."
+  }
+  return l;
+}
+
 namespace {
 
 // "field_name: reason" -> "--field-name: reason" when the command has that flag.

@@ -38,6 +38,7 @@ ProblemOptions problem_options(const JointOptions& opt, const Gauge& gauge, std:
   if (gauge.kind != GaugeKind::kFixedSources) po.held = gauge.held;
   po.trusted = opt.trusted;
   po.distances = opt.distances;
+  po.loss = opt.loss;
   return po;
 }
 
@@ -351,7 +352,6 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   SolveOptions so;
   so.max_iterations = opt.max_iterations;
   so.num_threads = opt.num_threads;
-  so.huber_delta = opt.huber_delta;
   so.progress = opt.progress;
   int passes = 0;
   const SolveReport rep = [&] {

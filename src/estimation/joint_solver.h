@@ -40,7 +40,7 @@ struct JointOptions {
   /// Target of the rigid fit of the default gauge, per sensor (a repaired permutation:
   /// the layout sensor whose nominal place it occupies). Empty: itself.
   std::vector<int> nominal_place;
-  double huber_delta = 0.0;              ///< > 0: Huber loss on whitened residual norms
+  Loss loss;                             ///< robust loss of every edge (loss.h; default Gaussian)
   int max_iterations = 100;
   int num_threads = 2;
   int max_closed_loop_passes = 8;        ///< fixed-point passes of the feedback terms
@@ -51,7 +51,7 @@ struct JointSummary {
   std::string termination;  ///< Ceres' termination type and message
   bool usable = false;
   double initial_cost = 0, final_cost = 0;
-  double chi2 = 0;          ///< sum of squared whitened residuals (measurements only)
+  double chi2 = 0;          ///< sum of squared whitened residuals (measurements only; loss-weighted)
   double chi2_per_dof = 0;  ///< chi2 / (residuals - free parameters + prior components)
   int dof = 0;
   int iterations = 0;

@@ -17,7 +17,7 @@ Consistency test_consistency(const NetworkProblem& P, const NetworkState& x, int
   for (const Edge& e : P.graph().edges()) {
     if (!P.uses(e)) continue;
     linearize_edge(L, x, e, P.options().model, EdgeJacobians::kNone, &lin);
-    const double r2 = lin.residual.squaredNorm();
+    const double r2 = P.options().loss.chi2(lin.residual.squaredNorm(), e.residuals());  // w s: chi2()
     c.chi2 += r2;
     chi[e.receiver.value] += r2;
     cnt[e.receiver.value] += e.residuals();

@@ -2,7 +2,8 @@
 //
 // Consistency: the chi^2 of a fit is compared with its 99.9 % quantile (kMismatchProbability)
 // for its degrees of freedom; beyond it the fit is statistically inconsistent with the
-// model (summary.model_mismatch). The sensors whose measurements contribute most are named.
+// model (summary.model_mismatch). With a robust loss (loss.h) chi^2 is the reweighted
+// one, sum of w s, as NetworkProblem::chi2 computes it. The sensors whose measurements contribute most are named.
 //
 // Model-error term: an uncalibrated estimate of a layout with tolerances is biased by the
 // real sensors' calibration errors c ~ N(0, C_c) (C_c from the tolerances). To first order

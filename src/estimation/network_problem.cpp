@@ -362,7 +362,7 @@ double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
   for (const Edge& e : G_.edges()) {
     if (!uses(e)) continue;
     linearize_edge(L_, x, e, opt_.model, EdgeJacobians::kNone, &lin);
-    c += lin.residual.squaredNorm();
+    c += opt_.loss.chi2(lin.residual.squaredNorm(), e.residuals());
     r += e.residuals();
   }
   if (residuals) *residuals = r;
@@ -416,8 +416,17 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
     if (idx.empty()) continue;
     J.resize(e.residuals(), static_cast<int>(idx.size()));
     for (size_t c = 0; c < idx.size(); ++c) J.col(c) = cols[c].first->col(cols[c].second);
-    F(idx, idx) += J.transpose() * J;
+    if (!opt_.loss.robust()) F(idx, idx) += J.transpose() * J;
+    else F(idx, idx) += opt_.loss.weight(lin.residual.squaredNorm(), e.residuals()) * (J.transpose() * J);
   }
+  add_prior_information(x, &F);
+  return F;
+}
+
+// The priors' information: calibration, head-coil moments, chain curvatures, distances.
+void NetworkProblem::add_prior_information(const NetworkState& x, Eigen::MatrixXd* Fp) const {
+  const ParameterIndex& ix = index_;
+  Eigen::MatrixXd& F = *Fp;
   for (int i = 0; i < L_.num_sensors(); ++i)
     for (size_t k = 0; k < prior_[i].size(); ++k) {
       const int o = ix.calib(SensorIndex(i), static_cast<int>(k));
@@ -443,7 +452,6 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
       F.block<3, 3>(ob, oa) -= u * u.transpose();
     }
   }
-  return F;
 }
 
 Eigen::VectorXd NetworkProblem::prior_information() const {
@@ -527,7 +535,7 @@ void store(const Params& p, NetworkState* x) {
 
 // One residual block per used edge: [source geometry?] [receiver pose] [source calibration?]
 // [receiver calibration?] [chain curvature?] [receiver curvature?].
-void NetworkProblem::add_edge_costs(SolveBlocks* b, const NetworkState& x, const SolveOptions& so) const {
+void NetworkProblem::add_edge_costs(SolveBlocks* b, const NetworkState& x) const {
   const ParameterIndex& ix = index_;
   const int nchain = ix.num_chain();
   Params& p = b->p;
@@ -550,7 +558,7 @@ void NetworkProblem::add_edge_costs(SolveBlocks* b, const NetworkState& x, const
     if (use_chain) blocks.push_back(b->chain.data());
     const bool use_curv = use_chain && ix.receiver_curvature(e.receiver) >= 0;
     if (use_curv) blocks.push_back(&b->rcurv[e.receiver.value]);
-    ceres::LossFunction* loss = so.huber_delta > 0 ? new ceres::HuberLoss(so.huber_delta) : nullptr;
+    ceres::LossFunction* loss = make_ceres_loss(opt_.loss, e.residuals());  // the problem owns it
     b->problem.AddResidualBlock(
         new EdgeCost(L_, e, opt_.model, src_geom, src_calib, rcv_calib, use_chain ? nchain : 0, use_curv, xc), loss, blocks);
     ++b->residual_blocks;
@@ -606,7 +614,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   b.rcurv = x->receiver_curvature.size() == N ? x->receiver_curvature : Eigen::VectorXd::Zero(N);
   b.calib_free.assign(N, false);
   for (int i = 0; i < N; ++i) b.calib_free[i] = active(SensorIndex(i)) && any_free(index_.calib_components(SensorIndex(i)));
-  add_edge_costs(&b, *x, so);
+  add_edge_costs(&b, *x);
   if (b.residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
   add_manifolds_and_priors(&b);
 

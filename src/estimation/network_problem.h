@@ -3,6 +3,10 @@
 //
 //   min over x of 1/2 sum_edges rho(|W (h(x) + offset - c)|^2) + 1/2 sum_priors |(x - 0) / sigma|^2
 //
+// rho is ProblemOptions::loss (loss.h: Gaussian by default), per edge; the information,
+// and so the covariance, and chi^2 are those of the problem reweighted at x by each
+// edge's IRLS weight rho'(s).
+//
 // Parameter blocks (estimation/network_state.h):
 //   - one pose per active sensor, on the SE(3) manifold (left perturbations; held sensor
 //     constant: the gauge);
@@ -26,6 +30,7 @@
 
 #include "estimation/edge_model.h"
 #include "estimation/gauge.h"
+#include "estimation/loss.h"
 #include "estimation/measurement_graph.h"
 #include "estimation/network_state.h"
 
@@ -48,6 +53,8 @@ struct ProblemOptions {
   /// Estimate the acquisition chain's residual gain curvature (when the graph knows the
   /// drive frequencies; prior kChainCurvaturePrior).
   bool chain_gains = true;
+  /// The robust loss of every edge (loss.h): the Ceres cost, information() and chi2().
+  Loss loss;
 };
 
 /// Prior std (Hz^-2) of the chain's residual gain curvature: what the response correction
@@ -83,7 +90,6 @@ class ParameterIndex {
 struct SolveOptions {
   int max_iterations = 100;
   int num_threads = 2;
-  double huber_delta = 0.0;  ///< > 0: Huber loss on each edge's whitened residual norm
   std::function<void(int iteration, double cost)> progress;
 };
 
@@ -110,11 +116,13 @@ class NetworkProblem {
   double head_moment_sigma(HeadCoilIndex h) const;
   bool estimates_chain() const { return index_.num_chain() > 0; }
 
-  /// Information matrix (dimension()^2) at x: sum J^T J over used edges + priors.
+  /// Information matrix (dimension()^2) at x: sum w J^T J over used edges + priors
+  /// (w: each edge's loss weight at x; 1 without a robust loss).
   Eigen::MatrixXd information(const NetworkState& x) const;
   /// The priors' part of its diagonal (1 / sigma^2 of every component with a prior).
   Eigen::VectorXd prior_information() const;
-  /// chi^2 of the used edges at x (sum of squared whitened residuals), and their count.
+  /// chi^2 of the used edges at x (sum of w s, s the squared whitened residual norm of
+  /// an edge, w its loss weight), and their residual count.
   double chi2(const NetworkState& x, int* residuals = nullptr) const;
 
   /// One Levenberg–Marquardt solve (Ceres, sparse normal Cholesky) from x; x updated.
@@ -123,8 +131,9 @@ class NetworkProblem {
  private:
   struct SolveBlocks;  // the Ceres problem of one solve and the storage its blocks point into
   void build_index();
-  void add_edge_costs(SolveBlocks* b, const NetworkState& x, const SolveOptions& so) const;
+  void add_edge_costs(SolveBlocks* b, const NetworkState& x) const;
   void add_manifolds_and_priors(SolveBlocks* b) const;
+  void add_prior_information(const NetworkState& x, Eigen::MatrixXd* F) const;
   const Layout& L_;
   const MeasurementGraph& G_;
   ProblemOptions opt_;

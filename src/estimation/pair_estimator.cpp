@@ -70,6 +70,27 @@ PairTerm make_term(const SensorModel& src, const SensorModel& rcv, const std::ve
   return t;
 }
 
+// The robust loss on one term (one coupling, q residuals r, Jacobian J row-major q x 6),
+// as a transformed residual: r -> a r with a = sqrt(rho(s) / s), s = |r|^2, so that
+// |a r|^2 = rho(s) exactly (ceres::TinySolver has no loss functions), and its exact
+// Jacobian a J + r (rho'(s) s - rho(s)) / (a s^2) r^T J.
+void apply_loss(const Loss& loss, int q, double* r, double* J) {
+  double s = 0;
+  for (int a = 0; a < q; ++a) s += r[a] * r[a];
+  double rho[3];
+  loss.evaluate(s, q, rho);
+  const double alpha = s > 0 ? std::sqrt(rho[0] / s) : std::sqrt(rho[1]);
+  const double beta = s > 0 ? (rho[1] * s - rho[0]) / (alpha * s * s) : 0.0;
+  if (J) {
+    double rJ[6] = {0, 0, 0, 0, 0, 0};
+    for (int a = 0; a < q; ++a)
+      for (int c = 0; c < 6; ++c) rJ[c] += r[a] * J[a * 6 + c];
+    for (int a = 0; a < q; ++a)
+      for (int c = 0; c < 6; ++c) J[a * 6 + c] = alpha * J[a * 6 + c] + beta * r[a] * rJ[c];
+  }
+  for (int a = 0; a < q; ++a) r[a] *= alpha;
+}
+
 // All K terms of the pair (ceres::TinySolver's function concept; jacobian column-major,
 // residuals x 6). kResiduals: the total residual count when known at compile time (one
 // 3 x 3 coupling: 9, no heap allocation inside the solver), else Eigen::Dynamic.
@@ -79,7 +100,7 @@ struct PairCost {
   using Scalar = double;
   const std::vector<PairTerm>* factors = nullptr;
   int q = 0;
-  double huber = 0.0;
+  Loss loss;
   Mat3d R_ref = Mat3d::Identity();
   int NumResiduals() const { return q * static_cast<int>(factors->size()); }
   bool operator()(const double* x, double* res, double* jac) const {
@@ -88,26 +109,19 @@ struct PairCost {
     for (size_t k = 0; k < factors->size(); ++k) {
       double* r = res + k * q;
       (*factors)[k].evaluate(x, R_ref, r, jac ? jr : nullptr);
-      for (int a = 0; a < q; ++a) {
-        double scale = 1.0;
-        if (huber > 0 && std::abs(r[a]) > huber) {
-          // Huber as a residual reweighting: r -> sign(r) sqrt(2 delta |r| - delta^2).
-          const double rn = std::sqrt(2.0 * huber * std::abs(r[a]) - huber * huber);
-          scale = huber / rn;
-          r[a] = r[a] > 0 ? rn : -rn;
-        }
-        if (jac)
-          for (int c = 0; c < 6; ++c) jac[c * N + k * q + a] = scale * jr[a * 6 + c];
-      }
+      if (loss.robust()) apply_loss(loss, q, r, jac ? jr : nullptr);
+      if (jac)
+        for (int a = 0; a < q; ++a)
+          for (int c = 0; c < 6; ++c) jac[c * N + k * q + a] = jr[a * 6 + c];
     }
     return true;
   }
 };
 
 template <int kResiduals>
-PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, double huber,
+PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, const Loss& loss,
                           int max_iterations, bool unit_weights) {
-  PairCost<kResiduals> fn{&factors, factors.front().num_residuals(), huber, start.R};
+  PairCost<kResiduals> fn{&factors, factors.front().num_residuals(), loss, start.R};
   ceres::TinySolver<PairCost<kResiduals>> solver;
   solver.options.max_num_iterations = max_iterations;
   solver.options.gradient_tolerance = 1e-14;
@@ -122,7 +136,8 @@ PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, dou
                 std::isfinite(solver.summary.final_cost);
   s.cost = solver.summary.final_cost;
   s.pose = pose_plus(Pose{Vec3d::Zero(), start.R}, x);
-  // Fisher information at the solution, re-anchored so that w = 0.
+  // Fisher information at the solution, re-anchored so that w = 0; each term reweighted
+  // by its loss weight there (1 without a robust loss).
   Mat6d F = Mat6d::Zero();
   double xr[6] = {s.pose.position(0), s.pose.position(1), s.pose.position(2), 0, 0, 0};
   double chi2 = 0;
@@ -131,8 +146,10 @@ PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, dou
     double r[9], jr[54];
     f.evaluate(xr, s.pose.R, r, jr);
     const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>> Jr(jr, q, 6);
-    F += Jr.transpose() * Jr;
-    chi2 += Eigen::Map<const Eigen::VectorXd>(r, q).squaredNorm();
+    const double s2 = Eigen::Map<const Eigen::VectorXd>(r, q).squaredNorm();
+    if (!loss.robust()) F += Jr.transpose() * Jr;
+    else F += loss.weight(s2, q) * (Jr.transpose() * Jr);
+    chi2 += loss.chi2(s2, q);
   }
   s.covariance = F.inverse();
   const int N = fn.NumResiduals();
@@ -141,11 +158,11 @@ PairSolution refine_sized(std::vector<PairTerm>& factors, const Pose& start, dou
   return s;
 }
 
-PairSolution refine(std::vector<PairTerm>& factors, const Pose& start, double huber,
+PairSolution refine(std::vector<PairTerm>& factors, const Pose& start, const Loss& loss,
                     int max_iterations, bool unit_weights) {
   const int total = factors.front().num_residuals() * static_cast<int>(factors.size());
-  if (total == 9) return refine_sized<9>(factors, start, huber, max_iterations, unit_weights);
-  return refine_sized<Eigen::Dynamic>(factors, start, huber, max_iterations, unit_weights);
+  if (total == 9) return refine_sized<9>(factors, start, loss, max_iterations, unit_weights);
+  return refine_sized<Eigen::Dynamic>(factors, start, loss, max_iterations, unit_weights);
 }
 
 }  // namespace
@@ -208,8 +225,8 @@ PairResult estimate_pair(const PairProblem& P, const PairOptions& opt) {
   }
   Pose mirror_start = *start;
   mirror_start.position = -start->position;
-  PairSolution a = refine(factors, *start, opt.huber_delta, opt.max_iterations, unit);
-  PairSolution b = refine(factors, mirror_start, opt.huber_delta, opt.max_iterations, unit);
+  PairSolution a = refine(factors, *start, opt.loss, opt.max_iterations, unit);
+  PairSolution b = refine(factors, mirror_start, opt.loss, opt.max_iterations, unit);
   if (!a.converged && !b.converged) {
     out.status = PairStatus::kFailed;
     out.message = "Levenberg-Marquardt did not converge";

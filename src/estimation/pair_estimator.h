@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "estimation/loss.h"
 #include "io/couplings_io.h"
 #include "io/poses_io.h"
 #include "physics/coupling.h"
@@ -46,7 +47,9 @@ PairProblem pair_problem(const Layout& layout, const Measurement& m);
 struct PairOptions {
   std::optional<Vec3d> prior_position;  ///< receiver position in the source frame (m)
   std::optional<Mat3d> prior_rotation;  ///< R_src_rcv, used when no closed form exists
-  double huber_delta = 0.0;  ///< > 0: Huber loss on whitened residuals (robust)
+  /// Robust loss (loss.h) per coupling of the window, as the network problem's per edge
+  /// (one coupling: the estimate is the least-squares one, its covariance reweighted).
+  Loss loss;
   int max_iterations = 50;
 };
 
@@ -56,7 +59,7 @@ const char* to_string(PairStatus s);
 struct PairSolution {
   Pose pose;                         ///< receiver in the source frame
   Mat6d covariance = Mat6d::Zero();  ///< of (p, w), w about the source frame's axes
-  double cost = 0.0;                 ///< 1/2 sum of squared whitened residuals
+  double cost = 0.0;                 ///< 1/2 sum of squared whitened residuals (1/2 sum rho with a loss)
   int iterations = 0;
   bool converged = false;
 };

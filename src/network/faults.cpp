@@ -109,7 +109,9 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
   }
 }
 
-// Step 5: outlier couplings, left out once.
+// Step 5: outlier couplings, left out once. With a robust loss they are named and kept:
+// the loss is their model (Student-t and Cauchy give them a vanishing weight, Huber a
+// bounded one); leaving them out and solving again is the Gaussian model's repair.
 void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointResult* j,
                      std::vector<Diagnostic>* diags) {
   for (int round = 0; round < o.max_outlier_rounds; ++round) {
@@ -119,6 +121,11 @@ void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, Joint
     StageTimer st("faults: find_outliers");
     const std::vector<int> edges = find_outliers(w.L, G, j->state, infl, o, &found);
     if (edges.empty()) return;
+    if (jo.loss.robust()) {  // the loss is their model: named, kept, down-weighted
+      for (auto& d : found) d.evidence += "; kept, down-weighted by the " + to_string(jo.loss) + " loss";
+      diags->insert(diags->end(), found.begin(), found.end());
+      return;
+    }
     for (int k : edges) w.keep[G.edges()[k].measurement] = false;
     for (auto& d : found) d.repaired = true;
     diags->insert(diags->end(), found.begin(), found.end());

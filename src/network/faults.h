@@ -8,7 +8,8 @@
 //   4. the patent method's start on the reduced data, then the joint solve;
 //   5. moved sensors, one at a time, largest first: their couplings left out, re-solved;
 //      the sensor is reported with status "moved" at its pose before exclusion;
-//   6. outlier couplings: left out, re-solved once;
+//   6. outlier couplings: left out, re-solved once (with a robust loss, estimation/loss.h:
+//      named and kept, the loss down-weights them);
 //   7. swaps the distances missed, from the estimated positions: the output frame
 //      refitted with the assignment.
 // With repair off, the same diagnostics are reported, and the estimate is the joint

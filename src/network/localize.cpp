@@ -89,7 +89,7 @@ JointOptions joint_options(const Layout& L, const LocalizeOptions& opt, const Pa
   JointOptions jo;
   if (!opt.reference.empty()) jo.reference = L.sensor_index(opt.reference, "reference");
   jo.model = opt.model;
-  jo.huber_delta = opt.huber_delta;
+  jo.loss = opt.loss;
   jo.max_iterations = opt.max_iterations;
   jo.calibration = opt.calibration;
   apply_scale_references(L, opt.scale_references, &jo.trusted, &jo.distances);
@@ -190,7 +190,7 @@ void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics)
 // The patent estimate is not a least-squares fit: its chi^2 exceeds the fit's by its
 // inefficiency. Its covariances are inflated by chi^2 / dof when above 1, and a model
 // mismatch is reported only beyond kPatentMismatchFactor times the fit's quantile.
-void patent_consistency(const Layout& L, const CouplingSet& couplings, PosesFile* out) {
+void patent_consistency(const Layout& L, const CouplingSet& couplings, const Loss& loss, PosesFile* out) {
   constexpr double kPatentMismatchFactor = 2.0;
   const MeasurementGraph g = MeasurementGraph::build(L, couplings);
   NetworkState x = NetworkState::nominal(L);
@@ -203,6 +203,7 @@ void patent_consistency(const Layout& L, const CouplingSet& couplings, PosesFile
   ProblemOptions po;
   po.active = active;
   po.chain_gains = false;
+  po.loss = loss;
   const NetworkProblem P(L, g, po);
   int residuals = 0;
   const double chi2 = P.chi2(x, &residuals);
@@ -241,6 +242,7 @@ JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const Channe
   for (auto& d : *diags) d.repaired = false;
   PatentOptions po = opt.patent;
   po.model = opt.model;
+  po.loss = opt.loss;
   po.reference = opt.reference;
   if (po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   const PatentResult p0 = localize_patent(L, raw, po);
@@ -275,7 +277,7 @@ std::vector<std::string> calibration_notes(const Layout& L, CalibrationLevel lev
 void LocalizeOptions::validate() const {
   if (method != "joint" && method != "patent")
     throw InputError("method: unknown method \"" + method + "\" (expected joint or patent)");
-  if (!(huber_delta >= 0) || !std::isfinite(huber_delta)) throw InputError("huber: must be non-negative");
+  loss.validate();
   if (max_iterations < 1 || max_iterations > 10000) throw InputError("max_iterations: expected 1 to 10000");
   if (!(patent.zone_radius > 0) || !std::isfinite(patent.zone_radius)) throw InputError("zone_radius: must be positive");
   if (patent.zone_hops < 0 || patent.zone_hops > 1000) throw InputError("zone_hops: expected 0 to 1000");
@@ -299,6 +301,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   out.method = opt.method;
   PatentOptions po = opt.patent;
   po.model = opt.model;
+  po.loss = opt.loss;
   po.reference = opt.reference;
   if (opt.method == "joint" && po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   // The patent result is the answer: its covariance propagated through the chain (the
@@ -316,7 +319,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.summary = patent_summary(patent.summary);
     out.summary["method"] = "patent";
     out.summary["time_s"] = patent.summary.seconds;
-    patent_consistency(layout, couplings, &out);
+    patent_consistency(layout, couplings, opt.loss, &out);
   } else {
     StageTimer tj("localize: joint_estimate");
     const JointResult j = joint_estimate(layout, couplings, repair, patent, opt, &out.diagnostics);

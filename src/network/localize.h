@@ -30,7 +30,7 @@ struct LocalizeOptions {
   std::string method = "joint";  ///< "joint" or "patent"
   std::string reference;         ///< sensor id anchoring the frame (empty: default gauge)
   FieldModel model = FieldModel::kExact;
-  double huber_delta = 0.0;
+  Loss loss;                     ///< robust loss of every coupling (loss.h; default Gaussian)
   int max_iterations = 100;
   CalibrationLevel calibration = CalibrationLevel::kNone;
   /// Scale references (--scale-reference): "ID" (a trusted sensor, its calibration exact)

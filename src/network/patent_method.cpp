@@ -88,6 +88,7 @@ Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const Paten
     PairProblem P = pair_problem(L, m);
     P.model = opt.model;
     PairOptions po;
+    po.loss = opt.loss;
     po.prior_position = src.pose.R.transpose() * (rcv.pose.position - src.pose.position);
     po.prior_rotation = src.pose.R.transpose() * rcv.pose.R;
     const PairResult r = estimate_pair(P, po);

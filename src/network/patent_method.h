@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "estimation/loss.h"
 #include "io/couplings_io.h"
 #include "io/layout.h"
 #include "io/poses_io.h"
@@ -36,6 +37,7 @@ struct PatentOptions {
   int zone_hops = 0;          ///< > 0: zone = receivers within k hops (nearest-neighbour graph)
   std::string reference;      ///< frame b's sensor (empty: the best-connected one)
   FieldModel model = FieldModel::kExact;
+  Loss loss;                  ///< robust loss of each pair's coupling (pair_estimator.h)
   int refine_passes = 2;      ///< re-fit every frame to the averaged constellation
   int propagation_draws = 0;  ///< > 0: the covariance propagated through the chain (see above)
   std::uint64_t seed = 1;     ///< of the propagation draws
