@@ -56,6 +56,7 @@ target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen LAPACK::LAPACK)
 add_library(opmloc_io STATIC
   src/io/file_util.cpp
   src/io/json_util.cpp
+  src/io/fault_kind.cpp
   src/io/layout.cpp
   src/io/couplings_io.cpp
   src/io/couplings_fast.cpp

@@ -147,8 +147,8 @@ TEST(Acquisition, SaturatedAndNonlinearSamplesAreFlaggedAndExcluded) {
   const SimulatedRecording rec = simulate_recording(truth, o);
   int nonlinear = 0, blind = 0;
   for (const auto& f : rec.info.flags) {
-    nonlinear += f.kind == "nonlinear" || f.kind == "saturated";
-    blind += f.kind == "blind";
+    nonlinear += f.kind == SampleFlagKind::kNonlinear || f.kind == SampleFlagKind::kSaturated;
+    blind += f.kind == SampleFlagKind::kBlind;
   }
   EXPECT_GT(nonlinear, 0);
   EXPECT_EQ(blind, 3 * 8);  // every emitter, each of its 3 axes, once

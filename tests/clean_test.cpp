@@ -171,7 +171,7 @@ TEST(Clean, BandKeepsTheCarriersOutAndTrackingAndCleaningWorkOnIt) {
   add_external_sources(&nominal, 3);
   const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 8);
   MotionSpec motion;
-  motion.kind = "nod";
+  motion.kind = MotionKind::kNod;
   motion.seed = 8;
   RecordingSimOptions o;
   o.duration = 5;

@@ -72,7 +72,7 @@ Draw make_draw(const std::string& preset, std::uint64_t seed, const std::vector<
 std::multiset<std::string> named(const PosesFile& P) {
   std::multiset<std::string> out;
   for (const auto& d : P.diagnostics) {
-    std::string s = d.kind;
+    std::string s = d.kind_name();
     for (const auto& id : d.sensors) s += " " + id;
     if (d.coil >= 0) s += " coil" + std::to_string(d.coil);
     if (d.axis >= 0) s += " axis" + std::to_string(d.axis);
@@ -175,7 +175,7 @@ TEST(Faults, FiveCombinedAreNamedExactlyAndTheRestAtTheBound) {
     const ErrorBound eb = error_and_bound(d, P);
     all.add(eb);
     EXPECT_LT(eb.ratio(), 2.0) << "seed " << seed;
-    for (const auto& g : P.diagnostics) EXPECT_TRUE(g.repaired) << g.kind;
+    for (const auto& g : P.diagnostics) EXPECT_TRUE(g.repaired) << g.kind_name();
   }
   std::printf("five faults: the other sensors at %.3f x the clean CRB (RMS over draws)\n", all.ratio());
   EXPECT_LT(all.ratio(), 1.5);
@@ -189,7 +189,7 @@ TEST(Faults, CleanDataRaisesNoAlarmAndStaysAtTheBound) {
     const PosesFile P = localize(d.nominal, simulate_couplings(d.truth, d.sim));
     alarms += static_cast<int>(P.diagnostics.size());
     sensors += d.nominal.num_sensors();
-    for (const auto& g : P.diagnostics) ADD_FAILURE() << "seed " << seed << ": " << g.kind << " " << g.evidence;
+    for (const auto& g : P.diagnostics) ADD_FAILURE() << "seed " << seed << ": " << g.kind_name() << " " << g.evidence;
     all.add(error_and_bound(d, P));
   }
   std::printf("clean: %d alarms over %d sensor-acquisitions; %.3f x CRB (RMS over draws)\n", alarms, sensors, all.ratio());

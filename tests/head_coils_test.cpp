@@ -146,7 +146,7 @@ TEST(HeadTracking, FollowsHeadSlipInsideStillHelmet) {
   Layout truth = perturb_layout(nominal, 0.004, 8 * kPi / 180, 5);
   add_head_coils(&nominal, &truth, 5, 0.015, 6);
   MotionSpec m;
-  m.kind = "slip";
+  m.kind = MotionKind::kSlip;
   RecordingSimOptions s;
   s.duration = 3.0;
   s.seed = 7;

@@ -34,15 +34,15 @@ RecordingInfo two_channel_recording() {
   b.start = 1000;
   b.stop = 2000;
   info.schedule = {a, b};
-  info.flags.push_back({0, 0, 1000, "blind"});     // S001 emits: its own channel blind
-  info.flags.push_back({1, 1000, 2000, "blind"});  // S002 likewise
+  info.flags.push_back({0, 0, 1000, SampleFlagKind::kBlind});     // S001 emits: its own channel blind
+  info.flags.push_back({1, 1000, 2000, SampleFlagKind::kBlind});  // S002 likewise
   return info;
 }
 
 TEST(FlagDiagnostics, OwnChannelAtTheRailWhileEmittingIsNoFault) {
   RecordingInfo info = two_channel_recording();
-  info.flags.push_back({0, 0, 1000, "nonlinear"});  // S001 at the rail during its own span
-  info.flags.push_back({1, 1000, 2000, "saturated"});
+  info.flags.push_back({0, 0, 1000, SampleFlagKind::kNonlinear});  // S001 at the rail during its own span
+  info.flags.push_back({1, 1000, 2000, SampleFlagKind::kSaturated});
   const FlagSummary s = summarize_flags(info);
   EXPECT_TRUE(s.undriven.empty());
   EXPECT_TRUE(s.driven.empty());
@@ -51,7 +51,7 @@ TEST(FlagDiagnostics, OwnChannelAtTheRailWhileEmittingIsNoFault) {
 
 TEST(FlagDiagnostics, BeyondRangeWhileAnotherSourceDrivesIsAnExclusionNotAFault) {
   RecordingInfo info = two_channel_recording();
-  info.flags.push_back({0, 1200, 1230, "nonlinear"});  // S001 near the emitter S002
+  info.flags.push_back({0, 1200, 1230, SampleFlagKind::kNonlinear});  // S001 near the emitter S002
   const FlagSummary s = summarize_flags(info);
   EXPECT_TRUE(s.undriven.empty());
   ASSERT_EQ(s.driven.count(0), 1u);
@@ -65,7 +65,7 @@ TEST(FlagDiagnostics, BeyondRangeWhileAnotherSourceDrivesIsAnExclusionNotAFault)
 
 TEST(FlagDiagnostics, BeyondRangeWithNoDriveOnIsAFault) {
   RecordingInfo info = two_channel_recording();
-  info.flags.push_back({1, 1990, 2500, "nonlinear"});  // 10 samples in its blind span, 500 after
+  info.flags.push_back({1, 1990, 2500, SampleFlagKind::kNonlinear});  // 10 samples in its blind span, 500 after
   const Json d = flag_diagnostics(info);
   ASSERT_EQ(d.size(), 1u);
   EXPECT_EQ(d[0]["kind"], "nonlinear");
@@ -83,7 +83,7 @@ TEST(FlagDiagnostics, CleanSimulatedRecordingWithEmittersAtTheRailHasNoDiagnosti
   for (const Span& s : rec.info.schedule)
     for (size_t c = 0; c < rec.info.channels.size(); ++c)
       if (rec.info.channels[c].sensor == s.source)
-        rec.info.flags.push_back({static_cast<int>(c), s.start, s.stop, "nonlinear"});
+        rec.info.flags.push_back({static_cast<int>(c), s.start, s.stop, SampleFlagKind::kNonlinear});
   const CouplingSet C = demodulate(rec.info, rec.samples);
   EXPECT_TRUE(C.diagnostics.empty()) << C.diagnostics.dump();
   const PosesFile P = localize(L, C);
@@ -143,7 +143,7 @@ TEST(HeadTracking, SlipWithinAHundredMicronsFromAConvergedStart) {
   Layout truth = perturb_layout(nominal, 0.004, 8 * kPi / 180, 3);
   add_head_coils(&nominal, &truth, 5, 0.010, 4);
   MotionSpec m;
-  m.kind = "slip";
+  m.kind = MotionKind::kSlip;
   RecordingSimOptions o;
   o.duration = 5.0;
   o.continuous_fixed_sources = true;

@@ -47,7 +47,7 @@ std::set<std::string> named(const Json& diagnostics) {
 
 std::set<std::string> named(const PosesFile& P) {
   std::set<std::string> out;
-  for (const auto& d : P.diagnostics) out.insert(d.kind + " " + d.sensors.at(0));
+  for (const auto& d : P.diagnostics) out.insert(d.kind_name() + " " + d.sensors.at(0));
   return out;
 }
 

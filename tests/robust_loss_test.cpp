@@ -73,7 +73,7 @@ LossRun run_loss(const std::vector<Draw>& draws, const Layout& nominal, const Lo
   for (const Draw& d : draws) {
     const PosesFile P = localize(nominal, d.couplings, lo);
     for (const PoseEstimate& e : P.sensors) r.not_ok += !e.ok() && !d.hit.count(e.id);
-    for (const Diagnostic& g : P.diagnostics) r.outliers_found += g.kind == "outlier";
+    for (const Diagnostic& g : P.diagnostics) r.outliers_found += g.kind == FaultKind::kOutlier;
     const ShapeError err = shape_error(P.sensors, d.truth);
     se += err.rms_position * err.rms_position;
     sr += std::pow(err.rms_position / d.crb_position, 2);

@@ -24,7 +24,7 @@ Scenario external_scenario(const std::string& preset, const std::string& motion,
   s.nominal = helmet_preset(preset);
   add_external_sources(&s.nominal, 3);
   s.truth = perturb_layout(s.nominal, 0.004, 8.0 * kPi / 180, seed);
-  s.motion.kind = motion.empty() ? "nod" : motion;
+  s.motion.kind = motion_kind_from_string(motion.empty() ? "nod" : motion);
   s.motion.seed = seed;
   RecordingSimOptions o;
   o.duration = duration;
@@ -165,7 +165,7 @@ TEST(Tracking, SelfLocalizingNetworkFollowsASlowDrift) {
   const Layout nominal = helmet_preset("adult16");
   const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 19);
   MotionSpec m;
-  m.kind = "drift";
+  m.kind = MotionKind::kDrift;
   RecordingSimOptions o;
   o.duration = 16 * 0.25 * 2;  // two rounds of every sensor as a source
   o.duration_per_source = 0.25;

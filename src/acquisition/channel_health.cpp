@@ -140,26 +140,26 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
   const bool constant = r.readable > 0 && r.hi - r.lo <= std::max(kFloorT, o.identical * std::max(std::abs(r.hi), std::abs(r.lo)));
   const double bad = static_cast<double>(r.flat + r.unreadable) / static_cast<double>(seen);
   if (constant || r.readable == 0 || bad >= o.dead_fraction) {
-    h->exclude.push_back({c, 0, info.samples, "dead"});
+    h->exclude.push_back({c, 0, info.samples, SampleFlagKind::kDead});
     h->dead.push_back(c);
     const std::string what = r.readable == 0 ? "no finite sample"
                              : constant      ? "every sample " + format_number(r.hi, "%.4g") + " T (a flat channel)"
                                              : format_number(100 * bad, "%.3g") + " % of the samples flat or missing";
-    h->diagnostics.push_back(channel_diagnostic(ch, "dead_axis", constant ? 1.0 : bad, o.dead_fraction,
+    h->diagnostics.push_back(channel_diagnostic(ch, to_string(FaultKind::kDeadAxis), constant ? 1.0 : bad, o.dead_fraction,
                                                 what + " outside its own emission: no reading, left out; the sensor's "
                                                        "other axes kept"));
     return;
   }
-  for (const auto& [a, b, v] : r.flat_runs) h->exclude.push_back({c, a, b, "dead"});
+  for (const auto& [a, b, v] : r.flat_runs) h->exclude.push_back({c, a, b, SampleFlagKind::kDead});
   *dropouts += r.flat;
   if (r.topped < o.min_clipped) return;
   for (const auto& [a, b, v] : r.tops)
-    h->exclude.push_back({c, std::max(0L, a - o.margin), std::min(info.samples, b + o.margin), "saturated"});
+    h->exclude.push_back({c, std::max(0L, a - o.margin), std::min(info.samples, b + o.margin), SampleFlagKind::kSaturated});
   const long unexplained = unexplained_top_samples(info, L, c, r, o);
   const std::string levels = format_number(r.hi * 1e9, "%.4g") + " / " + format_number(r.lo * 1e9, "%.4g") + " nT";
   if (unexplained >= o.min_clipped) {
     h->diagnostics.push_back(channel_diagnostic(
-        ch, "saturated", static_cast<double>(unexplained), static_cast<double>(o.min_clipped),
+        ch, to_string(FaultKind::kSaturated), static_cast<double>(unexplained), static_cast<double>(o.min_clipped),
         strformat("%ld samples in %zu flat tops at the channel's extremes (%s), %ld of them where the schedule's drives "
                   "do not reach the rail: clipped, left out",
                   r.topped, r.tops.size(), levels.c_str(), unexplained)));
@@ -178,7 +178,7 @@ ChannelHealth check_channel_health(const RecordingInfo& info, const std::vector<
   if (C == 0 || info.samples <= 0 || y.size() < static_cast<size_t>(info.samples) * C) return h;
   std::vector<std::vector<std::pair<long, long>>> blind(C);
   for (const SampleFlag& f : info.flags)
-    if (f.kind == "blind" && f.channel >= 0 && f.channel < C) blind[f.channel].push_back({f.start, f.stop});
+    if (f.kind == SampleFlagKind::kBlind && f.channel >= 0 && f.channel < C) blind[f.channel].push_back({f.start, f.stop});
   long dropouts = 0;
   for (int c = 0; c < C; ++c) {
     blind[c] = merged_intervals(std::move(blind[c]));

@@ -505,7 +505,7 @@ std::map<std::string, std::vector<int>> channels_by_sensor(const RecordingInfo& 
 std::vector<std::pair<long, long>> merged_runs(const RecordingInfo& info, int c, long gap) {
   std::vector<std::pair<long, long>> r;
   for (const SampleFlag& f : info.flags)
-    if (f.channel == c && (f.kind == "nonlinear" || f.kind == "saturated")) r.emplace_back(f.start, f.stop);
+    if (f.channel == c && (f.kind == SampleFlagKind::kNonlinear || f.kind == SampleFlagKind::kSaturated)) r.emplace_back(f.start, f.stop);
   std::sort(r.begin(), r.end());
   std::vector<std::pair<long, long>> out;
   for (const auto& x : r) {
@@ -555,7 +555,7 @@ std::vector<char> untouched_mask(const RecordingInfo& info, const std::vector<do
   std::vector<char> m(y.size(), 0);
   for (size_t i = 0; i < y.size(); ++i) m[i] = !std::isfinite(y[i]);
   for (const SampleFlag& f : info.flags)
-    if (f.kind == "blind" || f.kind == "dead")
+    if (f.kind == SampleFlagKind::kBlind || f.kind == SampleFlagKind::kDead)
       for (long n = std::max(0L, f.start); n < std::min(info.samples, f.stop); ++n) m[n * C + f.channel] = 1;
   return m;
 }

@@ -568,13 +568,13 @@ FlagSummary summarize_flags(const RecordingInfo& info) {
   std::vector<std::vector<std::pair<long, long>>> blind(info.channels.size());
   std::vector<std::pair<long, long>> driven;
   for (const SampleFlag& f : info.flags)
-    if (f.kind == "blind") blind[f.channel].push_back({f.start, f.stop});
+    if (f.kind == SampleFlagKind::kBlind) blind[f.channel].push_back({f.start, f.stop});
   for (const Span& s : info.schedule) driven.push_back({s.start, s.stop});
   for (auto& b : blind) b = merged_intervals(std::move(b));
   driven = merged_intervals(std::move(driven));
   FlagSummary out;
   for (const SampleFlag& f : info.flags) {
-    if (f.kind != "saturated" && f.kind != "nonlinear") continue;
+    if (f.kind != SampleFlagKind::kSaturated && f.kind != SampleFlagKind::kNonlinear) continue;
     // Only the samples outside the channel's blind spans count; of those, the ones while
     // another source drives are expected near an emitter (left out, not a fault).
     std::vector<std::pair<long, long>> seen;
@@ -588,7 +588,7 @@ FlagSummary summarize_flags(const RecordingInfo& info) {
     for (const auto& [s, e] : seen) {
       const long idle = uncovered(s, e, driven);
       out.driven[f.channel] += (e - s) - idle;
-      if (idle > 0) out.undriven[{f.channel, f.kind}] += idle;
+      if (idle > 0) out.undriven[{f.channel, to_string(f.kind)}] += idle;
     }
   }
   return out;

@@ -79,6 +79,31 @@ FaultSpec::Move parse_move(const std::string& arg_in, const Layout& L) {
 }
 }  // namespace
 
+namespace {
+// The injection syntax's names of the kinds (KIND:ARGS).
+constexpr std::pair<const char*, FaultKind> kSyntax[] = {
+    {"swap", FaultKind::kSwapped},       {"polarity", FaultKind::kCoilPolarity}, {"dead-coil", FaultKind::kDeadCoil},
+    {"dead-axis", FaultKind::kDeadAxis}, {"flat-axis", FaultKind::kFlatAxis},    {"clip", FaultKind::kClipped},
+    {"move", FaultKind::kMoved}};
+
+FaultKind injected_kind(const std::string& name) {
+  for (const auto& [n, k] : kSyntax)
+    if (name == n) return k;
+  throw InputError("faults: unknown kind \"" + name +
+                   "\" (expected swap, polarity, dead-axis, dead-coil, move, flat-axis, clip)");
+}
+
+void add_swap(const std::string& arg, const Layout& L, FaultSpec* f) {
+  const auto comma = arg.find(',');
+  if (comma == std::string::npos) throw InputError("faults: swap:" + arg + ": expected swap:A,B");
+  const std::string a = arg.substr(0, comma), b = arg.substr(comma + 1);
+  L.sensor_index(a, "faults: swap");
+  L.sensor_index(b, "faults: swap");
+  if (a == b) throw InputError("faults: swap:" + arg + ": the same sensor twice");
+  f->swaps.emplace_back(a, b);
+}
+}  // namespace
+
 FaultSpec parse_faults(const std::vector<std::string>& items_in, const Layout& L) {
   std::vector<std::string> items;
   for (const auto& it : items_in) {
@@ -93,29 +118,15 @@ FaultSpec parse_faults(const std::vector<std::string>& items_in, const Layout& L
     const auto colon = item.find(':');
     if (colon == std::string::npos) throw InputError("faults: \"" + item + "\": expected KIND:ARGS");
     const std::string kind = item.substr(0, colon), arg = item.substr(colon + 1);
-    if (kind == "swap") {
-      const auto comma = arg.find(',');
-      if (comma == std::string::npos) throw InputError("faults: swap:" + arg + ": expected swap:A,B");
-      const std::string a = arg.substr(0, comma), b = arg.substr(comma + 1);
-      L.sensor_index(a, "faults: swap");
-      L.sensor_index(b, "faults: swap");
-      if (a == b) throw InputError("faults: swap:" + arg + ": the same sensor twice");
-      f.swaps.emplace_back(a, b);
-    } else if (kind == "polarity") {
-      f.polarity.push_back(id_and_index(kind, arg, L, true));
-    } else if (kind == "dead-coil") {
-      f.dead_coil.push_back(id_and_index(kind, arg, L, true));
-    } else if (kind == "dead-axis") {
-      f.dead_axis.push_back(id_and_index(kind, arg, L, false));
-    } else if (kind == "flat-axis") {
-      f.flat_axis.push_back(id_and_index(kind, arg, L, false));
-    } else if (kind == "clip") {
-      f.clips.push_back(parse_clip(arg, L));
-    } else if (kind == "move") {
-      f.moves.push_back(parse_move(arg, L));
-    } else {
-      throw InputError("faults: unknown kind \"" + kind +
-                       "\" (expected swap, polarity, dead-axis, dead-coil, move, flat-axis, clip)");
+    switch (injected_kind(kind)) {
+      case FaultKind::kSwapped: add_swap(arg, L, &f); break;
+      case FaultKind::kCoilPolarity: f.polarity.push_back(id_and_index(kind, arg, L, true)); break;
+      case FaultKind::kDeadCoil: f.dead_coil.push_back(id_and_index(kind, arg, L, true)); break;
+      case FaultKind::kDeadAxis: f.dead_axis.push_back(id_and_index(kind, arg, L, false)); break;
+      case FaultKind::kFlatAxis: f.flat_axis.push_back(id_and_index(kind, arg, L, false)); break;
+      case FaultKind::kClipped: f.clips.push_back(parse_clip(arg, L)); break;
+      case FaultKind::kMoved: f.moves.push_back(parse_move(arg, L)); break;
+      default: break;  // injected_kind returns only the kinds above
     }
   }
   return f;
@@ -133,13 +144,13 @@ std::vector<ChannelFault> channel_faults(const FaultSpec& f, const std::vector<s
 
 Json faults_to_json(const FaultSpec& f) {
   Json j = Json::array();
-  for (const auto& [a, b] : f.swaps) j.push_back({{"kind", "swapped"}, {"sensors", {a, b}}});
-  for (const auto& [a, k] : f.polarity) j.push_back({{"kind", "coil_polarity"}, {"sensors", {a}}, {"coil", k}});
-  for (const auto& [a, k] : f.dead_axis) j.push_back({{"kind", "dead_axis"}, {"sensors", {a}}, {"axis", k}});
-  for (const auto& [a, k] : f.dead_coil) j.push_back({{"kind", "dead_coil"}, {"sensors", {a}}, {"coil", k}});
-  for (const auto& m : f.moves) j.push_back({{"kind", "moved"}, {"sensors", {m.id}}, {"distance", m.distance}, {"time", m.time}});
-  for (const auto& [a, k] : f.flat_axis) j.push_back({{"kind", "flat_axis"}, {"sensors", {a}}, {"axis", k}});
-  for (const auto& c : f.clips) j.push_back({{"kind", "clipped"}, {"sensors", {c.id}}, {"axis", c.axis}, {"level", c.level}});
+  for (const auto& [a, b] : f.swaps) j.push_back({{"kind", to_string(FaultKind::kSwapped)}, {"sensors", {a, b}}});
+  for (const auto& [a, k] : f.polarity) j.push_back({{"kind", to_string(FaultKind::kCoilPolarity)}, {"sensors", {a}}, {"coil", k}});
+  for (const auto& [a, k] : f.dead_axis) j.push_back({{"kind", to_string(FaultKind::kDeadAxis)}, {"sensors", {a}}, {"axis", k}});
+  for (const auto& [a, k] : f.dead_coil) j.push_back({{"kind", to_string(FaultKind::kDeadCoil)}, {"sensors", {a}}, {"coil", k}});
+  for (const auto& m : f.moves) j.push_back({{"kind", to_string(FaultKind::kMoved)}, {"sensors", {m.id}}, {"distance", m.distance}, {"time", m.time}});
+  for (const auto& [a, k] : f.flat_axis) j.push_back({{"kind", to_string(FaultKind::kFlatAxis)}, {"sensors", {a}}, {"axis", k}});
+  for (const auto& c : f.clips) j.push_back({{"kind", to_string(FaultKind::kClipped)}, {"sensors", {c.id}}, {"axis", c.axis}, {"level", c.level}});
   return j;
 }
 

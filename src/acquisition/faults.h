@@ -19,6 +19,7 @@
 #include <utility>
 #include <vector>
 
+#include "io/fault_kind.h"
 #include "io/json_util.h"
 #include "io/layout.h"
 

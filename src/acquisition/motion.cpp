@@ -11,21 +11,42 @@
 
 namespace opmloc {
 
+namespace {
+constexpr MotionKind kMotionKinds[] = {MotionKind::kNod, MotionKind::kShake, MotionKind::kDrift, MotionKind::kSlip};
+}
+
+const char* to_string(MotionKind k) {
+  switch (k) {
+    case MotionKind::kNod: return "nod";
+    case MotionKind::kShake: return "shake";
+    case MotionKind::kDrift: return "drift";
+    case MotionKind::kSlip: return "slip";
+  }
+  return "nod";
+}
+
+MotionKind motion_kind_from_string(const std::string& name) {
+  for (MotionKind k : kMotionKinds)
+    if (name == to_string(k)) return k;
+  throw InputError("motion: expected nod, shake, drift or slip, got \"" + name + "\"");
+}
+
 void validate_motion(const MotionSpec& m) {
-  if (m.kind != "nod" && m.kind != "shake" && m.kind != "drift" && m.kind != "slip")
-    throw InputError("motion: expected nod, shake, drift or slip, got \"" + m.kind + "\"");
+  for (const double v : {m.amplitude, m.frequency, m.flex})
+    if (!(v >= 0) || !std::isfinite(v)) throw InputError("motion: amplitude, frequency and flex must be non-negative");
 }
 
 Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
   const double ramp = 1.0 - std::exp(-std::pow(t / 0.5, 2));
   Mat3d R = Mat3d::Identity();
   Vec3d shift = Vec3d::Zero();
-  if (m.kind == "nod" || m.kind == "shake") {
-    const double A = m.amplitude > 0 ? m.amplitude : (m.kind == "nod" ? 10.0 : 15.0) * kPi / 180;
-    const double f = m.frequency > 0 ? m.frequency : (m.kind == "nod" ? 0.25 : 0.3);
-    const Vec3d axis = m.kind == "nod" ? Vec3d::UnitX() : Vec3d::UnitZ();
+  const bool nod = m.kind == MotionKind::kNod;
+  if (nod || m.kind == MotionKind::kShake) {
+    const double A = m.amplitude > 0 ? m.amplitude : (nod ? 10.0 : 15.0) * kPi / 180;
+    const double f = m.frequency > 0 ? m.frequency : (nod ? 0.25 : 0.3);
+    const Vec3d axis = nod ? Vec3d::UnitX() : Vec3d::UnitZ();
     R = exp_so3(Vec3d(axis * (ramp * A * std::sin(2 * kPi * f * t))));
-  } else if (m.kind == "slip") {
+  } else if (m.kind == MotionKind::kSlip) {
     const double A = m.amplitude > 0 ? m.amplitude : 2.0 * kPi / 180;
     const double f = m.frequency > 0 ? m.frequency : 0.2;
     R = exp_so3(Vec3d(Vec3d(1.0, 0.0, 0.3).normalized() * (ramp * A * std::sin(2 * kPi * f * t))));
@@ -38,7 +59,7 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
   Layout L = start;
   std::mt19937_64 rng(m.seed);
   std::uniform_real_distribution<double> ph(0, 2 * kPi), fr(0.1, 0.35);
-  const bool helmet_moves = m.kind != "slip";
+  const bool helmet_moves = m.kind != MotionKind::kSlip;
   for (int i = 0; i < L.num_sensors(); ++i) {
     Pose p = L.sensors()[i].pose;
     const double phase = ph(rng), freq = fr(rng);

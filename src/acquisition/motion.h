@@ -20,8 +20,14 @@
 
 namespace opmloc {
 
+enum class MotionKind { kNod, kShake, kDrift, kSlip };
+/// "nod", "shake", "drift", "slip".
+const char* to_string(MotionKind kind);
+/// The kind of a name; throws InputError "motion: expected nod, shake, drift or slip".
+MotionKind motion_kind_from_string(const std::string& name);
+
 struct MotionSpec {
-  std::string kind = "nod";            ///< nod | shake | drift | slip
+  MotionKind kind = MotionKind::kNod;
   double amplitude = 0;                ///< rad (0: the kind's default)
   double frequency = 0;                ///< Hz (0: the kind's default)
   Vec3d pivot = Vec3d(0, -0.01, -0.08);  ///< m, in the layout frame (neck)
@@ -29,7 +35,8 @@ struct MotionSpec {
   std::uint64_t seed = 1;
 };
 
-/// Throws InputError "motion: ..." for an unknown kind (the CLI names the flag).
+/// Throws InputError "motion: ..." for a negative or non-finite amplitude, frequency or
+/// flex (the CLI names the flag).
 void validate_motion(const MotionSpec& m);
 
 /// The layout at time t (s): sensors moved, fixed sources untouched.

@@ -32,13 +32,13 @@ std::vector<std::vector<SampleFlag>> flag_nonlinear(const std::vector<double>& y
       const bool bad = !(std::abs(row[k]) < range);
       if (bad && open[k] < 0) open[k] = n;
       else if (!bad && open[k] >= 0) {
-        per[k].push_back({static_cast<int>(k), open[k], n, "nonlinear"});
+        per[k].push_back({static_cast<int>(k), open[k], n, SampleFlagKind::kNonlinear});
         open[k] = -1;
       }
     }
   }
   for (size_t k = 0; k < M; ++k)
-    if (open[k] >= 0) per[k].push_back({static_cast<int>(k), open[k], samples, "nonlinear"});
+    if (open[k] >= 0) per[k].push_back({static_cast<int>(k), open[k], samples, SampleFlagKind::kNonlinear});
   return per;
 }
 
@@ -146,9 +146,9 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
   for (size_t k = 0; k < M; ++k) {
     const int ch = static_cast<int>(k);
     info.flags.insert(info.flags.end(), nonlinear[k].begin(), nonlinear[k].end());
-    for (const auto& [a, b] : v.gaps) info.flags.push_back({ch, a, b, "dead"});
+    for (const auto& [a, b] : v.gaps) info.flags.push_back({ch, a, b, SampleFlagKind::kDead});
     for (const Span& s : info.schedule)  // an emitter does not measure while it emits
-      if (s.source == info.channels[k].sensor) info.flags.push_back({ch, s.start, s.stop, "blind"});
+      if (s.source == info.channels[k].sensor) info.flags.push_back({ch, s.start, s.stop, SampleFlagKind::kBlind});
   }
   validate_recording(info, L, what);
   return info;

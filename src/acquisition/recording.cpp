@@ -16,6 +16,25 @@
 namespace opmloc {
 
 namespace {
+constexpr std::pair<SampleFlagKind, const char*> kFlagNames[] = {{SampleFlagKind::kBlind, "blind"},
+                                                                 {SampleFlagKind::kNonlinear, "nonlinear"},
+                                                                 {SampleFlagKind::kSaturated, "saturated"},
+                                                                 {SampleFlagKind::kDead, "dead"}};
+}  // namespace
+
+const char* to_string(SampleFlagKind kind) {
+  for (const auto& [k, name] : kFlagNames)
+    if (k == kind) return name;
+  return "other";
+}
+
+SampleFlagKind sample_flag_kind_from_string(const std::string& name) {
+  for (const auto& [k, n] : kFlagNames)
+    if (name == n) return k;
+  return SampleFlagKind::kOther;
+}
+
+namespace {
 double drive_code(const Drive& d, double n) {
   if (d.code.empty()) return 1.0;
   const long k = static_cast<long>(std::floor((n - d.start) / d.chip));
@@ -96,7 +115,7 @@ Json recording_to_json(const RecordingInfo& r) {
   }
   j["flags"] = Json::array();
   for (const auto& f : r.flags)
-    j["flags"].push_back({{"channel", f.channel}, {"start", f.start}, {"stop", f.stop}, {"kind", f.kind}});
+    j["flags"].push_back({{"channel", f.channel}, {"start", f.start}, {"stop", f.stop}, {"kind", to_string(f.kind)}});
   j["simulation"] = r.simulation;
   return j;
 }
@@ -187,7 +206,7 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
       fl.channel = static_cast<int>(index_in(f.at("channel"), 0, C - 1));
       fl.start = index_in(f.at("start"), 0, N);
       fl.stop = index_in(f.at("stop"), fl.start, N);
-      fl.kind = f.at("kind").string();
+      fl.kind = sample_flag_kind_from_string(f.at("kind").string());
       r.flags.push_back(fl);
     }
   }

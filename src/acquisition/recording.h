@@ -44,11 +44,17 @@ struct Span {
 };
 
 /// Samples to exclude: the emitter measuring its own coil ("blind"), beyond the linear
-/// range ("nonlinear"), clipped ("saturated"), or a dead channel ("dead").
+/// range ("nonlinear"), clipped ("saturated"), or a dead channel ("dead"); kOther: a
+/// kind another tool wrote (read, ignored by the chain, as before).
+enum class SampleFlagKind { kBlind, kNonlinear, kSaturated, kDead, kOther };
+/// "blind", "nonlinear", "saturated", "dead" (the recording's `flags[].kind`).
+const char* to_string(SampleFlagKind kind);
+SampleFlagKind sample_flag_kind_from_string(const std::string& name);
+
 struct SampleFlag {
   int channel = 0;
   long start = 0, stop = 0;
-  std::string kind;
+  SampleFlagKind kind = SampleFlagKind::kOther;
 };
 
 struct RecordingInfo {

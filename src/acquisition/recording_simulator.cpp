@@ -600,7 +600,8 @@ void SampleLoop::run() {
 }
 
 void SampleLoop::write_flags() {
-  const char* kinds[4] = {"", "blind", "nonlinear", "saturated"};
+  const SampleFlagKind kinds[4] = {SampleFlagKind::kOther, SampleFlagKind::kBlind, SampleFlagKind::kNonlinear,
+                                   SampleFlagKind::kSaturated};
   const long N = info_.samples;
   for (int c = 0; c < ch_.count; ++c) {
     long n = 0;

@@ -117,7 +117,7 @@ Command register_simulate(CLI::App& app) {
             s.progress = [](double f) { progress("simulate", f); };
             MotionSpec motion;
             if (!o->motion.empty()) {
-              motion.kind = o->motion;
+              motion.kind = motion_kind_from_string(o->motion);
               motion.seed = s.seed;
               validate_motion(motion);
               if (!(s.duration > 0)) s.duration = 10.0;

@@ -19,7 +19,7 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
   for (const auto& d : P.diagnostics) {
     std::string who;
     for (const auto& s : d.sensors) who += (who.empty() ? "" : ",") + s;
-    info("fault: %s %s%s%s%s: %s\n", d.kind.c_str(), who.c_str(), d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "",
+    info("fault: %s %s%s%s%s: %s\n", d.kind_name().c_str(), who.c_str(), d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "",
          d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "", d.repaired ? " (repaired)" : "", d.evidence.c_str());
   }
   if (P.summary.value("model_mismatch", false)) {

@@ -91,10 +91,9 @@ Loss parse_loss(const std::string& s) {
     throw InputError(expected);
   }
   Loss l;
-  if (kind == "huber") l = Loss::huber(v);
-  else if (kind == "student") l = Loss::student_t(v);
-  else if (kind == "cauchy") l = Loss::cauchy(v);
-  else throw InputError(expected);
+  for (const LossKind k : {LossKind::kHuber, LossKind::kStudentT, LossKind::kCauchy})
+    if (kind == to_string(k)) l = Loss{k, v};
+  if (!l.robust()) throw InputError(expected);
   try {
     l.validate();
   } catch (const InputError& e) {

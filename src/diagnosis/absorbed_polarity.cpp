@@ -30,7 +30,7 @@ Deviation deviation(const Vec3d& a0, double scale, const double* tilt, double sc
 
 Diagnostic reversal(const Element& e, bool coil, int k, const Deviation& dv, double threshold) {
   Diagnostic d;
-  d.kind = coil ? "coil_polarity" : "axis_polarity";
+  d.kind = coil ? FaultKind::kCoilPolarity : FaultKind::kAxisPolarity;
   d.sensors = {e.id};
   (coil ? d.coil : d.axis) = k;
   d.statistic = dv.nominal;

@@ -73,7 +73,7 @@ std::vector<int> cycle_of(const std::vector<int>& perm, int i) {
 Diagnostic swap_diagnostic(const Layout& L, const std::vector<PoseEstimate>& est, const std::vector<int>& cyc,
                            const std::vector<int>& perm, const DiagnosisOptions& o) {
   Diagnostic d;
-  d.kind = "swapped";
+  d.kind = FaultKind::kSwapped;
   std::string detail;
   double gain = 0;
   for (int i : cyc) {
@@ -211,7 +211,7 @@ Swaps find_swaps_from_distances(const Layout& L, const CouplingSet& C, const Ent
     }
     if (!clear) continue;
     Diagnostic dg;
-    dg.kind = "swapped";
+    dg.kind = FaultKind::kSwapped;
     for (int k : cyc) {
       dg.sensors.push_back(L.sensors()[k].id);
       out.place[k] = perm[k];

@@ -184,7 +184,7 @@ bool find_moved(const Layout& L, const MeasurementGraph& G, const NetworkState& 
   if (passing > 1 && !(stat > o.relative_factor * std::max(typical, sorted[k]))) return false;
   if (!(stat > o.relative_factor * typical)) return false;
   *best = tests[who];
-  found->kind = "moved";
+  found->kind = FaultKind::kMoved;
   found->sensors = {L.sensors()[who].id};
   found->statistic = best->statistic;
   found->threshold = best->threshold;
@@ -211,7 +211,7 @@ std::vector<int> find_outliers(const Layout& L, const MeasurementGraph& G, const
     if (!(r2 > q)) continue;
     out.push_back(k);
     Diagnostic d;
-    d.kind = "outlier";
+    d.kind = FaultKind::kOutlier;
     d.sensors = {L.element(e.source).id, L.sensor(e.receiver).id};
     d.statistic = r2;
     d.threshold = q;

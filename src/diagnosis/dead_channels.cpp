@@ -86,7 +86,7 @@ DeadChannels find_dead_channels(const Layout& L, const CouplingSet& C, const Dia
     out.mask.dead_coil[s].assign(E.coil[s].size(), false);
     for (size_t k = 0; k < E.axis[s].size(); ++k) {
       Diagnostic d;
-      d.kind = "dead_axis";
+      d.kind = FaultKind::kDeadAxis;
       d.sensors = {L.sensors()[s].id};
       d.axis = static_cast<int>(k);
       if (!dead(E.axis[s][k], E.unit_weights, o, &d)) continue;
@@ -95,7 +95,7 @@ DeadChannels find_dead_channels(const Layout& L, const CouplingSet& C, const Dia
     }
     for (size_t j = 0; j < E.coil[s].size(); ++j) {
       Diagnostic d;
-      d.kind = "dead_coil";
+      d.kind = FaultKind::kDeadCoil;
       d.sensors = {L.sensors()[s].id};
       d.coil = static_cast<int>(j);
       if (!dead(E.coil[s][j], E.unit_weights, o, &d)) continue;

@@ -133,7 +133,7 @@ void test_sensor(const Layout& L, const CouplingSet& C, const EntryMask& mask, c
   for (int b = 0; b < channels; ++b) {
     if (!(best_pattern & (1u << b))) continue;
     Diagnostic d;
-    d.kind = columns ? "coil_polarity" : "axis_polarity";
+    d.kind = columns ? FaultKind::kCoilPolarity : FaultKind::kAxisPolarity;
     d.sensors = {e.id};
     (columns ? d.coil : d.axis) = b;
     d.statistic = before;
@@ -173,7 +173,7 @@ ReversedChannels find_reversed_channels(const Layout& L, const CouplingSet& C, c
 void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& L, CouplingSet* C) {
   for (const Diagnostic& d : reversed) {
     const EmitterRef who = L.ref(d.sensors.at(0));
-    const bool coil = d.kind == "coil_polarity";
+    const bool coil = d.kind == FaultKind::kCoilPolarity;
     for (Measurement& m : C->measurements) {
       const bool hit = coil ? m.source_ref == who : (who.is_sensor() && m.receiver_ref == who.sensor());
       if (!hit) continue;

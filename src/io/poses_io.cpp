@@ -158,7 +158,9 @@ HeadCoilEstimate parse_head_coil(const JsonCursor& h) {
 
 Diagnostic parse_diagnostic(const JsonCursor& c) {
   Diagnostic d;
-  d.kind = c.at("kind").string();
+  const std::string kind = c.at("kind").string();
+  d.kind = fault_kind_from_string(kind);
+  if (d.kind == FaultKind::kOther) d.other_kind = kind;
   const JsonCursor s = c.at("sensors");
   for (size_t k = 0; k < s.array_size(); ++k) d.sensors.push_back(s.at(k).string());
   if (c.has("evidence")) d.evidence = c.at("evidence").string();
@@ -198,7 +200,7 @@ Diagnostic diagnostic_from_json(const Json& j, const std::string& what) {
 }
 
 Json diagnostic_to_json(const Diagnostic& d) {
-  Json j{{"kind", d.kind}, {"sensors", d.sensors}, {"evidence", d.evidence},
+  Json j{{"kind", d.kind_name()}, {"sensors", d.sensors}, {"evidence", d.evidence},
          {"statistic", d.statistic}, {"threshold", d.threshold}, {"repaired", d.repaired}};
   if (d.coil >= 0) j["coil"] = d.coil;
   if (d.axis >= 0) j["axis"] = d.axis;

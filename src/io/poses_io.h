@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 
 #include "io/json_util.h"
+#include "io/fault_kind.h"
 #include "io/layout.h"
 #include "physics/se3.h"
 
@@ -69,12 +70,14 @@ struct HeadCoilEstimate {
 
 /// One detected fault with its evidence (test statistic against its threshold).
 struct Diagnostic {
-  std::string kind;                  ///< swapped, coil_polarity, axis_polarity, dead_axis, dead_coil, moved, saturated, nonlinear, outlier
+  FaultKind kind = FaultKind::kOther; ///< io/fault_kind.h: swapped, coil_polarity, ..., outlier
   std::vector<std::string> sensors;  ///< ids (a swap: the ids whose channels are exchanged)
   int coil = -1, axis = -1;          ///< where it applies
   double statistic = 0, threshold = 0;
   std::string evidence;              ///< one human-readable sentence
   bool repaired = false;
+  std::string other_kind;            ///< the file's name of a kOther kind
+  std::string kind_name() const { return kind == FaultKind::kOther ? other_kind : to_string(kind); }
 };
 
 struct PosesFile {

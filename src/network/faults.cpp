@@ -171,7 +171,7 @@ JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, J
   }
   { StageTimer t("faults: remove_moved"); remove_moved(w, jo, o, &j, diags); }
   { StageTimer t("faults: remove_outliers"); remove_outliers(w, jo, o, &j, diags); }
-  const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == "swapped"; });
+  const bool swapped = std::any_of(diags->begin(), diags->end(), [](const Diagnostic& d) { return d.kind == FaultKind::kSwapped; });
   if (!swapped) repair_swaps(L, o, &j, diags);
   for (size_t k = 0; k < w.moved.size(); ++k) {
     PoseEstimate& e = j.sensors[w.moved[k]];

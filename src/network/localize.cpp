@@ -175,16 +175,16 @@ void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics)
   }
   set->measurements = std::move(kept);
   if (copies > 0)
-    diagnostics->push_back(Diagnostic{"duplicate_measurements", {copied_rx.begin(), copied_rx.end()}, -1, -1,
+    diagnostics->push_back(Diagnostic{FaultKind::kDuplicateMeasurements, {copied_rx.begin(), copied_rx.end()}, -1, -1,
                                       static_cast<double>(copies), 0.0,
                                       std::to_string(copies) + " measurements repeat another of the same source and "
-                                      "receiver with the same values: counted once", true});
+                                      "receiver with the same values: counted once", true, ""});
   if (repeats > 0)
-    diagnostics->push_back(Diagnostic{"repeated_measurements", {repeated_rx.begin(), repeated_rx.end()}, -1, -1,
+    diagnostics->push_back(Diagnostic{FaultKind::kRepeatedMeasurements, {repeated_rx.begin(), repeated_rx.end()}, -1, -1,
                                       static_cast<double>(repeats), 0.0,
                                       std::to_string(repeats) + " measurements repeat a source and receiver with other "
                                       "values: combined as independent acquisitions (their std shrinks accordingly)",
-                                      false});
+                                      false, ""});
 }
 
 // The patent estimate is not a least-squares fit: its chi^2 exceeds the fit's by its

@@ -115,7 +115,7 @@ py::tuple simulate_(const std::string& layout, const std::string& protocol,
   const Layout L = layout_of(layout);
   MotionSpec m;
   if (!motion.empty()) {  // as `opmloc simulate --motion`
-    m.kind = motion;
+    m.kind = motion_kind_from_string(motion);
     m.seed = seed;
     validate_motion(m);
     o.duration = duration > 0 ? duration : 10.0;

@@ -76,7 +76,7 @@ Json sensor_json(const ReportInput& in, const PoseEstimate& e, const SE3& Tinv, 
   s["nominal"] = to_json(nominal);
   Json faults = Json::array();
   for (const auto& d : in.poses->diagnostics)
-    if (std::find(d.sensors.begin(), d.sensors.end(), e.id) != d.sensors.end()) faults.push_back(d.kind);
+    if (std::find(d.sensors.begin(), d.sensors.end(), e.id) != d.sensors.end()) faults.push_back(d.kind_name());
   s["faults"] = faults;
   if (!e.ok()) return s;
   ++t->ok;
