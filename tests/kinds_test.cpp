@@ -1,11 +1,13 @@
 // The kinds that files name by string (fault, motion, sample flag): one enum each, the
-// names converted in one place.
+// names converted in one place, and messages that name the key (the CLI adds the flag).
 #include <gtest/gtest.h>
 
 #include "acquisition/motion.h"
 #include "acquisition/recording.h"
 #include "io/fault_kind.h"
+#include "io/helmet_presets.h"
 #include "io/poses_io.h"
+#include "test_util.h"
 
 using namespace opmloc;
 
@@ -44,4 +46,19 @@ TEST(SampleFlagKind, NamesRoundTripAndAnUnknownOneIsOther) {
   for (SampleFlagKind k : {SampleFlagKind::kBlind, SampleFlagKind::kNonlinear, SampleFlagKind::kSaturated, SampleFlagKind::kDead})
     EXPECT_EQ(sample_flag_kind_from_string(to_string(k)), k);
   EXPECT_EQ(sample_flag_kind_from_string("glitch"), SampleFlagKind::kOther);
+}
+
+TEST(Messages, LibraryNamesTheKeyAndTheCliAddsTheFlag) {
+  try {
+    helmet_preset("child12");
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.rfind("preset: unknown preset", 0), 0u) << m;
+    EXPECT_EQ(m.find("--"), std::string::npos) << m;
+  }
+  const std::string d = test::workdir("msg_");
+  std::string err;
+  test::expect_input_error(test::run_cli("layout --preset child12 --output " + d + "/L.json", &err), err,
+                           "--preset: unknown preset");
 }

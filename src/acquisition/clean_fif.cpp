@@ -44,8 +44,8 @@ VendorClean clean_vendor(const VendorSamples& v, const Layout& L, const Schedule
 CleanReport clean_fif_file(const std::string& input, const std::string& layout, const std::string& schedule,
                            const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
                            std::vector<std::string>* warnings) {
-  if (layout.empty()) throw InputError(input + ": --layout: a FIF file needs the layout (its channel names)");
-  if (schedule.empty()) throw InputError(input + ": --schedule: a FIF file needs the drive program (opmloc.schedule/1)");
+  if (layout.empty()) throw InputError(input + ": layout: a FIF file needs the layout (its channel names)");
+  if (schedule.empty()) throw InputError(input + ": schedule: a FIF file needs the drive program (opmloc.schedule/1)");
   const std::string bytes = read_file(input);
   const FifRaw F = parse_fif_raw(bytes, input);
   const Layout L = read_layout(layout);

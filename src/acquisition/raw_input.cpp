@@ -90,7 +90,7 @@ long time_zero(const VendorSamples& v, const RawInputOptions& o, const std::stri
     if (o.t0 < 0) throw InputError("t0: must be non-negative");  // the CLI names the flag
     return std::lround(o.t0 * v.sample_rate);
   }
-  if (o.trigger.empty()) throw InputError(what + ": give --trigger CHANNEL or --t0 SECONDS: where time 0 of the schedule is");
+  if (o.trigger.empty()) throw InputError(what + ": trigger: give a trigger channel or t0 (s): where time 0 of the schedule is");
   const auto it = std::find(v.names.begin(), v.names.end(), o.trigger);
   if (it == v.names.end()) throw InputError("trigger: no channel \"" + o.trigger + "\" in " + what);
   return first_rising_edge(*v.data, v.samples, v.names.size(), static_cast<size_t>(it - v.names.begin()),
@@ -111,7 +111,7 @@ long first_rising_edge(const std::vector<double>& d, long samples, size_t C, siz
 
 RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const std::string& schedule_path,
                                const RawInputOptions& o, const std::string& what, std::vector<double>* samples) {
-  if (schedule_path.empty()) throw InputError(what + ": --schedule: a vendor file needs the drive program (opmloc.schedule/1)");
+  if (schedule_path.empty()) throw InputError(what + ": schedule: a vendor file needs the drive program (opmloc.schedule/1)");
   return vendor_recording(v, L, read_schedule(schedule_path, L), o, what, schedule_path, samples);
 }
 
@@ -224,7 +224,7 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
     if (!o.schedule.empty() || !o.trigger.empty() || std::isfinite(o.t0))
-      throw InputError("--schedule/--trigger/--t0: a recording directory carries its own schedule");
+      throw InputError("schedule: a recording directory carries its own schedule and time 0 (schedule, trigger and t0 are for vendor files)");
     RecordingInfo info = read_recording(path, samples);
     if (!o.layout.empty()) validate_recording(info, read_layout(o.layout), path + "/recording.json");
     return info;
@@ -232,7 +232,7 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
   const bool fif = ends_with(path, ".fif") || ends_with(path, ".fif.gz");
   const bool fil = ends_with(path, "_meg.bin");
   if (!fif && !fil) throw InputError(path + ": expected a recording directory, a .fif file or a FIL _meg.bin");
-  if (o.layout.empty()) throw InputError(path + ": --layout: a vendor file needs the layout (its channel names)");
+  if (o.layout.empty()) throw InputError(path + ": layout: a vendor file needs the layout (its channel names)");
   const Layout L = [&] {
     StageTimer t("read: layout");
     return read_layout(o.layout);

@@ -13,7 +13,7 @@ std::string short_drive(const RecordingInfo& info, const SpanCheck& c) {
       if (held < c.min_cycles)
         return strformat("source %s, coil %d: a drive of %.3g s at %.4g Hz holds %.2f carrier cycles after %.0f ms of "
                          "settling (at least %.1f needed to demodulate it); lengthen the spans "
-                         "(--duration-per-source) or raise the carriers",
+                         "(duration_per_source) or raise the carriers",
                          s.source.c_str(), d.coil, (d.stop - d.start) / fs, d.frequency, held, c.settle * 1e3,
                          c.min_cycles);
     }

@@ -26,7 +26,7 @@ void check_priors(const Layout& L, const JointOptions& opt) {
   if (opt.calibration == CalibrationLevel::kNone) return;
   for (const auto& e : L.sensors())
     if (e.model.tolerances.any()) return;
-  throw InputError("layout: sensor_model.tolerances: --calibrate needs the tolerances of the sensors "
+  throw InputError("layout: sensor_model.tolerances: a calibration needs the tolerances of the sensors "
                    "(the priors of the calibration); none are given");
 }
 

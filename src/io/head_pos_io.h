@@ -24,7 +24,7 @@ struct HeadPositionRow {
 
 /// Throws InputError when `rows` is empty (`what` names the option).
 void write_head_pos(const std::string& path, const std::vector<HeadPositionRow>& rows,
-                    const std::string& what = "--head-pos");
+                    const std::string& what = "head_pos");
 /// Throws InputError naming the file and line for a malformed row.
 std::vector<HeadPositionRow> read_head_pos(const std::string& path);
 

@@ -51,7 +51,7 @@ Layout helmet_preset(const std::string& name) {
   const int got = std::sscanf(name.c_str(), "adult%d%31s", &n, tail);
   const std::string t = tail;
   if (got < 1 || n < 4 || n > 256 || (got == 2 && t != "_single"))
-    throw InputError("--preset: unknown preset \"" + name +
+    throw InputError("preset: unknown preset \"" + name +
                      "\" (expected adult<N> or adult<N>_single, N = 4..256, e.g. adult64)");
   const bool single = t == "_single";
   Layout L;

@@ -13,7 +13,7 @@
 
 namespace opmloc {
 
-/// Nominal layout of a preset; throws InputError "--preset: ..." for an unknown name.
+/// Nominal layout of a preset; throws InputError "preset: ..." for an unknown name.
 Layout helmet_preset(const std::string& name);
 
 /// Names listed by --help.

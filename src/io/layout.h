@@ -89,7 +89,7 @@ class Layout {
   std::optional<EmitterRef> find(const std::string& id) const;
   /// Resolves an id or throws InputError "unknown id \"...\"".
   EmitterRef ref(const std::string& id) const;
-  /// The sensor of that id, or throws InputError naming `what` (e.g. "--reference").
+  /// The sensor of that id, or throws InputError naming `what` (e.g. "reference").
   SensorIndex sensor_index(const std::string& id, const std::string& what) const;
   bool contains(const std::string& id) const { return index_.count(id) > 0; }
 

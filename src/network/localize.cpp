@@ -282,7 +282,7 @@ void LocalizeOptions::validate() const {
   if (!(patent.zone_radius > 0) || !std::isfinite(patent.zone_radius)) throw InputError("zone_radius: must be positive");
   if (patent.zone_hops < 0 || patent.zone_hops > 1000) throw InputError("zone_hops: expected 0 to 1000");
   if (method == "patent" && calibration != CalibrationLevel::kNone)
-    throw InputError("calibrate: the patent method is uncalibrated; use --method joint");
+    throw InputError("calibrate: the patent method is uncalibrated; use the joint method");
 }
 
 PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const LocalizeOptions& opt,
