@@ -56,6 +56,7 @@ target_link_libraries(opmloc_physics PUBLIC Eigen3::Eigen LAPACK::LAPACK)
 add_library(opmloc_io STATIC
   src/io/file_util.cpp
   src/io/json_util.cpp
+  src/io/fault_kind.cpp
   src/io/layout.cpp
   src/io/couplings_io.cpp
   src/io/couplings_fast.cpp
@@ -90,6 +91,7 @@ target_link_libraries(opmloc_acquisition PUBLIC opmloc_io Ceres::ceres)
 # estimation: pair estimator, Fisher information / CRB, rigid fits, joint solver.
 add_library(opmloc_estimation STATIC
   src/estimation/noise_model.cpp
+  src/estimation/loss.cpp
   src/estimation/measurement_graph.cpp
   src/estimation/network_state.cpp
   src/estimation/edge_model.cpp

@@ -617,7 +617,7 @@ std::map<std::string, std::vector<int>> channels_by_sensor(const RecordingInfo& 
 std::vector<std::pair<long, long>> merged_runs(const RecordingInfo& info, int c, long gap) {
   std::vector<std::pair<long, long>> r;
   for (const SampleFlag& f : info.flags)
-    if (f.channel == c && (f.kind == "nonlinear" || f.kind == "saturated")) r.emplace_back(f.start, f.stop);
+    if (f.channel == c && (f.kind == SampleFlagKind::kNonlinear || f.kind == SampleFlagKind::kSaturated)) r.emplace_back(f.start, f.stop);
   std::sort(r.begin(), r.end());
   std::vector<std::pair<long, long>> out;
   for (const auto& x : r) {
@@ -665,7 +665,7 @@ std::vector<CleanAnnotation> make_annotations(const RecordingInfo& info, const s
 std::vector<std::vector<std::pair<long, long>>> untouched_runs(const RecordingInfo& info) {
   std::vector<std::vector<std::pair<long, long>>> runs(info.channels.size());
   for (const SampleFlag& f : info.flags)
-    if (f.kind == "blind" || f.kind == "dead") runs[f.channel].emplace_back(f.start, f.stop);
+    if (f.kind == SampleFlagKind::kBlind || f.kind == SampleFlagKind::kDead) runs[f.channel].emplace_back(f.start, f.stop);
   for (auto& r : runs) r = merged_intervals(std::move(r));
   return runs;
 }

@@ -98,8 +98,8 @@ FifChannel fif_channel(const std::string& name, const std::string& type, const L
 CleanReport clean_fil_file(const std::string& input, const std::string& layout, const std::string& schedule,
                            const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
                            std::vector<std::string>* warnings) {
-  if (layout.empty()) throw InputError(input + ": --layout: a FIL recording needs the layout (its channel names)");
-  if (schedule.empty()) throw InputError(input + ": --schedule: a FIL recording needs the drive program (opmloc.schedule/1)");
+  if (layout.empty()) throw InputError(input + ": layout: a FIL recording needs the layout (its channel names)");
+  if (schedule.empty()) throw InputError(input + ": schedule: a FIL recording needs the drive program (opmloc.schedule/1)");
   const FilRaw B = read_fil_raw(input);
   const Layout L = read_layout(layout);
   const ScheduleFile S = read_schedule(schedule, L);
@@ -130,8 +130,8 @@ CleanReport clean_fil_file(const std::string& input, const std::string& layout, 
 CleanReport clean_fif_file(const std::string& input, const std::string& layout, const std::string& schedule,
                            const RawInputOptions& raw, const CleanOptions& options, const std::string& output,
                            std::vector<std::string>* warnings) {
-  if (layout.empty()) throw InputError(input + ": --layout: a FIF file needs the layout (its channel names)");
-  if (schedule.empty()) throw InputError(input + ": --schedule: a FIF file needs the drive program (opmloc.schedule/1)");
+  if (layout.empty()) throw InputError(input + ": layout: a FIF file needs the layout (its channel names)");
+  if (schedule.empty()) throw InputError(input + ": schedule: a FIF file needs the drive program (opmloc.schedule/1)");
   StageTimer t_read("clean: read FIF, layout, schedule");
   const std::string bytes = read_file(input);
   const FifRaw F = parse_fif_raw(bytes, input);
