@@ -10,28 +10,23 @@
 #include "io/file_guard.h"
 #include "io/file_util.h"
 #include "io/layout.h"
+#include "io/name_table.h"
 
 #include "acquisition/npy.h"
 
 namespace opmloc {
 
 namespace {
-constexpr std::pair<SampleFlagKind, const char*> kFlagNames[] = {{SampleFlagKind::kBlind, "blind"},
+constexpr NameEntry<SampleFlagKind> kFlagNames[] = {{SampleFlagKind::kBlind, "blind"},
                                                                  {SampleFlagKind::kNonlinear, "nonlinear"},
                                                                  {SampleFlagKind::kSaturated, "saturated"},
                                                                  {SampleFlagKind::kDead, "dead"}};
 }  // namespace
 
-const char* to_string(SampleFlagKind kind) {
-  for (const auto& [k, name] : kFlagNames)
-    if (k == kind) return name;
-  return "other";
-}
+const char* to_string(SampleFlagKind kind) { return name_in(kFlagNames, kind, "other"); }
 
 SampleFlagKind sample_flag_kind_from_string(const std::string& name) {
-  for (const auto& [k, n] : kFlagNames)
-    if (name == n) return k;
-  return SampleFlagKind::kOther;
+  return value_in(kFlagNames, name, SampleFlagKind::kOther);
 }
 
 namespace {

@@ -2,11 +2,13 @@
 
 #include <utility>
 
+#include "io/name_table.h"
+
 namespace opmloc {
 
 namespace {
 
-constexpr std::pair<FaultKind, const char*> kNames[] = {
+constexpr NameEntry<FaultKind> kNames[] = {
     {FaultKind::kSwapped, "swapped"},
     {FaultKind::kCoilPolarity, "coil_polarity"},
     {FaultKind::kAxisPolarity, "axis_polarity"},
@@ -24,16 +26,8 @@ constexpr std::pair<FaultKind, const char*> kNames[] = {
 
 }  // namespace
 
-const char* to_string(FaultKind kind) {
-  for (const auto& [k, name] : kNames)
-    if (k == kind) return name;
-  return "other";
-}
+const char* to_string(FaultKind kind) { return name_in(kNames, kind, "other"); }
 
-FaultKind fault_kind_from_string(const std::string& name) {
-  for (const auto& [k, n] : kNames)
-    if (name == n) return k;
-  return FaultKind::kOther;
-}
+FaultKind fault_kind_from_string(const std::string& name) { return value_in(kNames, name, FaultKind::kOther); }
 
 }  // namespace opmloc
