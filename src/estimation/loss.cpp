@@ -6,7 +6,7 @@
 #include <ceres/loss_function.h>
 
 #include "io/file_util.h"
-#include "io/json_util.h"
+#include "io/input_error.h"
 
 namespace opmloc {
 

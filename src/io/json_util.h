@@ -8,15 +8,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "io/input_error.h"
 #include "physics/scalar.h"
 
 namespace opmloc {
-
-/// Bad input from the user (file, key, reason). The CLI prints what() and exits 2.
-class InputError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
 
 using Json = nlohmann::json;
 
