@@ -436,12 +436,14 @@ void window_carriers(const Window& W, long n0, long n1, double fs, Carriers* c) 
 }
 
 // The drives of window W at one sample as plan P's channels see them before the
-// response (u[k]); te = n - shift, the emission time the sensor sees.
-void drives_at(const Window& W, const Carriers& cw, const double* ab, size_t K, long n, double te, double* u) {
+// response (u[k]); te = n - shift, the emission time the sensor sees. `all_on`: every
+// drive is on over the whole window (no test per drive).
+void drives_at(const Window& W, const Carriers& cw, const double* ab, size_t K, long n, double te, bool all_on,
+               double* u) {
   const long i = n - cw.n0;
   for (size_t j = 0; j < W.drives.size(); ++j) {
     const Drive& d = *W.drives[j];
-    if (te < d.start || te >= d.stop) continue;
+    if (!all_on && (te < d.start || te >= d.stop)) continue;
     const double r0 = cw.r[j * cw.len + i], q0 = cw.q[j * cw.len + i];
     const double* a = ab + 2 * K * (j * W.env);
     if (W.env == 1 && d.code.empty()) {
@@ -466,10 +468,8 @@ void plan_samples(const Subtraction& s, size_t w, const Carriers& cw, long hi, S
   const size_t C = s.info.channels.size(), K = P->chans.size();  // K: at most 3 (measure axes)
   const double* ab = P->ab[w].data();
   const double kk = P->R.k, inv = 1.0 / (1.0 + kk), c1 = 1.0 - kk;
-  const size_t J = W.drives.size();
-  const bool plain = W.env == 1 && std::all_of(W.drives.begin(), W.drives.end(), [&](const Drive* d) {
-    return d->code.empty() && d->start <= W.a && d->stop >= W.b;
-  });
+  const bool all_on = std::all_of(W.drives.begin(), W.drives.end(),
+                                  [&](const Drive* d) { return d->start <= W.a && d->stop >= W.b; });
   // The filter state and the sums in locals: stores through P and out would alias y.
   double x1[3] = {P->x1[0], P->x1[1], P->x1[2]}, y1[3] = {P->y1[0], P->y1[1], P->y1[2]};
   double sum2 = 0;
@@ -477,18 +477,7 @@ void plan_samples(const Subtraction& s, size_t w, const Carriers& cw, long hi, S
   for (long n = P->next; n < hi; ++n) {
     const double te = n - P->shift;
     double u[3] = {0.0, 0.0, 0.0};
-    if (te >= W.a && te < W.b) {
-      if (plain) {  // every drive on over the whole window, constant amplitude, no code
-        const long i = n - cw.n0;
-        for (size_t j = 0; j < J; ++j) {
-          const double r0 = cw.r[j * cw.len + i], q0 = cw.q[j * cw.len + i];
-          const double* a = ab + 2 * K * j;
-          for (size_t k = 0; k < K; ++k) u[k] += a[2 * k] * r0 + a[2 * k + 1] * q0;
-        }
-      } else {
-        drives_at(W, cw, ab, K, n, te, u);
-      }
-    }
+    if (te >= W.a && te < W.b) drives_at(W, cw, ab, K, n, te, all_on, u);
     double* row = &(*y)[static_cast<size_t>(n) * C];
     for (size_t k = 0; k < K; ++k) {
       const int c = P->chans[k];
@@ -724,7 +713,7 @@ CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samp
   }();
   ResponseEstimate resp = o.demod.no_response ? ResponseEstimate{} : estimate_response(phases, o.demod.delay_prior, info.sample_rate);
   if (!resp.estimated && !o.demod.no_response) resp = demod.response();
-  StageTimer t_mask("clean: untouched mask");
+  StageTimer t_mask("clean: untouched runs");
   Subtraction sub{info, windows, fits, resp, untouched_runs(info), o.quadrature_sigmas};
   t_mask.stop();
   double removed2 = 0;
