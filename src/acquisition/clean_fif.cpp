@@ -60,15 +60,15 @@ std::vector<FifAnnotation> fif_annotations(const VendorClean& vc) {
   return an;
 }
 
-// A FIL channel as a FIF channel: MEGMAG a magnetometer (the layout's coil type, else
+// A FIL channel as a FIF channel: MEGMAG a magnetometer (MEGREFMAG a reference one) (the layout's coil type, else
 // MNE's QuSpin type 8002; loc the layout's nominal position and sensing axis as ez),
 // TRIG a stimulus channel, EEG an electrode, anything else miscellaneous.
 FifChannel fif_channel(const std::string& name, const std::string& type, const Layout& L,
                        const std::map<std::string, std::pair<SensorIndex, int>>& of_name) {
   FifChannel c;
   c.name = name;
-  if (type == "MEGMAG" || type == "MEGGRADAXIAL" || type == "MEGREFMAG") {
-    c.kind = 1;  // FIFFV_MEG_CH
+  if (type == "MEGMAG" || type == "MEGREFMAG") {
+    c.kind = type == "MEGMAG" ? 1 : 301;  // FIFFV_MEG_CH, FIFFV_REF_MEG_CH
     c.unit = 112;  // FIFF_UNIT_T
     c.coil_type = L.default_model.coil_type.value_or(8002);
     const auto it = of_name.find(name);
