@@ -554,3 +554,49 @@ TEST(Hardening2, AFifDataSkipTagCannotCostGigabytes) {
   EXPECT_EQ(parse_fif_raw(with_gap(k_under), "under.fif").samples, F.samples + ns + k_under * ns);
   EXPECT_THROW(parse_fif_raw(with_gap(k_over), "over.fif"), InputError);
 }
+
+TEST(Hardening2, EmptyFifDataBuffersAreSkippedAndNoSamplesAtAllIsAnInputError) {
+  // Fuzz finding (tests/fuzz/regressions/fif/empty_data_buffer-*): a zero-length
+  // FIFF_DATA_BUFFER pointed one past the data (or into an empty vector).
+  const std::string f = slurp(test::source_path("tests/fuzz/corpus/fif/single.fif"));
+  auto i32_of = [](const std::string& s, size_t at) {
+    uint32_t v = 0;
+    for (int k = 0; k < 4; ++k) v = (v << 8) | static_cast<unsigned char>(s[at + k]);
+    return static_cast<int32_t>(v);
+  };
+  auto i32 = [&](size_t at) { return i32_of(f, at); };
+  size_t pos = 0, buf = std::string::npos, buf_len = 0;
+  while (pos + 16 <= f.size()) {
+    if (i32(pos) == 300) {
+      buf = pos;
+      buf_len = 16 + static_cast<size_t>(i32(pos + 8));
+      break;
+    }
+    pos += 16 + static_cast<size_t>(i32(pos + 8));
+  }
+  ASSERT_NE(buf, std::string::npos);
+  const std::string empty_buf = f.substr(buf, 8) + std::string(8, '\0');  // kind, type; size 0, next 0
+  const FifRaw F = parse_fif_raw(f, "seed.fif");
+  const FifRaw G = parse_fif_raw(f.substr(0, buf) + empty_buf + f.substr(buf), "empty_first.fif");
+  EXPECT_EQ(G.samples, F.samples);
+  EXPECT_EQ(G.data, F.data);
+  const FifRaw H = parse_fif_raw(f.substr(0, buf + buf_len) + empty_buf + f.substr(buf + buf_len), "empty_last.fif");
+  EXPECT_EQ(H.data, F.data);
+  // Every buffer empty: a one-line error, not a recording of no samples.
+  std::string none = f;
+  for (size_t p = 0; p + 16 <= none.size();) {
+    const size_t len = 16 + static_cast<size_t>(i32_of(none, p + 8));
+    if (i32_of(none, p) == 300) {
+      none = none.substr(0, p) + empty_buf + none.substr(p + len);
+      p += 16;
+      continue;
+    }
+    p += len;
+  }
+  try {
+    parse_fif_raw(none, "none.fif");
+    ADD_FAILURE() << "a FIF of empty data buffers was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("no samples"), std::string::npos) << e.what();
+  }
+}

@@ -148,6 +148,7 @@ void fill_samples(const Reader& r, const Buffers& B, FifRaw* out) {
   if (skipped * static_cast<long>(nch) > kMinGapAllowance && skipped > kMaxGapFactor * (total - skipped))
     r.fail(0, "FIFF_DATA_SKIP: gaps of " + std::to_string(skipped) + " samples around " +
                   std::to_string(total - skipped) + " recorded ones; refusing to fill them");
+  if (total == 0) r.fail(0, "FIFF_DATA_BUFFER: the raw data hold no samples");
   resize_large(&out->data, static_cast<size_t>(total) * nch);
   long n = 0;
   for (size_t k = 0; k < B.tags.size(); ++k) {
@@ -158,7 +159,8 @@ void fill_samples(const Reader& r, const Buffers& B, FifRaw* out) {
       out->skips.emplace_back(n, n + B.skip_before[k] * ns);
       n += B.skip_before[k] * ns;
     }
-    decode_buffer(r.bytes(), t.type, t.data, ns, nch, cal.data(), &out->data[static_cast<size_t>(n) * nch]);
+    if (ns == 0) continue;  // an empty buffer (and no data at all: no element to point at)
+    decode_buffer(r.bytes(), t.type, t.data, ns, nch, cal.data(), out->data.data() + static_cast<size_t>(n) * nch);
     n += ns;
   }
   out->samples = total;
