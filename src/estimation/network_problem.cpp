@@ -265,6 +265,30 @@ class ProgressCallback : public ceres::IterationCallback {
   std::function<void(int, double)> fn_;
 };
 
+// Near Gauss-Newton from the start (see solver_options).
+constexpr double kInitialTrustRegionRadius = 1e10;
+// A cost change below which a Gauss-Newton step is statistically nothing: the costs are
+// 1/2 chi2 of whitened residuals, and near the optimum a step's decrease is 1/2 its
+// squared Mahalanobis length, so 1e-4 is a step of 0.014 sigma in the information's norm
+// (the next one, Gauss-Newton converging quadratically, far less).
+constexpr double kNegligibleCostChange = 1e-4;
+
+// Ends the solve after a successful undamped step whose decrease is negligible
+// (kNegligibleCostChange): Ceres' relative function tolerance would spend one more
+// factorization to find a change of 1e-15 (on 128 sensors calibrated: 0.5 s a step).
+// "Undamped": the trust region never shrank below its start, so the step was the
+// Gauss-Newton one and not a crawl along a damped direction far from the optimum.
+class StatisticalConvergence : public ceres::IterationCallback {
+ public:
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    if (s.iteration == 0 || !s.step_is_successful) return ceres::SOLVER_CONTINUE;
+    if (s.trust_region_radius >= kInitialTrustRegionRadius && s.cost_change >= 0 &&
+        s.cost_change < kNegligibleCostChange)
+      return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+    return ceres::SOLVER_CONTINUE;
+  }
+};
+
 bool any_free(const std::vector<int>& v) {
   for (int k : v)
     if (k >= 0) return true;
@@ -505,7 +529,7 @@ ceres::Solver::Options solver_options(const SolveOptions& so) {
   // start, and its prior-determined modes (the global scale of a calibration, the body
   // frames against the axis tilts) have a small curvature that a small initial trust
   // region would crawl along.
-  o.initial_trust_region_radius = 1e10;
+  o.initial_trust_region_radius = kInitialTrustRegionRadius;
   o.logging_type = ceres::SILENT;
   if (const char* r = std::getenv("OPMLOC_CERES_REPORT"); r && std::string(r) == "2") {
     o.logging_type = ceres::PER_MINIMIZER_ITERATION;  // every iteration on stdout
@@ -625,6 +649,8 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   ceres::Solver::Options o = solver_options(so);
   ProgressCallback cb(so.progress);
   if (so.progress) o.callbacks.push_back(&cb);
+  StatisticalConvergence converged;
+  o.callbacks.push_back(&converged);
   ceres::Solver::Summary sum;
   {
     StageTimer t("problem: ceres::Solve");
@@ -636,7 +662,9 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   x->chain = b.chain;
   x->receiver_curvature = b.rcurv;
   SolveReport r;
-  r.termination = std::string(ceres::TerminationTypeToString(sum.termination_type)) + ": " + sum.message;
+  r.termination = sum.termination_type == ceres::USER_SUCCESS
+                      ? "CONVERGENCE: a Gauss-Newton step changed the cost by less than 1e-4 (negligible in chi2)"
+                      : std::string(ceres::TerminationTypeToString(sum.termination_type)) + ": " + sum.message;
   r.usable = sum.IsSolutionUsable() && std::isfinite(sum.final_cost);
   r.initial_cost = sum.initial_cost;
   r.final_cost = sum.final_cost;
