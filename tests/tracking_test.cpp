@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include "acquisition/motion.h"
 #include "acquisition/recording_simulator.h"
 #include "estimation/gauge.h"
@@ -202,4 +204,60 @@ TEST(Tracking, ChiSquareQuantileIsAccurate) {
   EXPECT_NEAR(chi2_quantile(0.95, 9), 16.919, 0.05);
   EXPECT_NEAR(chi2_quantile(0.9999, 27), 63.16, 0.5);
   EXPECT_NEAR(chi2_quantile(0.5, 3), 2.366, 0.02);
+}
+
+TEST(SE3, TransformedCovarianceMatchesTheSpreadOfTransformedPoses) {
+  // Monte-Carlo: poses drawn about x with covariance C (left perturbations), moved by T,
+  // have the covariance T.transform_covariance(C) about T x.
+  std::mt19937_64 rng(41);
+  std::normal_distribution<double> g(0.0, 1.0);
+  const SE3 T{exp_so3(Vec3d(0.7, -1.1, 0.4)), Vec3d(0.05, -0.02, 0.11)};
+  const Pose x{Vec3d(0.08, 0.03, 0.09), exp_so3(Vec3d(-0.3, 0.2, 0.9))};
+  Mat6d A = Mat6d::Zero();
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c <= r; ++c) A(r, c) = (r == c ? 1.0 : 0.4) * (r < 3 ? 1e-3 : 1e-2) * (1 + 0.1 * (r + 2 * c));
+  const Mat6d C = A * A.transpose();
+  const Pose y = T.apply(x);
+  Mat6d S = Mat6d::Zero();
+  const int n = 20000;
+  for (int k = 0; k < n; ++k) {
+    Vec6d z;
+    for (int a = 0; a < 6; ++a) z(a) = g(rng);
+    const Pose xk = pose_plus(x, A * z);
+    const Pose yk = T.apply(xk);
+    Vec6d d;
+    d.head<3>() = yk.position - y.position;
+    d.tail<3>() = log_so3(yk.R * y.R.transpose());
+    S += d * d.transpose() / n;
+  }
+  const Mat6d E = T.transform_covariance(C);
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < 6; ++c)
+      EXPECT_NEAR(S(r, c), E(r, c), 0.05 * std::sqrt(E(r, r) * E(c, c))) << r << "," << c;
+}
+
+TEST(Tracking, LayoutFitMovesEachCovarianceIntoTheLayoutFrame) {
+  // A window of the 16-sensor helmet reported in a frame turned by 30 deg: the fit brings
+  // every pose back onto the layout, and its covariance must turn with it.
+  const Layout L = helmet_preset("adult16");
+  const SE3 off{exp_so3(Vec3d(0.0, 0.3, 0.45)), Vec3d(0.01, 0.02, -0.03)};
+  TrackResult res;
+  std::vector<Mat6d> C;
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    TrackRowOut r;
+    r.sensor = SensorIndex(i);
+    r.pose = off.apply(L.sensors()[i].pose);
+    Mat6d c = Mat6d::Zero();
+    c.diagonal() << 1e-8, 4e-8, 9e-8, 1e-6, 4e-6, 9e-6;  // anisotropic: a rotation shows
+    c(0, 1) = c(1, 0) = 1e-8;
+    r.covariance = off.transform_covariance(c);  // the filter's frame
+    C.push_back(c);
+    res.rows.push_back(r);
+  }
+  const std::vector<SE3> fits = fit_windows_to_layout(L, &res);
+  ASSERT_EQ(fits.size(), 1u);
+  for (int i = 0; i < L.num_sensors(); ++i) {
+    EXPECT_LT((res.rows[i].pose.position - L.sensors()[i].pose.position).norm(), 1e-9);
+    EXPECT_LT((res.rows[i].covariance - C[i]).norm(), 1e-6 * C[i].norm()) << "sensor " << i;
+  }
 }

@@ -293,8 +293,8 @@ void smooth(const Layout& L, Filters* F, const std::vector<double>& dts, TrackRe
   }
 }
 
-// Joint network without an external reference: report in the frame of the initial
-// layout by a rigid fit of each window's constellation.
+}  // namespace
+
 std::vector<SE3> fit_windows_to_layout(const Layout& L, TrackResult* out) {
   const int N = L.num_sensors();
   std::vector<SE3> fits;
@@ -314,8 +314,6 @@ std::vector<SE3> fit_windows_to_layout(const Layout& L, TrackResult* out) {
   }
   return fits;
 }
-
-}  // namespace
 
 TrackResult track_recording(const Layout& L, const RecordingInfo& info,
                             const std::vector<double>& samples, const TrackerOptions& o) {

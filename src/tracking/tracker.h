@@ -18,6 +18,7 @@
 #include "acquisition/recording.h"
 #include "io/head_pos_io.h"
 #include "io/layout.h"
+#include "physics/se3.h"
 #include "tracking/pose_ekf.h"
 
 namespace opmloc {
@@ -79,6 +80,13 @@ struct TrackResult {
 
 TrackResult track_recording(const Layout& layout, const RecordingInfo& info,
                             const std::vector<double>& samples, const TrackerOptions& options);
+
+/// A joint network without an external reference, reported in the frame of the layout:
+/// each window's constellation (rows k .. k+N-1 in sensor order) rigidly fitted onto the
+/// layout's nominal positions, T = argmin sum |T p_i - p_layout_i|^2; every pose moves by
+/// T and its covariance with it (Ad_T Sigma Ad_T^T, physics/se3.h), so that pose and
+/// covariance stay in one frame. Returns each window's T (layout <- estimate).
+std::vector<SE3> fit_windows_to_layout(const Layout& layout, TrackResult* result);
 
 /// TSV: time id px py pz exx exy exz eyx eyy eyz ezx ezy ezz status pos_std ori_std nis
 /// nis_dof accepted rejected (exx exy exz: the sensor's x axis in the layout frame).
