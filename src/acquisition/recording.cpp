@@ -1,4 +1,5 @@
 #include "acquisition/recording.h"
+#include "physics/scalar.h"
 #include "opmloc_version.h"
 
 #include <algorithm>
@@ -40,13 +41,13 @@ double drive_code(const Drive& d, double n) {
 double drive_value(const Drive& d, double n, double fs) {
   if (n < d.start || n >= d.stop) return 0.0;
   return (d.amplitude / d.nominal_current) * drive_code(d, n) *
-         std::sin(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
+         std::sin(2.0 * kPi * d.frequency * (n / fs) + d.phase);
 }
 
 double drive_quadrature(const Drive& d, double n, double fs) {
   if (n < d.start || n >= d.stop) return 0.0;
   return -(d.amplitude / d.nominal_current) * drive_code(d, n) *
-         std::cos(2.0 * 3.14159265358979323846 * d.frequency * (n / fs) + d.phase);
+         std::cos(2.0 * kPi * d.frequency * (n / fs) + d.phase);
 }
 
 std::vector<std::pair<long, long>> merged_intervals(std::vector<std::pair<long, long>> iv) {

@@ -1,4 +1,5 @@
 #include "acquisition/response.h"
+#include "physics/scalar.h"
 #include "io/file_util.h"
 
 #include <ceres/ceres.h>
@@ -15,7 +16,7 @@ namespace opmloc {
 
 namespace {
 
-constexpr double kHalfTurn = 3.141592653589793;
+constexpr double kHalfTurn = kPi;
 constexpr double kPi2 = 6.283185307179586;
 constexpr double kMinPhasePrecision = 100.0;  // phase std below 0.1 rad to count a frequency
 constexpr double kMaxDelay = 0.02;            // s, the search range of the common delay

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "cli/commands.h"
+#include "physics/scalar.h"
 #include "planning/plan.h"
 
 namespace opmloc::cli {
@@ -16,7 +17,7 @@ void print_summary(const PlanResult& r, const PlanOptions& o, const std::string&
        c.emitters, static_cast<int>(std::lround(2 * r.sequential_duration)), c.coils, c.groups, r.carrier_spacing,
        r.min_amplitude);
   info("predicted: position %.1f um RMS (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
-       c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / M_PI, o.target_axis * 180 / M_PI,
+       c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / kPi, o.target_axis * 180 / kPi,
        c.targets_met ? "targets met" : "targets NOT met");
   if (r.rms_position_scale_known > 0)
     info("of the position bound, %.1f um is the common scale of all gains and moments (one number for the whole "
@@ -79,7 +80,7 @@ Command register_plan(CLI::App& app) {
             if (!(o->target_um > 0)) throw InputError("--target-position-um: must be positive");
             if (!(o->target_deg > 0)) throw InputError("--target-axis-deg: must be positive");
             p.target_position = o->target_um * 1e-6;
-            p.target_axis = o->target_deg * M_PI / 180;
+            p.target_axis = o->target_deg * kPi / 180;
             p.settle = o->settle_ms * 1e-3;
             p.calibration = calibration_level(o->calibrate, "--calibrate");
             parse_range(o->band, "--band", &p.band_lo, &p.band_hi);

@@ -1,4 +1,5 @@
 #include "diagnosis/absorbed_polarity.h"
+#include "physics/scalar.h"
 
 #include <cmath>
 
@@ -8,7 +9,6 @@ namespace opmloc {
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 
 // How far (in prior stds) a channel's effective direction s Exp(E t) a0 lies from the
 // nominal a0 and from the reversed -a0: the angle over the tilt prior and the scale's

@@ -1,4 +1,5 @@
 #include "planning/plan.h"
+#include "physics/scalar.h"
 
 #include <algorithm>
 #include <cmath>
@@ -400,7 +401,7 @@ void log_trial(const PlanOptions& o, const Trial& t) {
   if (!o.log) return;
   o.log(strformat("  %3d emitters x %d coils in %d groups: %6.3f s -> position %.1f um, sensing axis %.4f deg%s",
                   t.c.emitters, t.c.coils, t.c.groups, t.c.duration, t.c.rms_position * 1e6,
-                  t.c.rms_sensing_axis * 180 / 3.141592653589793, t.c.targets_met ? "  (targets met)" : ""));
+                  t.c.rms_sensing_axis * 180 / kPi, t.c.targets_met ? "  (targets met)" : ""));
 }
 
 Trial run_trial(const Layout& L, const PlanOptions& o, const std::vector<int>& order, Trial t, PlanResult* res) {
@@ -505,7 +506,7 @@ PlanResult plan_drives(const Layout& L, const PlanOptions& o) {
   }
   if (!t.c.targets_met)
     res.warnings.push_back(strformat("targets not met: the best program found predicts %.1f um and %.3f deg",
-                                     t.c.rms_position * 1e6, t.c.rms_sensing_axis * 180 / 3.141592653589793));
+                                     t.c.rms_position * 1e6, t.c.rms_sensing_axis * 180 / kPi));
   if (o.calibration != CalibrationLevel::kNone) res.rms_position_scale_known = position_bound_with_scale_known(L, o, p);
   res.schedule = to_schedule(L, o, p);
   res.schedule.plan = plan_json(o, res);
