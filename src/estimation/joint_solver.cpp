@@ -169,7 +169,9 @@ void account_for_model_error(const Layout& L, const MeasurementGraph& graph, Pro
   cov->inflate(s->inflation, extra);
 }
 
-void to_output_frame(const SE3& T, JointResult* r) {
+}  // namespace
+
+void transform_result(const SE3& T, JointResult* r) {
   transform_estimates(T, &r->sensors);
   for (auto& h : r->head_coils) {
     if (!h.ok()) continue;
@@ -177,10 +179,8 @@ void to_output_frame(const SE3& T, JointResult* r) {
     h.axis = T.R * h.axis;
     h.position_covariance = T.R * h.position_covariance * T.R.transpose();
   }
-  r->to_output = T;
+  r->to_output = T.compose(r->to_output);
 }
-
-}  // namespace
 
 std::vector<PoseEstimate> estimates_of(const Layout& L, const NetworkState& x, const NetworkCovariance& cov,
                                        CalibrationLevel level) {
@@ -377,7 +377,7 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   SE3 T;
   if (gauge.kind == GaugeKind::kFitToNominal)
     T = fit_to_layout(out.sensors, L, opt.nominal_place.empty() ? nullptr : &opt.nominal_place);
-  to_output_frame(T, &out);
+  transform_result(T, &out);  // out.to_output was the identity
   out.summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }

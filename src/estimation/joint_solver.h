@@ -80,6 +80,10 @@ struct JointResult {
   JointSummary summary;
 };
 
+/// Moves a result's estimates (sensors, head coils that are ok, their covariances) by T
+/// and composes T onto its output frame: to_output <- T to_output.
+void transform_result(const SE3& T, JointResult* result);
+
 /// Bad configuration (unknown reference, calibration without tolerances) throws
 /// InputError; numerical failure is reported in the summary and the statuses.
 JointResult solve_joint(const Layout& layout, const MeasurementGraph& graph,

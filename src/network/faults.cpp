@@ -138,13 +138,7 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
   const Swaps sw = find_swaps(L, j->sensors, o);
   if (sw.found.empty()) return;
   const SE3 T = fit_to_layout(j->sensors, L, &sw.place);
-  transform_estimates(T, &j->sensors);
-  for (auto& h : j->head_coils) {
-    h.position = T.apply(h.position);
-    h.axis = T.rotate(h.axis);
-    h.position_covariance = T.R * h.position_covariance * T.R.transpose();
-  }
-  j->to_output = T.compose(j->to_output);
+  transform_result(T, j);
   for (auto d : sw.found) {
     d.repaired = true;
     diags->push_back(d);
