@@ -207,7 +207,17 @@ if(OPMLOC_BUILD_TESTS)
     OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
     OPMLOC_BINARY="$<TARGET_FILE:opmloc>")
   include(GoogleTest)
-  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60)
+  # `ctest -L fast`: the suites whose every test takes well under a second (units,
+  # parsers, messages; about 8 s in all at -j2), for the edit-build-test loop. A new
+  # suite that stays fast goes in this list; everything else is labelled `slow`.
+  set(OPMLOC_FAST_SUITES MotionKind SampleFlagKind ContentHash FaultKind Loss Assignment Layout Coupling
+      HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
+      PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
+      Plan Cli Hardening2 NetworkProblem)
+  list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
+  list(JOIN _fast_patterns ":" _fast_filter)
+  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)
+  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-${_fast_filter}" PROPERTIES LABELS slow)
   add_test(NAME Recording.NumpyReadsTheSamplesInTwoLines
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_npy.sh $<TARGET_FILE:opmloc>)
   add_test(NAME Export.FieldTripGradLoadsInOctave
@@ -240,6 +250,7 @@ if(OPMLOC_BUILD_TESTS)
     add_test(NAME Fuzz.${t}_CorpusAndRegressionsReplayWithoutFindings
              COMMAND replay_${t} ${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/corpus/${t}
                      ${CMAKE_CURRENT_SOURCE_DIR}/tests/fuzz/regressions/${t})
+    set_tests_properties(Fuzz.${t}_CorpusAndRegressionsReplayWithoutFindings PROPERTIES LABELS fast)
   endforeach()
   # Installed like a lab tool: the install tree's CLI and Python package agree on the
   # version, and a C++ program finds the CMake package and links.

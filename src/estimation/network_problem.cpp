@@ -633,18 +633,56 @@ void NetworkProblem::add_manifolds_and_priors(SolveBlocks* b) const {
       problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
 }
 
-SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
+void NetworkProblem::build(SolveBlocks* b, const NetworkState& x) const {
   const int N = L_.num_sensors();
+  b->p = params_of(x);
+  b->chain = x.chain.size() == 1 ? x.chain : Eigen::VectorXd::Zero(1);
+  b->rcurv = x.receiver_curvature.size() == N ? x.receiver_curvature : Eigen::VectorXd::Zero(N);
+  b->calib_free.assign(N, false);
+  for (int i = 0; i < N; ++i) b->calib_free[i] = active(SensorIndex(i)) && any_free(index_.calib_components(SensorIndex(i)));
+  add_edge_costs(b, x);
+  if (b->residual_blocks > 0) add_manifolds_and_priors(b);
+}
+
+Eigen::MatrixXd NetworkProblem::ceres_information(const NetworkState& x) const {
+  SolveBlocks b(problem_options());
+  build(&b, x);
+  // Every free block with the offset of its first tangent component; in that order the
+  // tangent columns of Problem::Evaluate are ParameterIndex's (each block's free
+  // components are contiguous there, in component order: build_index).
+  std::vector<std::pair<int, double*>> blocks;
+  auto add = [&](int offset, double* blk) {
+    if (offset >= 0 && b.problem.HasParameterBlock(blk)) blocks.emplace_back(offset, blk);
+  };
+  for (int i = 0; i < L_.num_sensors(); ++i) {
+    add(index_.pose(SensorIndex(i)), b.p.pose[i].data());
+    int first = -1;
+    for (int k : index_.calib_components(SensorIndex(i))) first = first < 0 ? k : first;
+    if (b.calib_free[i]) add(first, b.p.calib[i].data());
+    add(index_.receiver_curvature(SensorIndex(i)), &b.rcurv[i]);
+  }
+  for (int h = 0; h < L_.num_head_coils(); ++h) {
+    add(index_.head(HeadCoilIndex(h)), b.p.head[h].data());
+    add(index_.head_moment(HeadCoilIndex(h)), &b.p.head_moment[h]);
+  }
+  add(index_.chain(0), b.chain.data());
+  std::sort(blocks.begin(), blocks.end());
+  ceres::Problem::EvaluateOptions eo;
+  for (const auto& [offset, blk] : blocks) eo.parameter_blocks.push_back(blk);
+  eo.apply_loss_function = true;
+  ceres::CRSMatrix J;
+  b.problem.Evaluate(eo, nullptr, nullptr, nullptr, &J);
+  Eigen::MatrixXd Jd = Eigen::MatrixXd::Zero(J.num_rows, J.num_cols);
+  for (int r = 0; r < J.num_rows; ++r)
+    for (int k = J.rows[r]; k < J.rows[r + 1]; ++k) Jd(r, J.cols[k]) = J.values[k];
+  return Jd.transpose() * Jd;
+}
+
+SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
   StageTimer tb("problem: build + solve");
   SolveBlocks b(problem_options());
-  b.p = params_of(*x);
-  b.chain = x->chain.size() == 1 ? x->chain : Eigen::VectorXd::Zero(1);
-  b.rcurv = x->receiver_curvature.size() == N ? x->receiver_curvature : Eigen::VectorXd::Zero(N);
-  b.calib_free.assign(N, false);
-  for (int i = 0; i < N; ++i) b.calib_free[i] = active(SensorIndex(i)) && any_free(index_.calib_components(SensorIndex(i)));
-  add_edge_costs(&b, *x);
+  build(&b, *x);
   if (b.residual_blocks == 0) return SolveReport{"no measurement", false, 0, 0, 0};
-  add_manifolds_and_priors(&b);
 
   ceres::Solver::Options o = solver_options(so);
   ProgressCallback cb(so.progress);

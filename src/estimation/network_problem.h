@@ -125,12 +125,18 @@ class NetworkProblem {
   /// an edge, w its loss weight), and their residual count.
   double chi2(const NetworkState& x, int* residuals = nullptr) const;
 
+  /// J^T J of the Ceres problem that solve() builds, evaluated by ceres::Problem::Evaluate
+  /// at x (tangent Jacobians, loss applied), in ParameterIndex order: what information()
+  /// must equal without a robust loss (a test of the two against each other; dense, for
+  /// small problems).
+  Eigen::MatrixXd ceres_information(const NetworkState& x) const;
   /// One Levenberg–Marquardt solve (Ceres, sparse normal Cholesky) from x; x updated.
   SolveReport solve(NetworkState* x, const SolveOptions& options) const;
 
  private:
   struct SolveBlocks;  // the Ceres problem of one solve and the storage its blocks point into
   void build_index();
+  void build(SolveBlocks* b, const NetworkState& x) const;  // the Ceres problem at x
   void add_edge_costs(SolveBlocks* b, const NetworkState& x) const;
   void add_manifolds_and_priors(SolveBlocks* b) const;
   void add_prior_information(const NetworkState& x, Eigen::MatrixXd* F) const;

@@ -1,0 +1,85 @@
+// NetworkProblem: the information matrix that the covariance, the bound and the
+// diagnostics use against the Ceres problem that the solver minimises.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "acquisition/coupling_simulator.h"
+#include "estimation/network_problem.h"
+#include "io/helmet_presets.h"
+#include "test_util.h"
+
+using namespace opmloc;
+
+namespace {
+
+Tolerances datasheet() {
+  Tolerances t;
+  t.gain = 0.03;
+  t.moment = 0.03;
+  t.axis = 2.0 * kPi / 180;
+  t.coil_axis = 2.0 * kPi / 180;
+  return t;
+}
+
+struct Case {
+  Layout nominal;
+  CouplingSet couplings;
+};
+
+Case calibrated_case(std::uint64_t seed) {
+  Case c;
+  c.nominal = helmet_preset("adult8");
+  set_tolerances(&c.nominal, datasheet());
+  const Layout truth = miscalibrate(perturb_layout(c.nominal, 0.004, 0.1, seed), datasheet(), seed + 1);
+  CouplingSimOptions o;
+  o.noise_density = 200e-15;
+  o.window = 0.5;
+  o.seed = seed + 2;
+  c.couplings = simulate_couplings(truth, o);
+  for (auto& m : c.couplings.measurements) m.frequency = {18.0, 42.0, 78.0};  // the chain curvature is estimated
+  return c;
+}
+
+// A state away from the nominal one in every block, so that no Jacobian is at a special point.
+NetworkState perturbed_state(const Layout& L, std::uint64_t seed) {
+  NetworkState x = NetworkState::nominal(L);
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  for (auto& p : x.pose) {
+    Vec6d d;
+    for (int k = 0; k < 6; ++k) d(k) = (k < 3 ? 1e-3 : 1e-2) * n01(rng);
+    p = pose_plus(p, d);
+  }
+  for (auto& c : x.calib)
+    for (int k = 0; k < c.size(); ++k) c(k) = 0.02 * n01(rng);
+  x.chain = Eigen::VectorXd::Constant(1, 3e-7);
+  return x;
+}
+
+double relative_difference(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
+  // Scaled to unit diagonal (metres against radians against relative gains).
+  const Eigen::VectorXd d = A.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  const Eigen::MatrixXd D = d.asDiagonal() * (A - B) * d.asDiagonal();
+  return D.cwiseAbs().maxCoeff();
+}
+
+}  // namespace
+
+TEST(NetworkProblem, InformationEqualsTheCeresProblemsJacobianWithCalibrationAndPriors) {
+  for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kGains, CalibrationLevel::kFull}) {
+    const Case c = calibrated_case(11);
+    const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+    ProblemOptions po;
+    po.calibration = level;
+    po.held = SensorIndex(0);
+    po.distances.push_back(DistancePrior{SensorIndex(1), SensorIndex(5), 0.1, 1e-4});
+    const NetworkProblem P(c.nominal, G, po);
+    const NetworkState x = perturbed_state(c.nominal, 12);
+    const Eigen::MatrixXd F = P.information(x), Fc = P.ceres_information(x);
+    ASSERT_EQ(F.rows(), P.index().dimension());
+    ASSERT_EQ(Fc.rows(), F.rows()) << "every free component is a column of the Ceres Jacobian";
+    EXPECT_GT(P.index().num_chain(), 0);
+    EXPECT_LT(relative_difference(F, Fc), 1e-9) << "calibration level " << static_cast<int>(level);
+  }
+}
