@@ -331,29 +331,50 @@ bool NetworkProblem::uses(const Edge& e) const {
 double NetworkProblem::prior_sigma(SensorIndex s, int k) const { return prior_[s.value][k]; }
 double NetworkProblem::head_moment_sigma(HeadCoilIndex h) const { return head_prior_[h.value]; }
 
+const char* to_string(BlockKind kind) {
+  switch (kind) {
+    case BlockKind::kPose: return "pose";
+    case BlockKind::kCalibration: return "calibration";
+    case BlockKind::kHeadCoil: return "head_coil";
+    case BlockKind::kHeadMoment: return "head_moment";
+    case BlockKind::kChainCurvature: return "chain_curvature";
+    case BlockKind::kReceiverCurvature: return "receiver_curvature";
+  }
+  return "?";
+}
+
+int ParameterBlock::free() const {
+  int n = 0;
+  for (int c : components) n += c >= 0;
+  return n;
+}
+
+std::vector<int> ParameterIndex::add(BlockKind kind, int owner, std::vector<double> prior, bool held_without_prior) {
+  ParameterBlock b{kind, owner, dim_, std::vector<int>(prior.size(), -1), std::move(prior)};
+  for (size_t k = 0; k < b.components.size(); ++k)
+    if (!held_without_prior || b.prior[k] > 0) b.components[k] = dim_++;
+  if (b.free() > 0) blocks_.push_back(b);
+  return b.components;
+}
+
 void NetworkProblem::build_index() {
   const int N = L_.num_sensors(), H = L_.num_head_coils();
   ParameterIndex& ix = index_;
+  ix = ParameterIndex();
   ix.pose_.assign(N, -1);
   ix.calib_.assign(N, {});
   ix.head_.assign(H, -1);
   ix.head_moment_.assign(H, -1);
   prior_.assign(N, {});
-  int d = 0;
   for (int i = 0; i < N; ++i)
-    if (active(SensorIndex(i)) && !(opt_.held == SensorIndex(i))) {
-      ix.pose_[i] = d;
-      d += 6;
-    }
+    if (active(SensorIndex(i)) && !(opt_.held == SensorIndex(i)))
+      ix.pose_[i] = ix.add(BlockKind::kPose, i, std::vector<double>(6, 0.0), false)[0];
   for (int i = 0; i < N; ++i) {
-    const Element& e = L_.sensors()[i];
-    prior_[i] = calibration_priors(e, opt_.calibration);
+    prior_[i] = calibration_priors(L_.sensors()[i], opt_.calibration);
     for (const SensorIndex t : opt_.trusted)
       if (t == SensorIndex(i)) std::fill(prior_[i].begin(), prior_[i].end(), 0.0);
     ix.calib_[i].assign(prior_[i].size(), -1);
-    if (!active(SensorIndex(i))) continue;
-    for (size_t k = 0; k < prior_[i].size(); ++k)
-      if (prior_[i][k] > 0) ix.calib_[i][k] = d++;
+    if (active(SensorIndex(i))) ix.calib_[i] = ix.add(BlockKind::kCalibration, i, prior_[i], true);
   }
   std::vector<bool> measured(H, false);
   for (const Edge& e : G_.edges())
@@ -361,22 +382,22 @@ void NetworkProblem::build_index() {
   head_prior_.assign(H, 0.0);
   for (int h = 0; h < H; ++h) {
     if (!measured[h] || (!opt_.head_active.empty() && !opt_.head_active[h])) continue;
-    ix.head_[h] = d;
-    d += kHeadTangent;
+    ix.head_[h] = ix.add(BlockKind::kHeadCoil, h, std::vector<double>(kHeadTangent, 0.0), false)[0];
     const Tolerances& t = L_.head_coils()[h].model.tolerances;
     const double sm = t.moment > 0 ? t.moment : L_.default_model.tolerances.moment;
     if (opt_.calibration != CalibrationLevel::kNone && sm > 0) {
       head_prior_[h] = sm;
-      ix.head_moment_[h] = d++;
+      ix.head_moment_[h] = ix.add(BlockKind::kHeadMoment, h, {sm}, true)[0];
     }
   }
   ix.chain_.clear();
-  if (opt_.chain_gains && !G_.frequencies().empty()) ix.chain_.push_back(d++);
+  if (opt_.chain_gains && !G_.frequencies().empty())
+    ix.chain_.push_back(ix.add(BlockKind::kChainCurvature, 0, {kChainCurvaturePrior}, true)[0]);
   ix.rcurv_.assign(N, -1);
   const auto& cp = G_.receiver_curvature_prior();
   for (int i = 0; i < N && opt_.chain_gains && !G_.frequencies().empty(); ++i)
-    if (active(SensorIndex(i)) && i < static_cast<int>(cp.size()) && cp[i] > 0) ix.rcurv_[i] = d++;
-  ix.dim_ = d;
+    if (active(SensorIndex(i)) && i < static_cast<int>(cp.size()) && cp[i] > 0)
+      ix.rcurv_[i] = ix.add(BlockKind::kReceiverCurvature, i, {cp[i]}, true)[0];
 }
 
 double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
@@ -447,28 +468,13 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
   return F;
 }
 
-// The priors' information: calibration, head-coil moments, chain curvatures, distances.
+// The priors' information: every block's (the table's prior column), and the distances.
 void NetworkProblem::add_prior_information(const NetworkState& x, Eigen::MatrixXd* Fp) const {
-  const ParameterIndex& ix = index_;
   Eigen::MatrixXd& F = *Fp;
-  for (int i = 0; i < L_.num_sensors(); ++i)
-    for (size_t k = 0; k < prior_[i].size(); ++k) {
-      const int o = ix.calib(SensorIndex(i), static_cast<int>(k));
-      if (o >= 0) F(o, o) += 1.0 / (prior_[i][k] * prior_[i][k]);
-    }
-  for (int h = 0; h < L_.num_head_coils(); ++h)
-    if (ix.head_moment(HeadCoilIndex(h)) >= 0) {
-      const int o = ix.head_moment(HeadCoilIndex(h));
-      F(o, o) += 1.0 / (head_prior_[h] * head_prior_[h]);
-    }
-  if (ix.chain(0) >= 0) F(ix.chain(0), ix.chain(0)) += 1.0 / (kChainCurvaturePrior * kChainCurvaturePrior);
-  for (int i = 0; i < L_.num_sensors(); ++i) {
-    const int o = ix.receiver_curvature(SensorIndex(i));
-    if (o >= 0) F(o, o) += 1.0 / std::pow(G_.receiver_curvature_prior()[i], 2);
-  }
+  F.diagonal() += prior_information();
   for (const DistancePrior& d : opt_.distances) {
     const Vec3d u = (x.pose[d.a.value].position - x.pose[d.b.value].position).normalized() / d.sigma;
-    const int oa = ix.pose(d.a), ob = ix.pose(d.b);
+    const int oa = index_.pose(d.a), ob = index_.pose(d.b);
     if (oa >= 0) F.block<3, 3>(oa, oa) += u * u.transpose();
     if (ob >= 0) F.block<3, 3>(ob, ob) += u * u.transpose();
     if (oa >= 0 && ob >= 0) {
@@ -479,19 +485,10 @@ void NetworkProblem::add_prior_information(const NetworkState& x, Eigen::MatrixX
 }
 
 Eigen::VectorXd NetworkProblem::prior_information() const {
-  const ParameterIndex& ix = index_;
-  Eigen::VectorXd p = Eigen::VectorXd::Zero(ix.dimension());
-  for (int i = 0; i < L_.num_sensors(); ++i) {
-    for (size_t k = 0; k < prior_[i].size(); ++k) {
-      const int o = ix.calib(SensorIndex(i), static_cast<int>(k));
-      if (o >= 0) p(o) = 1.0 / (prior_[i][k] * prior_[i][k]);
-    }
-    const int c = ix.receiver_curvature(SensorIndex(i));
-    if (c >= 0) p(c) = 1.0 / std::pow(G_.receiver_curvature_prior()[i], 2);
-  }
-  for (int h = 0; h < L_.num_head_coils(); ++h)
-    if (ix.head_moment(HeadCoilIndex(h)) >= 0) p(ix.head_moment(HeadCoilIndex(h))) = 1.0 / (head_prior_[h] * head_prior_[h]);
-  if (ix.chain(0) >= 0) p(ix.chain(0)) = 1.0 / (kChainCurvaturePrior * kChainCurvaturePrior);
+  Eigen::VectorXd p = Eigen::VectorXd::Zero(index_.dimension());
+  for (const ParameterBlock& b : index_.blocks())
+    for (size_t k = 0; k < b.components.size(); ++k)
+      if (b.components[k] >= 0 && b.prior[k] > 0) p(b.components[k]) = 1.0 / (b.prior[k] * b.prior[k]);
   return p;
 }
 
@@ -506,6 +503,18 @@ struct NetworkProblem::SolveBlocks {
   std::vector<std::unique_ptr<ceres::Manifold>> subset_manifolds;
   int residual_blocks = 0;
   ceres::Problem problem;
+  /// Where a block's values live for Ceres.
+  double* storage(const ParameterBlock& blk) {
+    switch (blk.kind) {
+      case BlockKind::kPose: return p.pose[blk.owner].data();
+      case BlockKind::kCalibration: return p.calib[blk.owner].data();
+      case BlockKind::kHeadCoil: return p.head[blk.owner].data();
+      case BlockKind::kHeadMoment: return &p.head_moment[blk.owner];
+      case BlockKind::kChainCurvature: return chain.data();
+      case BlockKind::kReceiverCurvature: return &rcurv[blk.owner];
+    }
+    return nullptr;
+  }
 };
 
 namespace {
@@ -593,44 +602,36 @@ void NetworkProblem::add_edge_costs(SolveBlocks* b, const NetworkState& x) const
   }
 }
 
-// Manifolds (poses, head coils, calibrations with held components), the gauge (held
-// poses) and every prior as a residual block.
+// Every block of the table that an edge uses: its manifold (poses, head coils,
+// calibrations with held components) and its prior as a residual block; the gauge (held
+// poses constant) and the distance priors.
 void NetworkProblem::add_manifolds_and_priors(SolveBlocks* b) const {
-  const ParameterIndex& ix = index_;
   ceres::Problem& problem = b->problem;
-  Params& p = b->p;
-  const int N = L_.num_sensors(), H = L_.num_head_coils();
-  for (int i = 0; i < N; ++i) {
-    double* blk = p.pose[i].data();
-    if (!problem.HasParameterBlock(blk)) continue;
-    problem.SetManifold(blk, &b->pose_manifold);
-    if (ix.pose(SensorIndex(i)) < 0) problem.SetParameterBlockConstant(blk);
-  }
-  for (int h = 0; h < H; ++h)
-    if (problem.HasParameterBlock(p.head[h].data())) problem.SetManifold(p.head[h].data(), &b->head_manifold);
-  for (int i = 0; i < N; ++i) {
-    if (!b->calib_free[i] || !problem.HasParameterBlock(p.calib[i].data())) continue;
-    std::vector<int> held;
-    const auto& comp = ix.calib_components(SensorIndex(i));
-    for (size_t k = 0; k < comp.size(); ++k)
-      if (comp[k] < 0) held.push_back(static_cast<int>(k));
-    if (!held.empty()) {
-      b->subset_manifolds.push_back(std::make_unique<ceres::SubsetManifold>(static_cast<int>(comp.size()), held));
-      problem.SetManifold(p.calib[i].data(), b->subset_manifolds.back().get());
+  for (const ParameterBlock& blk : index_.blocks()) {
+    double* x = b->storage(blk);
+    if (!problem.HasParameterBlock(x)) continue;
+    if (blk.kind == BlockKind::kPose) problem.SetManifold(x, &b->pose_manifold);
+    if (blk.kind == BlockKind::kHeadCoil) problem.SetManifold(x, &b->head_manifold);
+    if (blk.kind == BlockKind::kCalibration && blk.free() < static_cast<int>(blk.components.size())) {
+      std::vector<int> held;
+      for (size_t k = 0; k < blk.components.size(); ++k)
+        if (blk.components[k] < 0) held.push_back(static_cast<int>(k));
+      b->subset_manifolds.push_back(std::make_unique<ceres::SubsetManifold>(static_cast<int>(blk.components.size()), held));
+      problem.SetManifold(x, b->subset_manifolds.back().get());
     }
-    problem.AddResidualBlock(new ZeroPriorCost(prior_[i]), nullptr, p.calib[i].data());
+    bool prior = false;
+    for (double sigma : blk.prior) prior = prior || sigma > 0;
+    if (prior) problem.AddResidualBlock(new ZeroPriorCost(blk.prior), nullptr, x);
   }
-  for (int h = 0; h < H; ++h)
-    if (ix.head_moment(HeadCoilIndex(h)) >= 0 && problem.HasParameterBlock(&p.head_moment[h]))
-      problem.AddResidualBlock(new ZeroPriorCost({head_prior_[h]}), nullptr, &p.head_moment[h]);
-  if (ix.num_chain() > 0 && problem.HasParameterBlock(b->chain.data()))
-    problem.AddResidualBlock(new ZeroPriorCost({kChainCurvaturePrior}), nullptr, b->chain.data());
-  for (int i = 0; i < N; ++i)
-    if (ix.receiver_curvature(SensorIndex(i)) >= 0 && problem.HasParameterBlock(&b->rcurv[i]))
-      problem.AddResidualBlock(new ZeroPriorCost({G_.receiver_curvature_prior()[i]}), nullptr, &b->rcurv[i]);
+  for (int i = 0; i < L_.num_sensors(); ++i) {  // the held pose: in the problem, not a parameter
+    double* x = b->p.pose[i].data();
+    if (index_.pose(SensorIndex(i)) >= 0 || !problem.HasParameterBlock(x)) continue;
+    problem.SetManifold(x, &b->pose_manifold);
+    problem.SetParameterBlockConstant(x);
+  }
   for (const DistancePrior& d : opt_.distances)
-    if (problem.HasParameterBlock(p.pose[d.a.value].data()) && problem.HasParameterBlock(p.pose[d.b.value].data()))
-      problem.AddResidualBlock(new DistanceCost(d), nullptr, p.pose[d.a.value].data(), p.pose[d.b.value].data());
+    if (problem.HasParameterBlock(b->p.pose[d.a.value].data()) && problem.HasParameterBlock(b->p.pose[d.b.value].data()))
+      problem.AddResidualBlock(new DistanceCost(d), nullptr, b->p.pose[d.a.value].data(), b->p.pose[d.b.value].data());
 }
 
 void NetworkProblem::build(SolveBlocks* b, const NetworkState& x) const {
@@ -647,28 +648,11 @@ void NetworkProblem::build(SolveBlocks* b, const NetworkState& x) const {
 Eigen::MatrixXd NetworkProblem::ceres_information(const NetworkState& x) const {
   SolveBlocks b(problem_options());
   build(&b, x);
-  // Every free block with the offset of its first tangent component; in that order the
-  // tangent columns of Problem::Evaluate are ParameterIndex's (each block's free
-  // components are contiguous there, in component order: build_index).
-  std::vector<std::pair<int, double*>> blocks;
-  auto add = [&](int offset, double* blk) {
-    if (offset >= 0 && b.problem.HasParameterBlock(blk)) blocks.emplace_back(offset, blk);
-  };
-  for (int i = 0; i < L_.num_sensors(); ++i) {
-    add(index_.pose(SensorIndex(i)), b.p.pose[i].data());
-    int first = -1;
-    for (int k : index_.calib_components(SensorIndex(i))) first = first < 0 ? k : first;
-    if (b.calib_free[i]) add(first, b.p.calib[i].data());
-    add(index_.receiver_curvature(SensorIndex(i)), &b.rcurv[i]);
-  }
-  for (int h = 0; h < L_.num_head_coils(); ++h) {
-    add(index_.head(HeadCoilIndex(h)), b.p.head[h].data());
-    add(index_.head_moment(HeadCoilIndex(h)), &b.p.head_moment[h]);
-  }
-  add(index_.chain(0), b.chain.data());
-  std::sort(blocks.begin(), blocks.end());
+  // The table is in offset order, each block's free components contiguous in component
+  // order: the tangent columns of Problem::Evaluate over its blocks are ParameterIndex's.
   ceres::Problem::EvaluateOptions eo;
-  for (const auto& [offset, blk] : blocks) eo.parameter_blocks.push_back(blk);
+  for (const ParameterBlock& blk : index_.blocks())
+    if (b.problem.HasParameterBlock(b.storage(blk))) eo.parameter_blocks.push_back(b.storage(blk));
   eo.apply_loss_function = true;
   ceres::CRSMatrix J;
   b.problem.Evaluate(eo, nullptr, nullptr, nullptr, &J);

@@ -64,10 +64,38 @@ struct ProblemOptions {
 /// identifiable from the network's geometry when the moments are known.
 inline constexpr double kChainCurvaturePrior = 1e-6;
 
+/// The kinds of parameter block (network_state.h holds their values).
+enum class BlockKind {
+  kPose,               ///< a sensor's pose: SE(3), 6 tangent components; no prior (the gauge holds one)
+  kCalibration,        ///< a sensor's CalibrationLayout vector; held components fixed; prior: tolerances
+  kHeadCoil,           ///< a head coil's position and axis: 5 tangent components; no prior
+  kHeadMoment,         ///< a head coil's relative moment error; prior: its tolerance
+  kChainCurvature,     ///< the acquisition chain's gain curvature; prior kChainCurvaturePrior
+  kReceiverCurvature,  ///< a receiver's own gain curvature; prior from the couplings file
+};
+const char* to_string(BlockKind kind);
+
+/// One free parameter block of the problem: the table row that the Ceres problem (its
+/// storage, manifold and prior residual), information(), prior_information(), the
+/// dimension and the covariance's offsets are all read from.
+struct ParameterBlock {
+  BlockKind kind = BlockKind::kPose;
+  int owner = 0;   ///< sensor or head-coil index (0 for the chain)
+  int offset = 0;  ///< of its first free component in the information matrix
+  /// Per component of the block's tangent (calibration: per CalibrationLayout component,
+  /// held ones included): the offset in the information matrix (-1: held) and the prior
+  /// std (0: none).
+  std::vector<int> components;
+  std::vector<double> prior;
+  int free() const;
+};
+
 /// Where each free parameter component sits in the information matrix (-1: not free).
 class ParameterIndex {
  public:
   int dimension() const { return dim_; }
+  /// Every free block, in offset order (blocks whose components are all held are absent).
+  const std::vector<ParameterBlock>& blocks() const { return blocks_; }
   int pose(SensorIndex s) const { return pose_[s.value]; }
   /// Offset of calibration component k of sensor s (-1: held at its value).
   int calib(SensorIndex s, int k) const;
@@ -82,7 +110,11 @@ class ParameterIndex {
 
  private:
   friend class NetworkProblem;
+  // Appends a block at the end of the index; a component is free unless `held_without_prior`
+  // and its prior std is 0. Returns the components' offsets (-1: held); no block when none is free.
+  std::vector<int> add(BlockKind kind, int owner, std::vector<double> prior, bool held_without_prior);
   int dim_ = 0;
+  std::vector<ParameterBlock> blocks_;
   std::vector<int> pose_, head_, head_moment_, chain_, rcurv_;
   std::vector<std::vector<int>> calib_;  // per sensor, per component: offset or -1
 };
