@@ -42,14 +42,12 @@ ProblemOptions problem_options(const JointOptions& opt, const Gauge& gauge, std:
   return po;
 }
 
+// Residuals the priors add (each free component with a prior, each distance): the dof count.
 int prior_components(const NetworkProblem& P) {
-  const ParameterIndex& ix = P.index();
   int n = static_cast<int>(P.options().distances.size());
-  for (int i = 0; i < P.layout().num_sensors(); ++i)
-    for (int k : ix.calib_components(SensorIndex(i))) n += k >= 0;
-  for (int h = 0; h < P.layout().num_head_coils(); ++h) n += ix.head_moment(HeadCoilIndex(h)) >= 0;
-  for (int i = 0; i < P.layout().num_sensors(); ++i) n += ix.receiver_curvature(SensorIndex(i)) >= 0;
-  return n + ix.num_chain();
+  for (const ParameterBlock& b : P.index().blocks())
+    for (size_t k = 0; k < b.components.size(); ++k) n += b.components[k] >= 0 && b.prior[k] > 0;
+  return n;
 }
 
 JointSummary summarize(const NetworkProblem& P, const NetworkState& x, const SolveReport& rep,
