@@ -1,4 +1,5 @@
 #include "acquisition/channel_health.h"
+#include "io/option_checks.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,6 +9,19 @@
 #include "io/file_util.h"
 
 namespace opmloc {
+
+void ChannelHealthOptions::validate() const {
+  check_range(identical, 0.0, 0.1, "identical");
+  check_count(min_flat_run, 2, 1L << 40, "min_flat_run");
+  check_range(dead_fraction, 0.0, 1.0, "dead_fraction", LowBound::kOpen);
+  check_count(min_top_run, 1, 1L << 40, "min_top_run");
+  check_count(min_clipped, 1, 1L << 40, "min_clipped");
+  check_count(margin, 0, 1L << 40, "margin");
+  check_range(explained, 0.0, 10.0, "explained", LowBound::kOpen);
+  check_range(linear_range, 0.0, 1.0, "linear_range");
+  check_range(below_range, 0.0, 1.0, "below_range", LowBound::kOpen);
+  check_range(baseline, 0.0, 1.0, "baseline");
+}
 
 namespace {
 
@@ -173,6 +187,7 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
 
 ChannelHealth check_channel_health(const RecordingInfo& info, const std::vector<double>& y, const Layout* L,
                                    const ChannelHealthOptions& o) {
+  o.validate();
   ChannelHealth h;
   const int C = static_cast<int>(info.channels.size());
   if (C == 0 || info.samples <= 0 || y.size() < static_cast<size_t>(info.samples) * C) return h;

@@ -40,6 +40,8 @@ struct ChannelHealthOptions {
   double linear_range = 0;      ///< T, the sensors' range (0: unknown)
   double below_range = 0.9;     ///< a rail below this fraction of the range: a fault
   double baseline = 0.5;        ///< a baseline this near the rail (fraction of it): the channel's doing
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 /// A run of identical samples [start, stop) at `value`.

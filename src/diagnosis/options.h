@@ -9,6 +9,8 @@
 // (a model error of real hardware also inflates chi^2), a physical threshold is added.
 #pragma once
 
+#include "io/option_checks.h"
+
 namespace opmloc {
 
 struct DiagnosisOptions {
@@ -38,6 +40,20 @@ struct DiagnosisOptions {
   bool change_points = true;  ///< moved: also split at every change point of the acquisition order
   int max_moved = 4;    ///< at most this many sensors flagged moved (one re-solve each)
   int max_outlier_rounds = 1;
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const {
+    check_range(false_alarm, 0.0, 0.5, "false_alarm", LowBound::kOpen);
+    check_range(min_expected_snr2, 0.0, 1e12, "min_expected_snr2");
+    check_range(suspect_pair_chi2, 0.0, 1e6, "suspect_pair_chi2", LowBound::kOpen);
+    check_count(pairs_per_sensor, 1, 100000, "pairs_per_sensor");
+    check_range(absorbed_sigmas, 0.0, 1e3, "absorbed_sigmas", LowBound::kOpen);
+    check_range(min_swap_distance, 0.0, 1.0, "min_swap_distance");
+    check_range(min_move_distance, 0.0, 1.0, "min_move_distance");
+    check_range(systematic_fraction, 0.0, 1.0, "systematic_fraction", LowBound::kOpen);
+    check_range(relative_factor, 1.0, 1e6, "relative_factor");
+    check_count(max_moved, 0, 100000, "max_moved");
+    check_count(max_outlier_rounds, 0, 1000, "max_outlier_rounds");
+  }
 };
 
 }  // namespace opmloc

@@ -1,4 +1,5 @@
 #include "estimation/joint_solver.h"
+#include "io/option_checks.h"
 
 #include <chrono>
 
@@ -7,6 +8,19 @@
 #include "math/stage_timer.h"
 
 namespace opmloc {
+
+void JointOptions::validate() const {
+  loss.validate();
+  check_count(max_iterations, 0, 100000, "max_iterations");
+  check_count(num_threads, 1, 1024, "num_threads");
+  check_count(max_closed_loop_passes, 0, 1000, "max_closed_loop_passes");
+  if (!initial_valid.empty() && initial_valid.size() != initial.size())
+    throw InputError("initial_valid: one flag per initial pose expected");
+  for (const DistancePrior& d : distances) {
+    check_range(d.distance, 0.0, 100.0, "distances: distance", LowBound::kOpen);
+    check_range(d.sigma, 0.0, 100.0, "distances: sigma", LowBound::kOpen);
+  }
+}
 
 namespace {
 
@@ -339,6 +353,7 @@ SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const 
 
 JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const JointOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
+  opt.validate();
   check_priors(L, opt);
   MeasurementGraph graph = graph_in;  // the offsets hold the closed-loop terms
   const Gauge gauge = choose_gauge(L, graph, opt.reference);

@@ -45,6 +45,8 @@ struct JointOptions {
   int num_threads = 2;
   int max_closed_loop_passes = 8;        ///< fixed-point passes of the feedback terms
   std::function<void(int iteration, double cost)> progress;  ///< optional
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 struct JointSummary {

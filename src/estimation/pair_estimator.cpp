@@ -1,4 +1,5 @@
 #include "estimation/pair_estimator.h"
+#include "io/option_checks.h"
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -10,6 +11,11 @@
 #include "physics/se3.h"
 
 namespace opmloc {
+
+void PairOptions::validate() const {
+  loss.validate();
+  check_count(max_iterations, 1, 100000, "max_iterations");
+}
 
 const char* to_string(PairStatus s) {
   switch (s) {
@@ -208,6 +214,7 @@ std::optional<Pose> closed_form_pair_guess(const PairProblem& P) {
 }
 
 PairResult estimate_pair(const PairProblem& P, const PairOptions& opt) {
+  opt.validate();
   PairResult out;
   const int n = P.rcv->n(), m = P.src->m(), q = n * m;
   out.dof = q * static_cast<int>(P.couplings.size()) - 6;

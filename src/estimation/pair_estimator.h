@@ -51,6 +51,8 @@ struct PairOptions {
   /// (one coupling: the estimate is the least-squares one, its covariance reweighted).
   Loss loss;
   int max_iterations = 50;
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 enum class PairStatus { kOk, kAmbiguous, kUnderdetermined, kNoInitialGuess, kFailed };

@@ -10,6 +10,7 @@
 #include "estimation/head_coils.h"
 #include "network/faults.h"
 #include "io/file_util.h"
+#include "io/option_checks.h"
 #include "math/statistics.h"
 #include "math/stage_timer.h"
 
@@ -279,8 +280,9 @@ void LocalizeOptions::validate() const {
     throw InputError("method: unknown method \"" + method + "\" (expected joint or patent)");
   loss.validate();
   if (max_iterations < 1 || max_iterations > 10000) throw InputError("max_iterations: expected 1 to 10000");
-  if (!(patent.zone_radius > 0) || !std::isfinite(patent.zone_radius)) throw InputError("zone_radius: must be positive");
-  if (patent.zone_hops < 0 || patent.zone_hops > 1000) throw InputError("zone_hops: expected 0 to 1000");
+  patent.validate();
+  diagnosis.validate();
+  check_range(init_zone_radius, 0.0, 10.0, "init_zone_radius", LowBound::kOpen);
   if (method == "patent" && calibration != CalibrationLevel::kNone)
     throw InputError("calibrate: the patent method is uncalibrated; use the joint method");
 }

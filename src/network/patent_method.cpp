@@ -1,4 +1,5 @@
 #include "network/patent_method.h"
+#include "io/option_checks.h"
 
 #include <algorithm>
 #include <chrono>
@@ -13,6 +14,14 @@
 #include "physics/rotation.h"
 
 namespace opmloc {
+
+void PatentOptions::validate() const {
+  check_range(zone_radius, 0.0, 10.0, "zone_radius", LowBound::kOpen);
+  check_count(zone_hops, 0, 1000, "zone_hops");
+  loss.validate();
+  check_count(refine_passes, 0, 1000, "refine_passes");
+  check_count(propagation_draws, 0, 1000000, "propagation_draws");
+}
 
 namespace {
 
@@ -319,6 +328,7 @@ void propagate_covariance(const Layout& L, const CouplingSet& couplings, const F
 
 PatentResult localize_patent(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
+  opt.validate();
   PatentResult out;
   const Frames frames = pair_estimates(L, couplings, opt, &out.summary);
   EmitterRef b;

@@ -41,6 +41,8 @@ struct PatentOptions {
   int refine_passes = 2;      ///< re-fit every frame to the averaged constellation
   int propagation_draws = 0;  ///< > 0: the covariance propagated through the chain (see above)
   std::uint64_t seed = 1;     ///< of the propagation draws
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 struct PatentSummary {

@@ -1,4 +1,5 @@
 #include "tracking/model_pair.h"
+#include "io/option_checks.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,6 +7,12 @@
 #include "physics/se3.h"
 
 namespace opmloc {
+
+void ModelPairOptions::validate() const {
+  check_range(still_scale, 0.0, 1.0, "still_scale", LowBound::kOpen);
+  check_range(dwell_moving, 0.0, 1e9, "dwell_moving", LowBound::kOpen);
+  check_range(dwell_still, 0.0, 1e9, "dwell_still", LowBound::kOpen);
+}
 
 namespace {
 
@@ -58,7 +65,9 @@ ModelPair::ModelPair(const Layout& layout, std::vector<SensorIndex> sensors, con
                      const EkfOptions& moving, const ModelPairOptions& options)
     : moving_(layout, sensors, initial, moving),
       still_(layout, sensors, initial, scaled(moving, options.still_scale)),
-      opt_(options) {}
+      opt_(options) {
+  opt_.validate();
+}
 
 void ModelPair::set_prior(SensorIndex sensor, const Mat6d& covariance) {
   moving_.set_prior(sensor, covariance);

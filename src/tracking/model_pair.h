@@ -26,6 +26,8 @@ struct ModelPairOptions {
   double still_scale = 1e-5;  ///< process noise of "still" / that of "moving"
   double dwell_moving = 20.0;  ///< s, mean time before a moving helmet comes to rest
   double dwell_still = 2.0;    ///< s, mean time before a helmet at rest moves
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 class ModelPair {

@@ -1,4 +1,5 @@
 #include "tracking/pose_ekf.h"
+#include "io/option_checks.h"
 
 #include <cmath>
 
@@ -13,9 +14,22 @@
 
 namespace opmloc {
 
+void EkfOptions::validate() const {
+  check_range(q_position, 0.0, 1e6, "q_position");
+  check_range(q_rotation, 0.0, 1e6, "q_rotation");
+  check_range(p0_position, 0.0, 10.0, "p0_position", LowBound::kOpen);
+  check_range(p0_rotation, 0.0, 10.0, "p0_rotation", LowBound::kOpen);
+  check_range(p0_velocity, 0.0, 100.0, "p0_velocity", LowBound::kOpen);
+  check_range(p0_angular, 0.0, 1000.0, "p0_angular", LowBound::kOpen);
+  check_range(gate_probability, 0.0, 1.0, "gate_probability", LowBound::kOpen);
+  check_count(max_iterations, 1, 1000, "max_iterations");
+  check_range(relinearize_above, 0.0, 1.0, "relinearize_above", LowBound::kOpen);
+}
+
 PoseEkf::PoseEkf(const Layout& layout, std::vector<SensorIndex> sensors, const std::vector<Pose>& initial,
                  const EkfOptions& options)
     : L_(layout), sensors_(std::move(sensors)), block_of_(layout.num_sensors(), -1), opt_(options) {
+  opt_.validate();
   const int B = block_size();
   const int n = static_cast<int>(sensors_.size());
   P_ = Eigen::MatrixXd::Zero(B * n, B * n);

@@ -44,6 +44,8 @@ struct EkfOptions {
   int max_iterations = 5;        ///< iterated EKF relinearisations per update
   double relinearize_above = 3e-4;  ///< m or rad: relinearise while corrections exceed it (error ~ change^2 / distance)
   FieldModel model = FieldModel::kExact;
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 

@@ -1,4 +1,5 @@
 #include "tracking/tracker.h"
+#include "io/option_checks.h"
 
 #include <algorithm>
 #include <chrono>
@@ -20,6 +21,17 @@
 
 namespace opmloc {
 
+void TrackerOptions::validate() const {
+  check_range(window, 0.0, 3600.0, "window", LowBound::kOpen);
+  check_range(hop, 0.0, 3600.0, "hop", LowBound::kOpen);
+  if (init != "auto" && init != "nominal" && init != "batch")
+    throw InputError("init: expected nominal, batch or auto, got \"" + init + "\"");
+  if (evolution != "auto" && evolution != "cv" && evolution != "identity")
+    throw InputError("evolution: expected cv, identity or auto, got \"" + evolution + "\"");
+  ekf.validate();
+  demod.validate();
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -31,12 +43,7 @@ struct Window {
 };
 
 void validate(const Layout& L, const RecordingInfo& info, const TrackerOptions& o) {
-  if (!(o.window > 0) || !(o.hop > 0) || !std::isfinite(o.window) || !std::isfinite(o.hop))
-    throw InputError("window/hop: must be positive");
-  if (o.init != "auto" && o.init != "nominal" && o.init != "batch")
-    throw InputError("init: expected nominal, batch or auto, got \"" + o.init + "\"");
-  if (o.evolution != "auto" && o.evolution != "cv" && o.evolution != "identity")
-    throw InputError("evolution: expected cv, identity or auto, got \"" + o.evolution + "\"");
+  o.validate();
   validate_recording(info, L, "recording");
 }
 

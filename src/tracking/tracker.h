@@ -48,6 +48,8 @@ struct TrackerOptions {
   /// or with head coils (their constellation then starts converged with the sensors)
   std::string init = "auto";
   std::function<void(double)> progress;
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 /// Reporting limit of `opmloc track`: a window whose position std exceeds it says
