@@ -83,6 +83,20 @@ class HeadCoils(unittest.TestCase):
         q = opmloc.localize(self.nominal, {k_: c[k_] for k_ in ("source", "receiver", "coupling", "sigma", "shape")})
         np.testing.assert_allclose(q["position"], self.p["position"], atol=1e-12)
 
+    def test_localize_takes_the_robust_loss_as_the_cli_does(self):
+        q = opmloc.localize(self.nominal, self.c, loss="student:4")
+        self.assertEqual(q["status"].count("ok"), len(self.nominal["sensors"]))
+        # clean data: the Student-t estimate is the least-squares one to within its std
+        # (weights (nu + d) / (nu + s) move with each coupling's chi2: a fraction of sigma)
+        r = np.abs(q["position"] - self.p["position"]) / self.p["position_std"]
+        self.assertLess(np.sqrt(np.mean(r ** 2)), 1.0)
+        self.assertLess(r.max(), 4.0)
+        for bad, needle in (("student", "loss: expected"), ("student:-4", "loss: the degrees of freedom")):
+            with self.assertRaises(opmloc.InputError) as cm:
+                opmloc.localize(self.nominal, self.c, loss=bad)
+            self.assertIn(needle, str(cm.exception))
+            self.assertNotIn("--", str(cm.exception))
+
     def test_localize_returns_the_head_coils_and_device_to_head(self):
         h = self.p["head_coils"]
         self.assertEqual(len(h["id"]), 4)

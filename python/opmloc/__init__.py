@@ -413,7 +413,7 @@ def couplings(layout, *, model="exact", max_distance=0.20, noise_density=0.0, wi
 
 @_doc
 @_input_errors
-def localize(layout, couplings, *, method="joint", reference=None, calibrate="none", verbose=None):
+def localize(layout, couplings, *, method="joint", reference=None, calibrate="none", loss="none", verbose=None):
     """Estimate every sensor's pose (and the head coils') from the couplings (``opmloc localize``).
 
     Parameters
@@ -429,6 +429,10 @@ def localize(layout, couplings, *, method="joint", reference=None, calibrate="no
         Anchor the result on this sensor id (its layout pose taken as exact).
     calibrate : str
         ``"none"``, ``"gains"`` or ``"full"`` (the layout's tolerances are the priors).
+    loss : str
+        Robust loss on each coupling's whitened residual norm, as ``--loss``: ``"none"``
+        (least squares), ``"huber:K"``, ``"student:NU"`` (e.g. ``"student:4"``: outlier
+        couplings' influence vanishes) or ``"cauchy:C"``; K and C in sigma units.
     verbose : bool | str | int | None
         Verbosity, as in MNE: progress of the solve on stderr.
 
@@ -439,7 +443,7 @@ def localize(layout, couplings, *, method="joint", reference=None, calibrate="no
     Raises
     ------
     InputError
-        Malformed layout or couplings, an unknown method, reference or calibration.
+        Malformed layout or couplings, an unknown method, reference, calibration or loss.
 
     Examples
     --------
@@ -451,7 +455,7 @@ def localize(layout, couplings, *, method="joint", reference=None, calibrate="no
     with _Progress("localize", verbose) as bar:
         doc = _core.localize(_document(layout, "layout"), _document(couplings, "couplings"),
                              _text(method, "method"), _text(reference or "", "reference"),
-                             _text(calibrate, "calibrate"), bar.callback())
+                             _text(calibrate, "calibrate"), _text(loss, "loss"), bar.callback())
     return _poses_arrays(json.loads(doc))
 
 

@@ -40,6 +40,28 @@ std::string to_string(const Loss& l) {
   return std::string(to_string(l.kind)) + ":" + strformat("%g", l.param);
 }
 
+Loss loss_from_string(const std::string& s) {
+  const std::string expected = "loss: expected none, huber:K, student:NU or cauchy:C, got \"" + s + "\"";
+  if (s == "none") return Loss::gaussian();
+  const auto colon = s.find(':');
+  if (colon == std::string::npos) throw InputError(expected);
+  const std::string kind = s.substr(0, colon), arg = s.substr(colon + 1);
+  double v = 0;
+  try {
+    size_t used = 0;
+    v = std::stod(arg, &used);
+    if (used != arg.size()) throw std::invalid_argument(arg);
+  } catch (const std::exception&) {
+    throw InputError(expected);
+  }
+  Loss l;
+  for (const LossKind k : {LossKind::kHuber, LossKind::kStudentT, LossKind::kCauchy})
+    if (kind == to_string(k)) l = Loss{k, v};
+  if (!l.robust()) throw InputError(expected);
+  l.validate();
+  return l;
+}
+
 void Loss::validate() const {
   if (!robust()) return;
   if (!(param > 0) || !std::isfinite(param))

@@ -66,6 +66,9 @@ struct Loss {
 
 /// "none", "huber:1.5", "student:4", "cauchy:3".
 std::string to_string(const Loss& loss);
+/// Its inverse (the CLI's --loss, Python's loss=): InputError "loss: expected none,
+/// huber:K, student:NU or cauchy:C, got ..." or the parameter's problem (validate()).
+Loss loss_from_string(const std::string& text);
 
 /// The Ceres loss of an edge of d residuals (nullptr for the Gaussian loss; the caller,
 /// usually a ceres::Problem, owns it). Huber and Cauchy are Ceres' own.

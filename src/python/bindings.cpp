@@ -66,13 +66,14 @@ std::string couplings(const std::string& layout, const std::string& model, doubl
 
 std::string localize_(const std::string& layout, const std::string& couplings_json,
                       const std::string& method, const std::string& reference, const std::string& calibrate,
-                      const py::object& progress) {
+                      const std::string& loss, const py::object& progress) {
   const Layout L = layout_of(layout);
   const CouplingSet C = parse_couplings(parse(couplings_json, "couplings"), "couplings", L);
   LocalizeOptions o;
   o.method = method;
   o.reference = reference;
   o.calibration = calibration_level(calibrate, "calibrate");
+  o.loss = loss_from_string(loss);
   const auto f = progress_of(progress);
   if (f) o.progress = [f](const std::string&, double x) { f(x); };
   PosesFile P;
