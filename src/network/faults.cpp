@@ -70,18 +70,90 @@ struct Work {
   const ChannelRepair& repair;
   std::vector<bool> keep;   // per measurement
   std::vector<int> moved;   // sensors
-  std::vector<PoseEstimate> moved_estimate;
+  std::vector<PoseEstimate> moved_estimate;  // at its pose before exclusion
+  std::vector<bool> side_kept;  // else the final solve does not place it
 };
 
-JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) {
+JointResult solve(Work& w, const std::vector<bool>& keep, JointOptions& jo, const JointResult* previous) {
   StageTimer t("faults: solve (graph+joint)");
-  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
   if (previous) {
     jo.initial = previous->state.pose;
     jo.initial_valid.assign(w.L.num_sensors(), true);
     jo.initial_head = previous->state.head;
   }
   return solve_joint(w.L, G, jo);
+}
+
+JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) { return solve(w, w.keep, jo, previous); }
+
+// w.keep without sensor s's couplings (emitted and received).
+std::vector<bool> keep_without(const Work& w, int s) {
+  std::vector<bool> keep = w.keep;
+  for (size_t k = 0; k < w.repair.couplings.measurements.size(); ++k) {
+    const Measurement& m = w.repair.couplings.measurements[k];
+    if (m.receiver_ref.value == s || (m.source_ref.is_sensor() && m.source_ref.index == s)) keep[k] = false;
+  }
+  return keep;
+}
+
+// A candidate that does not stand out against the others as they are: the joint solve
+// (and a calibration) spreads a moved sensor's misfit over its neighbours, which then
+// split too. Asked again with its couplings left out (`trial`, solved without them): it
+// is the moved one when it stands out against what the others show then.
+bool explains_the_others(const Work& w, const std::vector<bool>& keep, const JointResult& trial,
+                         std::vector<bool> skip, MovedCandidate* c, const DiagnosisOptions& o) {
+  StageTimer st("faults: moved, others without the candidate");
+  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
+  skip[c->sensor] = true;
+  const std::vector<SplitTest> tests = split_tests(w.L, G, trial.state, robust_inflation(w.L, G, trial.state), skip, o);
+  std::vector<const SplitTest*> others;
+  for (int s = 0; s < w.L.num_sensors(); ++s)
+    if (!skip[s]) others.push_back(&tests[s]);
+  double typical = 0;
+  if (!stands_out(c->test.statistic, others, o, &typical)) return false;
+  c->typical = typical;
+  return true;
+}
+
+// A moved sensor keeps the larger side of its split (the couplings of one pose: the
+// neighbours keep most of what it measured and emitted) when that side is consistent
+// with one pose by the same test; else (an impure split) all its couplings stay out.
+bool keep_larger_side(Work& w, JointOptions& jo, const MovedCandidate& c, const DiagnosisOptions& o,
+                      std::vector<bool>* keep, JointResult* j) {
+  const std::vector<int>& side = c.test.first.size() >= c.test.second.size() ? c.test.first : c.test.second;
+  if (side.size() < 2) return false;
+  std::vector<bool> with = *keep;
+  for (int m : side) with[m] = true;
+  JointResult trial = solve(w, with, jo, j);
+  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, with);
+  const SplitTest t = split_test(w.L, G, trial.state, SensorIndex(c.sensor), robust_inflation(w.L, G, trial.state), o);
+  if (split_passes(t, o)) return false;
+  *keep = std::move(with);
+  *j = std::move(trial);
+  return true;
+}
+
+// A split one coupling makes (a glitch, pulling the joint solve and with it the
+// neighbours' poses) is not a move: solved again without the coupling that contributes
+// most to it, the candidate no longer splits. The coupling is then an outlier, left out.
+bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const DiagnosisOptions& o, JointResult* j,
+                  std::vector<Diagnostic>* diags) {
+  if (c.test.largest < 0) return false;
+  std::vector<bool> keep = w.keep;
+  keep[c.test.largest] = false;
+  JointResult trial = solve(w, keep, jo, j);
+  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
+  const SplitTest t = split_test(w.L, G, trial.state, SensorIndex(c.sensor), robust_inflation(w.L, G, trial.state), o);
+  if (split_passes(t, o)) return false;
+  const MeasurementGraph before = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+  Diagnostic d = outlier_diagnostic(w.L, before, j->state, c.test.largest, robust_inflation(w.L, before, j->state), o);
+  d.evidence += "; it alone split " + w.L.sensors()[c.sensor].id + " (" + c.test.what + ")";
+  d.repaired = true;
+  diags->push_back(d);
+  w.keep = std::move(keep);
+  *j = std::move(trial);
+  return true;
 }
 
 // Step 4: one moved sensor at a time.
@@ -91,21 +163,27 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
     const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
     std::vector<bool> skip(w.L.num_sensors(), false);
     for (int s : w.moved) skip[s] = true;
-    Diagnostic d;
-    SplitTest t;
-    const double infl = robust_inflation(w.L, G, j->state);
-    const bool found = [&] { StageTimer st("faults: find_moved"); return find_moved(w.L, G, j->state, infl, skip, o, &d, &t); }();
-    if (!found) return;
-    const int s = w.L.sensor_index(d.sensors[0], "moved").value;
-    w.moved.push_back(s);
-    w.moved_estimate.push_back(j->sensors[s]);
-    for (size_t k = 0; k < w.repair.couplings.measurements.size(); ++k) {
-      const Measurement& m = w.repair.couplings.measurements[k];
-      if (m.receiver_ref.value == s || (m.source_ref.is_sensor() && m.source_ref.index == s)) w.keep[k] = false;
-    }
+    MovedCandidate c = [&] {
+      StageTimer st("faults: find_moved");
+      return moved_candidate(w.L, G, j->state, robust_inflation(w.L, G, j->state), skip, o);
+    }();
+    if (c.sensor < 0) return;
+    if (one_coupling(w, jo, c, o, j, diags)) continue;
+    std::vector<bool> keep = keep_without(w, c.sensor);
+    JointResult trial = solve(w, keep, jo, j);
+    if (!c.stands_out && !explains_the_others(w, keep, trial, skip, &c, o)) return;
+    Diagnostic d = moved_diagnostic(w.L, c, o);
+    if (!c.stands_out) d.evidence += "; it stands out once the others are solved without it";
+    const PoseEstimate before = j->sensors[c.sensor];
+    const bool side = keep_larger_side(w, jo, c, o, &keep, &trial);
+    d.evidence += side ? "; the larger side kept" : "; all its couplings left out";
     d.repaired = true;
     diags->push_back(d);
-    *j = solve(w, jo, j);
+    w.moved.push_back(c.sensor);
+    w.moved_estimate.push_back(before);
+    w.side_kept.push_back(side);
+    w.keep = keep;
+    *j = std::move(trial);
   }
 }
 
@@ -155,7 +233,7 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
 
 JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
                                  const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
-  Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}};
+  Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}, {}};
   JointResult j = [&] { StageTimer t("faults: first solve"); return solve(w, jo, nullptr); }();
   // Reversals the calibration absorbed (a coil turned by 180 degrees against a prior of
   // a few): undone, and everything solved again on the rewired data.
@@ -175,7 +253,7 @@ JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, J
   if (!swapped) repair_swaps(L, o, &j, diags);
   for (size_t k = 0; k < w.moved.size(); ++k) {
     PoseEstimate& e = j.sensors[w.moved[k]];
-    e = w.moved_estimate[k];
+    if (!w.side_kept[k]) e = w.moved_estimate[k];
     e.status = Status::kMoved;
   }
   for (int s = 0; s < L.num_sensors(); ++s) {  // nothing live left

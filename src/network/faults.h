@@ -6,8 +6,13 @@
 //   3. swapped cables, from the pair distances: the start layout has each label at the
 //      place it occupies (each channel is then reported where its sensor really is);
 //   4. the patent method's start on the reduced data, then the joint solve;
-//   5. moved sensors, one at a time, largest first: their couplings left out, re-solved;
-//      the sensor is reported with status "moved" at its pose before exclusion;
+//   5. moved sensors, one at a time, largest first. A candidate that does not stand out
+//      against the others as they are (the joint solve, and a calibration, spread a move
+//      over its neighbours, which split too) is asked again with its couplings left out
+//      of the solve; a split one coupling carries (solved without it, no split) is that
+//      coupling's outlier instead. A moved sensor keeps the larger side of its split
+//      when that side fits one pose (reported there, status "moved"); else all its
+//      couplings are left out (reported at its pose before exclusion);
 //   6. outlier couplings: left out, re-solved once (with a robust loss, estimation/loss.h:
 //      named and kept, the loss down-weights them);
 //   7. swaps the distances missed, from the estimated positions: the output frame
