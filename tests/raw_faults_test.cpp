@@ -13,6 +13,7 @@
 #include "acquisition/demodulator.h"
 #include "acquisition/faults.h"
 #include "acquisition/recording_simulator.h"
+#include "acquisition/span_check.h"
 #include "estimation/gauge.h"
 #include "io/helmet_presets.h"
 #include "network/localize.h"
@@ -173,8 +174,94 @@ TEST(SpanCheck, ScheduleRefusesSpansTooShortForTheirCarriers) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("carrier cycles"), std::string::npos) << e.what();
   }
+  o.duration_per_source = 0.075;  // 1.2 cycles: the cubic drift takes most of it
+  try {
+    plan_acquisition(L, o);
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("inflated"), std::string::npos) << e.what();
+  }
   o.duration_per_source = 0.1;
   EXPECT_NO_THROW(plan_acquisition(L, o));
+  for (const std::string protocol : {"tdm", "fdm", "cdm"}) {  // the default spans: nearly orthogonal
+    RecordingSimOptions d;
+    d.protocol = protocol;
+    const RecordingInfo info = plan_acquisition(L, d);
+    double worst = 1;
+    for (const Span& s : info.schedule)
+      for (const Drive& dr : s.drives) worst = std::max(worst, drive_inflation(s, dr, info.sample_rate, 50));
+    EXPECT_LT(worst, 3.0) << protocol;
+  }
+}
+
+// A recording made otherwise (a FIF and a schedule from another tool) whose drives hold
+// less than one carrier cycle: the demodulator refuses it, saying why, instead of
+// couplings with mm errors that localize as ok; asked to, it demodulates with a warning.
+TEST(SpanCheck, DemodulatorRefusesSpansTooShortForTheirCarriers) {
+  const Helmet h = helmet("adult16", 7);
+  SimulatedRecording rec = record(h, 17, {});
+  DemodReport rep;
+  demodulate(rec.info, rec.samples, DemodOptions{}, &rep, &h.nominal);
+  for (const std::string& w : rep.warnings) EXPECT_EQ(w.find("too short"), std::string::npos) << w;
+  for (Span& s : rec.info.schedule)
+    for (Drive& d : s.drives) d.stop = d.start + static_cast<long>(0.05 * rec.info.sample_rate);
+  try {
+    demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
+    ADD_FAILURE() << "demodulated";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("carrier cycles"), std::string::npos) << e.what();
+  }
+  DemodOptions anyway;
+  anyway.allow_short_spans = true;
+  const CouplingSet C = demodulate(rec.info, rec.samples, anyway, &rep, &h.nominal);
+  EXPECT_FALSE(C.measurements.empty());
+  bool warned = false;
+  for (const std::string& w : rep.warnings) warned |= w.find("too short") != std::string::npos;
+  EXPECT_TRUE(warned);
+}
+
+// The acceptance of issue 21 for short spans, at spans the cycle count alone lets
+// through (0.07 s: 1.1 cycles of 18 Hz behind 100-200 Hz low-passes, whose settling
+// leaves less), recorded as another tool would: either a refusal that says why, or every
+// sensor within 3 x its reported std.
+TEST(SpanCheck, ShortSpansAreRefusedOrEverySensorIsWithinItsStd) {
+  int refused = 0, accepted = 0;
+  for (double per_source : {0.07, 0.075, 0.1}) {
+    const Helmet h = helmet("adult32", 9);
+    RecordingSimOptions rs;
+    rs.seed = 19;
+    rs.duration_per_source = per_source;
+    rs.bandwidth_lo = 100;
+    rs.bandwidth_hi = 200;
+    rs.delay = 1.2e-3;
+    rs.allow_short_spans = true;  // a recording made otherwise
+    const SimulatedRecording rec = simulate_recording(h.truth, rs);
+    CouplingSet C;
+    try {
+      C = demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
+    } catch (const InputError& e) {
+      ++refused;
+      EXPECT_NE(std::string(e.what()).find("too few carrier cycles"), std::string::npos) << e.what();
+      continue;
+    }
+    ++accepted;
+    const PosesFile P = localize(h.nominal, C);
+    std::vector<Vec3d> a, b;
+    for (int i = 0; i < h.truth.num_sensors(); ++i) {
+      a.push_back(P.sensors[i].pose.position);
+      b.push_back(h.truth.sensors()[i].pose.position);
+    }
+    const SE3 T = fit_rigid(a, b);
+    double worst = 0;
+    for (size_t i = 0; i < a.size(); ++i) {
+      const double std = std::sqrt(P.sensors[i].covariance.topLeftCorner<3, 3>().trace());
+      worst = std::max(worst, (T.apply(a[i]) - b[i]).norm() / std);
+    }
+    std::printf("%.3f s per source: demodulated, worst sensor at %.2f x its std\n", per_source, worst);
+    EXPECT_LT(worst, 3.0) << per_source << " s per source";
+  }
+  EXPECT_GE(refused, 1);
+  EXPECT_GE(accepted, 1);
 }
 
 }  // namespace

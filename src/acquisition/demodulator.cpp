@@ -47,6 +47,7 @@ void DemodOptions::validate() const {
   if (!(settle_time_constants >= 0) || settle_time_constants > 50) throw InputError("settle_time_constants: expected 0 to 50");
   if (!(probe_settle_ms >= 0) || probe_settle_ms > 1000) throw InputError("probe_settle_ms: expected 0 to 1000 ms");
   if (probe_groups < 1) throw InputError("probe_groups: expected at least 1");
+  if (!(max_carrier_inflation >= 1)) throw InputError("max_carrier_inflation: expected at least 1");
 }
 
 // The noise's spectral shape at each carrier: (x_s^T e)^2 summed over sidebands against its
@@ -418,7 +419,19 @@ std::vector<RawCoupling> Demodulator::assemble(const Design& d, const std::vecto
 std::vector<RawCoupling> Demodulator::raw_interval(long a, long b, const std::vector<size_t>& targets, long settle,
                                                    DemodReport* rep) const {
   if (b - a <= 0 || targets.empty()) return {};
-  return fit(design(a, b, targets, settle, false), targets, settle, rep, nullptr);
+  const Design d = design(a, b, targets, settle, false);
+  if (d.ok && rep) rep->carrier_inflation = std::max(rep->carrier_inflation, carrier_inflation(d));
+  return fit(d, targets, settle, rep, nullptr);
+}
+
+// How much the other columns (drift polynomial, line terms, other drives) cost the
+// targets' carrier amplitudes: the largest variance inflation factor of a target column,
+// (X^T X)^-1_jj (X^T X)_jj; 1: orthogonal to everything else.
+double Demodulator::carrier_inflation(const Design& d) {
+  double worst = 1;
+  for (int j = 0; j < d.others_col0; ++j)
+    if (d.XtX(j, j) > 0) worst = std::max(worst, d.XtXinv(j, j) * d.XtX(j, j));
+  return worst;
 }
 
 Measurement Demodulator::correct(const RawCoupling& r) const {
@@ -643,10 +656,25 @@ Json health_diagnostics(const ChannelHealth& h, const Json& flags) {
 
 }  // namespace
 
+namespace {
+
+// Spans too short for their carriers: refused (InputError saying why), or with
+// allow_short_spans a warning.
+void refuse_short_spans(const std::string& why, const DemodOptions& opt, DemodReport* rep) {
+  if (!opt.allow_short_spans) throw InputError("schedule: " + why);
+  rep->warnings.push_back("spans too short for their carriers, couplings unreliable: " + why);
+}
+
+}  // namespace
+
 CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>& y, const DemodOptions& opt,
                        DemodReport* report, const Layout* layout) {
   const auto t0 = std::chrono::steady_clock::now();
   DemodReport rep;
+  // Spans holding too little of their carriers give couplings with mm errors whose
+  // sigmas do not say so (issue 21): refused, unless asked for (then a warning); once
+  // the settling is known, also spans whose carriers the drift terms absorb.
+  if (const std::string why = short_drive(recorded); !why.empty()) refuse_short_spans(why, opt, &rep);
   const ChannelHealth health = check_channel_health(recorded, y, layout, health_options(recorded, layout));
   RecordingInfo info = recorded;  // with what the health check left out
   info.flags.insert(info.flags.end(), health.exclude.begin(), health.exclude.end());
@@ -677,15 +705,23 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
   for (size_t g = 0; g < groups.size(); ++g) {
     rep.pairs_dropped += per_rep[g].pairs_dropped;
     rep.samples_excluded += per_rep[g].samples_excluded;
+    rep.carrier_inflation = std::max(rep.carrier_inflation, per_rep[g].carrier_inflation);
     for (RawCoupling& r : per_group[g]) {
       Demodulator::add_phases(r, &phases);
       raws.push_back(std::move(r));
     }
   }
+  if (rep.carrier_inflation > opt.max_carrier_inflation)
+    refuse_short_spans(strformat("a carrier amplitude's variance is inflated %.3g-fold by the drift polynomial, line "
+                                 "terms and other drives of its span (at most %.3g accepted): the spans hold too few "
+                                 "carrier cycles once settled (%.1f ms) to tell the carriers from the drift; lengthen "
+                                 "the spans (duration_per_source) or raise the carriers",
+                                 rep.carrier_inflation, opt.max_carrier_inflation, settle * 1e3 / info.sample_rate),
+                       opt, &rep);
   if (!opt.no_response) {
     demod.set_response(estimate_response(phases, opt.delay_prior, info.sample_rate));
     rep.response = demod.response().summary;
-    rep.warnings = demod.response().warnings;
+    rep.warnings.insert(rep.warnings.end(), demod.response().warnings.begin(), demod.response().warnings.end());
   }
   CouplingSet out;
   out.measurements.resize(raws.size());
@@ -695,8 +731,6 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
   if (demod.response().estimated) out.receivers = demod.response().to_json();
   out.diagnostics = health_diagnostics(health, flag_diagnostics(recorded));
   rep.warnings.insert(rep.warnings.end(), health.warnings.begin(), health.warnings.end());
-  if (const std::string why = short_drive(recorded); !why.empty())
-    rep.warnings.push_back("spans too short for their carriers, couplings unreliable: " + why);
   note_driven_exclusions(recorded, &rep);
   if (opt.progress) opt.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

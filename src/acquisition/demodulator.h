@@ -49,6 +49,15 @@ struct DemodOptions {
   double settle_time_constants = 6;  ///< of the slowest estimated low-pass, after the delay
   double probe_settle_ms = 20; ///< settling of the identification pass
   int probe_groups = 24;       ///< spans (groups) used by the identification pass, at most
+  /// A drive holding less than a carrier cycle once settled (acquisition/span_check.h),
+  /// or a carrier amplitude whose variance the span's other columns (drift polynomial,
+  /// line terms, other drives) inflate beyond max_carrier_inflation, is refused
+  /// (InputError saying why); true: demodulated anyway, with a warning. Measured on 64
+  /// sensors behind 100-200 Hz low-passes (fdm): 0.07-0.075 s per source inflate by
+  /// 2e3-7e4 and localize with errors beyond 3 x their std while ok; 0.078-0.1 s by
+  /// 6-270 and stay within 2.4 x; the default protocols and plans by at most 2.
+  bool allow_short_spans = false;
+  double max_carrier_inflation = 1000;
   std::function<void(double fraction)> progress;  ///< optional, once per span (from the calling thread)
   /// Threads over independent spans and pairs (0: OPMLOC_JOBS, else 2; io/parallel.h).
   /// The result does not depend on it: sums are formed in span order.
@@ -64,6 +73,10 @@ struct DemodReport {
   double seconds = 0;
   std::string response = "not estimated";  ///< what the response estimation identified
   double settle_s = 0;         ///< settling left out after every switch
+  /// The largest variance inflation of a carrier amplitude by the span's other columns
+  /// (drift polynomial, line terms, other drives): 1 orthogonal; large when a span holds
+  /// too few cycles of its carrier to tell it from the drift.
+  double carrier_inflation = 1;
   std::vector<std::string> warnings;
 };
 
@@ -123,6 +136,7 @@ class Demodulator {
   void design_columns(Design* d, const std::vector<size_t>& targets, long settle, std::vector<long>* edges) const;
   void fill_design(Design* d, const std::vector<size_t>& targets) const;
   void add_sidebands(Design* d) const;
+  static double carrier_inflation(const Design& d);
   std::vector<RawCoupling> fit(const Design& d, const std::vector<size_t>& targets, long settle,
                                DemodReport* report, NoiseShape* accumulate) const;
   std::vector<int> target_channels(const std::vector<size_t>& targets, std::map<int, int>* col_of) const;

@@ -655,11 +655,12 @@ RecordingInfo plan_acquisition(const Layout& truth, const RecordingSimOptions& o
     throw InputError("duration: the recording would hold more than 2e9 values; shorten it");
   info.schedule = std::move(plan.spans);
   info.samples = plan.samples;
-  if (const std::string why = short_drive(info); !why.empty()) throw InputError("duration_per_source: " + why);
   for (const auto& g : simultaneous_spans(info))
     if (g.size() > kMaxSimultaneousSources)
       throw InputError("schedule: more than " + std::to_string(kMaxSimultaneousSources) + " sources emitting at the same time");
   info.line_frequency = ambient_preset(o.ambient).line_frequency;
+  if (const std::string why = o.allow_short_spans ? "" : short_drive(info); !why.empty())
+    throw InputError("duration_per_source: " + why);
   return info;
 }
 

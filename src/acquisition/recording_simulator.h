@@ -107,6 +107,9 @@ struct RecordingSimOptions {
   /// `opmloc plan`: spans may overlap, many sources at once); time 0 is the first sample
   /// and the recording ends with the last span. The protocol's own options are then unused.
   std::optional<ScheduleFile> program;
+  /// Spans too short for their carriers (acquisition/span_check.h) are refused; true:
+  /// recorded anyway, as another tool would (the demodulator then refuses them).
+  bool allow_short_spans = false;
   std::function<void(double fraction)> progress;
   /// Throws InputError naming the field for a bad value (recording_simulator.cpp lists
   /// the bounds: at most kMaxSimulatedSamples samples, ...).

@@ -80,6 +80,8 @@ Command register_simulate(CLI::App& app) {
                 "11 Hz) of this field amplitude at 7 cm (default 0: none)");
   c->add_flag("--without-drives", o->without_drives, "render the same recording (same seed: noise, ambient, brain) "
               "without any drive: the reference to measure `opmloc clean` against");
+  c->add_flag("--allow-short-spans", o->sim.allow_short_spans, "record spans too short for their carriers (refused "
+              "by default; `demodulate` refuses them), as a recording made by another tool may hold them");
   return {c, [o] {
             check_output(o->output, {o->layout, o->schedule});
             const Layout L = read_layout_within_limits(o->layout);
@@ -140,6 +142,9 @@ Command register_demodulate(CLI::App& app) {
   c->add_option("--line-frequency", o->demod.line_frequency, "Hz (default: from the recording, else 50)");
   c->add_option("--settle-ms", o->demod.settle_ms, "ms left out after every switch of the drives (default: from the estimated response)");
   c->add_flag("--no-response", o->demod.no_response, "do not estimate or correct the receivers' response (in-phase only)");
+  c->add_flag("--allow-short-spans", o->demod.allow_short_spans,
+              "demodulate drives holding less than one carrier cycle once settled (refused by default: their couplings "
+              "carry mm errors their sigmas do not show), with a warning");
   c->add_option("--jobs", o->demod.jobs, "threads over spans and pairs (default: OPMLOC_JOBS, else 2)")->check(CLI::Range(1, 256));
   return {c, [o] {
             check_output(o->output, {o->input, o->layout, o->schedule});
@@ -177,8 +182,8 @@ Command register_demodulate(CLI::App& app) {
               write_couplings(o->output, set, L ? &*L : nullptr);
             }
             info("demodulated %d pairs (%d dropped: too few valid samples), %ld samples excluded; response: %s; "
-                 "%.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded, rep.response.c_str(), rep.seconds,
-                 o->output.c_str());
+                 "carrier variance inflation %.2f; %.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded,
+                 rep.response.c_str(), rep.carrier_inflation, rep.seconds, o->output.c_str());
             for (const auto& w : rep.warnings) info("warning: %s\n", w.c_str());
             return 0;
           }};
