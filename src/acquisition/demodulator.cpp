@@ -661,7 +661,8 @@ namespace {
 // Spans too short for their carriers: refused (InputError saying why), or with
 // allow_short_spans a warning.
 void refuse_short_spans(const std::string& why, const DemodOptions& opt, DemodReport* rep) {
-  if (!opt.allow_short_spans) throw InputError("schedule: " + why);
+  if (!opt.allow_short_spans)
+    throw InputError("spans too short for their carriers (allow_short_spans demodulates them anyway): " + why);
   rep->warnings.push_back("spans too short for their carriers, couplings unreliable: " + why);
 }
 
