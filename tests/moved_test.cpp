@@ -80,14 +80,15 @@ LocalizeOptions calibrated() {
   return lo;
 }
 
-// The moved sensor is drawn among the first two thirds of the source order: one moved
-// after its emission late in the order is seen by a few couplings only, no more than
-// an outlier coupling (SplitTest.OneOutlierCouplingIsNotAMove).
+// The moved sensor: early, in the middle and late in the source order (the 25th of 32:
+// after its emission, seven receptions see the move; one moved later still is seen by
+// one or two near couplings, no more than an outlier coupling, and is named one).
 TEST(MovedSensor, MovedAfterItsEmissionOnACalibratedHelmetIsNamedAlone) {
   double worst = 0;
-  for (std::uint64_t seed = 1; seed <= 2; ++seed) {
+  const int order[] = {7, 14, 24};
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
     const Helmet h = helmet("adult32", 40 + seed, true);
-    const int who = static_cast<int>((seed * 7) % 21);
+    const int who = order[seed - 1];
     const std::string id = h.truth.sensors()[who].id;
     const PosesFile clean = localize(h.nominal, recorded(h, 50 + seed, {}), calibrated());
     EXPECT_TRUE(clean.diagnostics.empty()) << "seed " << seed;

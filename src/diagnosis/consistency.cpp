@@ -223,7 +223,7 @@ SplitTest split_test(const Layout& L, const MeasurementGraph& G, const NetworkSt
     t.statistic = r.D, t.threshold = c.threshold, t.what = c.what;
     best = std::move(r);
   }
-  if (t.statistic > t.threshold) t.statistic = std::min(t.statistic, without_the_largest(L, x, s, t.all, best, inflation, &t.largest));
+  if (o.robust_split && t.statistic > t.threshold) t.statistic = std::min(t.statistic, without_the_largest(L, x, s, t.all, best, inflation, &t.largest));
   t.emit = best.one, t.receive = best.two;
   t.separation = (t.emit.position - t.receive.position).norm();
   for (const Edge* e : best.first) t.first.push_back(e->measurement);

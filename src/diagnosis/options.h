@@ -36,6 +36,9 @@ struct DiagnosisOptions {
   double systematic_fraction = 0.1;
   double relative_factor = 10.0;
   bool change_points = true;  ///< moved: also split at every change point of the acquisition order
+  /// moved: a significant split is refitted without the coupling contributing most to it
+  /// and the smaller statistic kept (one bad coupling is not a move).
+  bool robust_split = true;
   int max_moved = 4;    ///< at most this many sensors flagged moved (one re-solve each)
   int max_outlier_rounds = 1;
 };

@@ -136,7 +136,9 @@ bool keep_larger_side(Work& w, JointOptions& jo, const MovedCandidate& c, const 
 
 // A split one coupling makes (a glitch, pulling the joint solve and with it the
 // neighbours' poses) is not a move: solved again without the coupling that contributes
-// most to it, the candidate no longer splits. The coupling is then an outlier, left out.
+// most to it, no sensor splits any more, even with all its remaining couplings (a move
+// seen by two is a move; a calibrated solve may hand the second to its other end). The
+// coupling is then an outlier, left out.
 bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const DiagnosisOptions& o, JointResult* j,
                   std::vector<Diagnostic>* diags) {
   if (c.test.largest < 0) return false;
@@ -144,8 +146,12 @@ bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const Diag
   keep[c.test.largest] = false;
   JointResult trial = solve(w, keep, jo, j);
   const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
-  const SplitTest t = split_test(w.L, G, trial.state, SensorIndex(c.sensor), robust_inflation(w.L, G, trial.state), o);
-  if (split_passes(t, o)) return false;
+  DiagnosisOptions all = o;
+  all.robust_split = false;
+  std::vector<bool> skip(w.L.num_sensors(), false);
+  for (int s : w.moved) skip[s] = true;
+  for (const SplitTest& t : split_tests(w.L, G, trial.state, robust_inflation(w.L, G, trial.state), skip, all))
+    if (split_passes(t, o)) return false;
   const MeasurementGraph before = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
   Diagnostic d = outlier_diagnostic(w.L, before, j->state, c.test.largest, robust_inflation(w.L, before, j->state), o);
   d.evidence += "; it alone split " + w.L.sensors()[c.sensor].id + " (" + c.test.what + ")";
