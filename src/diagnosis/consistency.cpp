@@ -152,6 +152,7 @@ std::vector<double> edge_chi2(const Layout& L, NetworkState x, SensorIndex s, co
 // The exact likelihood ratio of a split (the three poses refitted), with the sides.
 struct ExactSplit {
   double D = 0;
+  double misfit = 0;  // chi2 of the two sides at their poses, inflation removed
   Pose one, two;
   std::vector<const Edge*> first, second;
 };
@@ -163,6 +164,7 @@ ExactSplit exact_split(const Layout& L, const NetworkState& x, SensorIndex s, co
   const double c_one = fit_pose(L, x, s, r.first, &r.one);
   const double c_two = fit_pose(L, x, s, r.second, &r.two);
   r.D = (c_all - c_one - c_two) / inflation;
+  r.misfit = (c_one + c_two) / inflation;
   return r;
 }
 
@@ -218,13 +220,17 @@ SplitTest split_test(const Layout& L, const MeasurementGraph& G, const NetworkSt
   for (const Split& c : splits) {
     if (!(c.ratio() > 0.5)) continue;
     ExactSplit r = exact_split(L, x, s, E, c.first, c_all, inflation);
-    if (have && !(r.D / c.threshold > t.statistic / t.threshold)) continue;
+    // The larger likelihood ratio: the purer split (a move's exact change point).
+    if (have && !(r.D > t.statistic)) continue;
     have = true;
     t.statistic = r.D, t.threshold = c.threshold, t.what = c.what;
     best = std::move(r);
   }
   if (o.robust_split && t.statistic > t.threshold) t.statistic = std::min(t.statistic, without_the_largest(L, x, s, t.all, best, inflation, &t.largest));
   t.emit = best.one, t.receive = best.two;
+  t.misfit = best.misfit;
+  for (const auto& e : E) t.dof += e.edge->residuals();
+  t.dof -= 12;
   t.separation = (t.emit.position - t.receive.position).norm();
   for (const Edge* e : best.first) t.first.push_back(e->measurement);
   for (const Edge* e : best.second) t.second.push_back(e->measurement);
@@ -243,7 +249,10 @@ std::vector<SplitTest> split_tests(const Layout& L, const MeasurementGraph& G, c
 }
 
 bool split_passes(const SplitTest& t, const DiagnosisOptions& o) {
-  return t.statistic > t.threshold && t.separation > o.min_move_distance;
+  // A move explains most of the sensor's misfit; several bad couplings split it too, and
+  // their two poses leave most of theirs.
+  const bool explains = t.dof <= 0 || t.misfit - t.dof <= o.max_unexplained * t.statistic;
+  return t.statistic > t.threshold && t.separation > o.min_move_distance && explains;
 }
 
 bool stands_out(double statistic, const std::vector<const SplitTest*>& others, const DiagnosisOptions& o,
@@ -288,9 +297,9 @@ Diagnostic moved_diagnostic(const Layout& L, const MovedCandidate& c, const Diag
   d.statistic = c.test.statistic;
   d.threshold = c.test.threshold;
   d.evidence = strformat("%s place it at poses %.2f mm apart (likelihood ratio %.1f, threshold %.1f for chi2(6) at "
-                         "false alarm %.0e; sensors' median %.1f)",
+                         "false alarm %.0e; sensors' median %.1f; chi2 %.0f over %d left at the two poses)",
                          c.test.what.c_str(), c.test.separation * 1e3, c.test.statistic, c.test.threshold,
-                         o.false_alarm, c.typical);
+                         o.false_alarm, c.typical, c.test.misfit, c.test.dof);
   return d;
 }
 

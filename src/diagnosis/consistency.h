@@ -42,6 +42,8 @@ struct SplitTest {
   int emissions = 0, receptions = 0;
   std::vector<int> first, second;  ///< the sides' measurements (indices in the couplings), when refitted
   int largest = -1;  ///< the measurement contributing most to a significant split
+  double misfit = 0;  ///< chi2 left at the two poses (inflation removed), when refitted
+  int dof = 0;        ///< its degrees of freedom (residuals less 12)
   std::string what;         ///< the split, in words
 };
 
@@ -54,7 +56,8 @@ SplitTest split_test(const Layout& layout, const MeasurementGraph& graph, const 
 std::vector<SplitTest> split_tests(const Layout& layout, const MeasurementGraph& graph, const NetworkState& x,
                                    double inflation, const std::vector<bool>& skip, const DiagnosisOptions& options);
 
-/// Significant: beyond its threshold, and the two poses min_move_distance apart.
+/// Significant: beyond its threshold, the two poses min_move_distance apart, and what
+/// they leave unexplained within max_unexplained x the statistic.
 bool split_passes(const SplitTest& test, const DiagnosisOptions& options);
 
 /// Whether `statistic` stands out against the others' split tests: beyond relative_factor

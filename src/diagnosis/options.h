@@ -39,6 +39,11 @@ struct DiagnosisOptions {
   /// moved: a significant split is refitted without the coupling contributing most to it
   /// and the smaller statistic kept (one bad coupling is not a move).
   bool robust_split = true;
+  /// moved: the two poses must explain the sensor's data: the chi2 they leave beyond its
+  /// dof at most this many times the likelihood ratio. Measured: 3 mm moves on calibrated
+  /// 16-48 sensor helmets leave 0.8-3.2 x; sensors with several outlier couplings
+  /// (2 % of them bad) 26-2200 x.
+  double max_unexplained = 8.0;
   int max_moved = 4;    ///< at most this many sensors flagged moved (one re-solve each)
   int max_outlier_rounds = 1;
 };

@@ -138,7 +138,7 @@ bool keep_larger_side(Work& w, JointOptions& jo, const MovedCandidate& c, const 
 // neighbours' poses) is not a move: solved again without the coupling that contributes
 // most to it, no sensor splits any more, even with all its remaining couplings (a move
 // seen by two is a move; a calibrated solve may hand the second to its other end). The
-// coupling is then an outlier, left out.
+// coupling is then an outlier, left out (with a robust loss, kept: step 5 names it).
 bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const DiagnosisOptions& o, JointResult* j,
                   std::vector<Diagnostic>* diags) {
   if (c.test.largest < 0) return false;
@@ -152,6 +152,7 @@ bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const Diag
   for (int s : w.moved) skip[s] = true;
   for (const SplitTest& t : split_tests(w.L, G, trial.state, robust_inflation(w.L, G, trial.state), skip, all))
     if (split_passes(t, o)) return false;
+  if (jo.loss.robust()) return true;  // the loss is its model
   const MeasurementGraph before = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
   Diagnostic d = outlier_diagnostic(w.L, before, j->state, c.test.largest, robust_inflation(w.L, before, j->state), o);
   d.evidence += "; it alone split " + w.L.sensors()[c.sensor].id + " (" + c.test.what + ")";
@@ -165,16 +166,21 @@ bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const Diag
 // Step 4: one moved sensor at a time.
 void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointResult* j,
                   std::vector<Diagnostic>* diags) {
+  std::vector<int> cleared;  // candidates one coupling explained (kept under a robust loss)
   for (int round = 0; round < o.max_moved; ++round) {
     const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
     std::vector<bool> skip(w.L.num_sensors(), false);
     for (int s : w.moved) skip[s] = true;
+    for (int s : cleared) skip[s] = true;
     MovedCandidate c = [&] {
       StageTimer st("faults: find_moved");
       return moved_candidate(w.L, G, j->state, robust_inflation(w.L, G, j->state), skip, o);
     }();
     if (c.sensor < 0) return;
-    if (one_coupling(w, jo, c, o, j, diags)) continue;
+    if (one_coupling(w, jo, c, o, j, diags)) {
+      if (jo.loss.robust()) cleared.push_back(c.sensor);
+      continue;
+    }
     std::vector<bool> keep = keep_without(w, c.sensor);
     JointResult trial = solve(w, keep, jo, j);
     if (!c.stands_out && !explains_the_others(w, keep, trial, skip, &c, o)) return;
