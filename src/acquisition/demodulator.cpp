@@ -47,6 +47,8 @@ void DemodOptions::validate() const {
   if (!(settle_time_constants >= 0) || settle_time_constants > 50) throw InputError("settle_time_constants: expected 0 to 50");
   if (!(probe_settle_ms >= 0) || probe_settle_ms > 1000) throw InputError("probe_settle_ms: expected 0 to 1000 ms");
   if (probe_groups < 1) throw InputError("probe_groups: expected at least 1");
+  if (!(max_carrier_inflation >= 1) || !std::isfinite(max_carrier_inflation))
+    throw InputError("max_carrier_inflation: expected at least 1");
   if (!(max_carrier_inflation >= 1)) throw InputError("max_carrier_inflation: expected at least 1");
 }
 

@@ -61,6 +61,7 @@ struct DiagnosisOptions {
     check_range(relative_factor, 1.0, 1e6, "relative_factor");
     check_count(max_moved, 0, 100000, "max_moved");
     check_count(max_outlier_rounds, 0, 1000, "max_outlier_rounds");
+    check_range(max_unexplained, 0.0, 1e9, "max_unexplained", LowBound::kOpen);
   }
 };
 
