@@ -45,13 +45,13 @@ for t in "${TARGETS[@]}"; do
     result="FINDING (see $log)"
     status=1
     # CI's clone is gone after the run: the report and the reproducer go to stderr too.
-    { echo "---- fuzz $t: report ----"; grep -v '^#[0-9]* *\(NEW\|REDUCE\|pulse\|INITED\|READ\)' "$log" | tail -n 60
+    { echo "---- fuzz $t: report ----"; grep -av '^#[0-9]* *\(NEW\|REDUCE\|pulse\|INITED\|READ\)' "$log" | tail -n 60
       for a in build-fuzz/findings/"$t"/crash-* build-fuzz/findings/"$t"/leak-* build-fuzz/findings/"$t"/timeout-* build-fuzz/findings/"$t"/oom-*; do
         [ -f "$a" ] || continue
         echo "---- reproducer $a (base64; decode into tests/fuzz/regressions/$t/) ----"; base64 -w 120 "$a" | head -c 40000; echo
       done; } >&2
   fi
-  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
+  execs=$(grep -ao 'stat::number_of_executed_units: *[0-9]*' "$log" | tail -n 1 | grep -o '[0-9]*$' || echo "?")
   summary+=("$(printf '%-10s %12s execs in %ss  %s' "$t" "$execs" "$SECS" "$result")")
   echo "fuzz: ${summary[-1]}" >&2
 done
