@@ -171,6 +171,9 @@ class EdgeCost : public ceres::CostFunction {
     const EdgeJacobians which = !jac ? EdgeJacobians::kNone
                                 : (src_calib_ || rcv_calib_ || chain_block >= 0 || curv_block >= 0) ? EdgeJacobians::kAll
                                                                                                     : EdgeJacobians::kPoses;
+    // Scratch of the calling thread (~8 kB): one per cost would be 140 MB on 128 sensors,
+    // faulted in page by page while the problem is built.
+    thread_local EdgeLinearization lin_;
     linearize_edge(L_, e_, ends, model_, which, &lin_);
     const int R = e_.residuals();
     for (int a = 0; a < R; ++a) residuals[a] = lin_.residual(a);
@@ -209,7 +212,6 @@ class EdgeCost : public ceres::CostFunction {
   Eigen::VectorXd const_src_calib_, const_rcv_calib_;
   Vec3d const_head_axis_ = Vec3d::UnitZ();
   double const_head_moment_ = 0.0;
-  mutable EdgeLinearization lin_;
 };
 
 // Independent Gaussian priors at zero: r_k = x_k / sigma_k (sigma 0: held, no residual weight).
