@@ -83,3 +83,56 @@ TEST(NetworkProblem, InformationEqualsTheCeresProblemsJacobianWithCalibrationAnd
     EXPECT_LT(relative_difference(F, Fc), 1e-9) << "calibration level " << static_cast<int>(level);
   }
 }
+
+namespace {
+
+// x (-) y in the index's tangent order (poses: position and left rotation; the rest additive).
+Eigen::VectorXd tangent_difference(const ParameterIndex& ix, const NetworkState& x, const NetworkState& y) {
+  Eigen::VectorXd d = Eigen::VectorXd::Zero(ix.dimension());
+  for (const ParameterBlock& b : ix.blocks()) {
+    Eigen::VectorXd full;
+    switch (b.kind) {
+      case BlockKind::kPose: full = pose_minus(x.pose[b.owner], y.pose[b.owner]); break;
+      case BlockKind::kCalibration: full = x.calib[b.owner] - y.calib[b.owner]; break;
+      case BlockKind::kChainCurvature: full = x.chain - y.chain; break;
+      case BlockKind::kReceiverCurvature:
+        full = Eigen::VectorXd::Constant(1, x.receiver_curvature[b.owner] - y.receiver_curvature[b.owner]);
+        break;
+      default: ADD_FAILURE() << "unexpected block " << to_string(b.kind); return d;
+    }
+    for (size_t k = 0; k < b.components.size(); ++k)
+      if (b.components[k] >= 0) d(b.components[k]) = full(static_cast<Eigen::Index>(k));
+  }
+  return d;
+}
+
+}  // namespace
+
+// The statistical stop (a taken or predicted Gauss-Newton step below 0.1 sigma) against
+// Ceres' own tolerances run to the end from the same start: the two optima differ by
+// less than 0.1 sigma in the information's norm, at every calibration level.
+TEST(NetworkProblem, StatisticalStopEndsWithinATenthOfSigmaOfTheConvergedOptimum) {
+  for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kGains, CalibrationLevel::kFull}) {
+    for (std::uint64_t seed : {21u, 22u}) {
+      const Case c = calibrated_case(seed);
+      const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+      ProblemOptions po;
+      po.calibration = level;
+      po.held = SensorIndex(0);
+      const NetworkProblem P(c.nominal, G, po);
+      NetworkState stopped = perturbed_state(c.nominal, seed + 5);
+      NetworkState converged = stopped;
+      SolveOptions so;
+      const SolveReport a = P.solve(&stopped, so);
+      so.statistical_stop = false;
+      const SolveReport b = P.solve(&converged, so);
+      ASSERT_TRUE(a.usable && b.usable);
+      EXPECT_LE(a.iterations, b.iterations);
+      const Eigen::VectorXd d = tangent_difference(P.index(), stopped, converged);
+      const double mahalanobis = std::sqrt(d.dot(P.information(converged) * d));
+      EXPECT_LT(mahalanobis, 0.1) << "level " << static_cast<int>(level) << " seed " << seed << ": "
+                                  << a.termination << " after " << a.iterations << " vs " << b.iterations;
+      EXPECT_NEAR(a.final_cost, b.final_cost, 0.5 * 0.1 * 0.1 + 1e-9 * b.final_cost);
+    }
+  }
+}

@@ -280,6 +280,9 @@ constexpr double kNegligibleCostChange = 1e-4;
 // factorization to find a change of 1e-15 (on 128 sensors calibrated: 0.5 s a step).
 // "Undamped": the trust region never shrank below its start, so the step was the
 // Gauss-Newton one and not a crawl along a damped direction far from the optimum.
+// Not predicted from the steps' decay: with gains calibrated the steps can converge
+// linearly (rate 0.05-0.1 along the prior-determined scale), and a quadratic
+// extrapolation then stops 0.13 sigma short (NetworkProblem.StatisticalStop...).
 class StatisticalConvergence : public ceres::IterationCallback {
  public:
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
@@ -674,7 +677,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   ProgressCallback cb(so.progress);
   if (so.progress) o.callbacks.push_back(&cb);
   StatisticalConvergence converged;
-  o.callbacks.push_back(&converged);
+  if (so.statistical_stop) o.callbacks.push_back(&converged);
   ceres::Solver::Summary sum;
   {
     StageTimer t("problem: ceres::Solve");

@@ -122,6 +122,10 @@ class ParameterIndex {
 struct SolveOptions {
   int max_iterations = 100;
   int num_threads = 2;
+  /// Stop after an undamped Gauss-Newton step that changed the cost by less than 1e-4
+  /// (0.014 sigma in the information's norm; network_problem.cpp, StatisticalConvergence);
+  /// false: Ceres' own tolerances only.
+  bool statistical_stop = true;
   std::function<void(int iteration, double cost)> progress;
 };
 
