@@ -5,6 +5,7 @@
 #include <random>
 
 #include "acquisition/coupling_simulator.h"
+#include "estimation/covariance.h"
 #include "estimation/network_problem.h"
 #include "io/helmet_presets.h"
 #include "test_util.h"
@@ -133,6 +134,79 @@ TEST(NetworkProblem, StatisticalStopEndsWithinATenthOfSigmaOfTheConvergedOptimum
       EXPECT_LT(mahalanobis, 0.1) << "level " << static_cast<int>(level) << " seed " << seed << ": "
                                   << a.termination << " after " << a.iterations << " vs " << b.iterations;
       EXPECT_NEAR(a.final_cost, b.final_cost, 0.5 * 0.1 * 0.1 + 1e-9 * b.final_cost);
+    }
+  }
+}
+
+namespace {
+
+// J^T J + I for rows that each touch the kept columns and at most one group.
+Eigen::MatrixXd grouped_information(const std::vector<std::vector<int>>& groups, int n, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  std::vector<int> group_of(n, -1);
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (int i : groups[g]) group_of[i] = static_cast<int>(g);
+  Eigen::MatrixXd F = Eigen::MatrixXd::Identity(n, n);
+  for (int row = 0; row < 4 * n; ++row) {
+    const int g = row % static_cast<int>(groups.size());
+    Eigen::VectorXd j = Eigen::VectorXd::Zero(n);
+    for (int i = 0; i < n; ++i)
+      if (group_of[i] < 0 || group_of[i] == g) j(i) = n01(rng) * (1.0 + i % 3);  // unequal scales
+    F += j * j.transpose();
+  }
+  return F;
+}
+
+}  // namespace
+
+TEST(NetworkProblem, PartitionedInverseEqualsTheDenseInverseForDecoupledGroups) {
+  const int n = 40;
+  const std::vector<std::vector<int>> groups = {{3, 7, 8}, {0, 20}, {39, 12, 25, 30}, {15}};
+  const Eigen::MatrixXd F = grouped_information(groups, n, 5);
+  ASSERT_TRUE(groups_decoupled(F, groups));
+  const Eigen::MatrixXd S = F.inverse();
+  PartitionedInverse P;
+  double rcond = 0;
+  ASSERT_TRUE(partitioned_spd_inverse(F, groups, &P, &rcond));
+  EXPECT_GT(rcond, 1e-8);
+  const double scale = S.cwiseAbs().maxCoeff();
+  EXPECT_LT((P.kept_block - S(P.kept, P.kept)).cwiseAbs().maxCoeff(), 1e-12 * scale);
+  for (size_t g = 0; g < groups.size(); ++g) {
+    EXPECT_LT((P.cross[g] - S(P.kept, groups[g])).cwiseAbs().maxCoeff(), 1e-12 * scale) << g;
+    EXPECT_LT((P.group_block[g] - S(groups[g], groups[g])).cwiseAbs().maxCoeff(), 1e-12 * scale) << g;
+  }
+  Eigen::MatrixXd coupled = F;
+  coupled(3, 20) = coupled(20, 3) = 1e-3;  // groups 0 and 1 meet
+  EXPECT_FALSE(groups_decoupled(coupled, groups));
+  Eigen::MatrixXd indefinite = F;
+  indefinite(15, 15) = -1.0;  // a group's block not positive definite
+  EXPECT_FALSE(partitioned_spd_inverse(indefinite, groups, &P, &rcond));
+}
+
+// The covariance of a calibrated helmet, partitioned by receivers, against the dense
+// inverse: every pose and calibration block and the diagonal, in the fit-to-nominal gauge.
+TEST(NetworkProblem, PartitionedCovarianceEqualsTheDenseOneWithCalibration) {
+  for (const CalibrationLevel level : {CalibrationLevel::kGains, CalibrationLevel::kFull}) {
+    const Case c = calibrated_case(31);
+    const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+    const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
+    ProblemOptions po;
+    po.calibration = level;
+    po.held = gauge.held;
+    const NetworkState x = perturbed_state(c.nominal, 32);
+    const NetworkCovariance part(c.nominal, G, po, x, gauge, true), dense(c.nominal, G, po, x, gauge, false);
+    ASSERT_TRUE(part.partitioned());
+    ASSERT_FALSE(dense.partitioned());
+    const Eigen::VectorXd dp = part.unprojected_diagonal(), dd = dense.unprojected_diagonal();
+    EXPECT_LT(((dp - dd).array() / dd.array()).abs().maxCoeff(), 1e-9);
+    for (int i = 0; i < c.nominal.num_sensors(); ++i) {
+      const Eigen::MatrixXd a = part.pose_and_calibration(SensorIndex(i)), b = dense.pose_and_calibration(SensorIndex(i));
+      ASSERT_EQ(a.rows(), b.rows());
+      Eigen::VectorXd d = b.diagonal();  // unit-diagonal scaling; held rows (zero) compared as they are
+      for (int k = 0; k < d.size(); ++k) d(k) = d(k) > 0 ? 1.0 / std::sqrt(d(k)) : 1.0;
+      EXPECT_LT((d.asDiagonal() * (a - b) * d.asDiagonal()).cwiseAbs().maxCoeff(), 1e-9)
+          << "sensor " << i << " level " << static_cast<int>(level);
     }
   }
 }

@@ -2,14 +2,15 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <stdexcept>
 
 #include "math/dense.h"
 
 namespace opmloc {
 
 NetworkCovariance::NetworkCovariance(const Layout& L, const MeasurementGraph& graph, ProblemOptions opt,
-                                     const NetworkState& x, const Gauge& gauge)
-    : L_(L), x_(x), gauge_(gauge), opt_(std::move(opt)) {
+                                     const NetworkState& x, const Gauge& gauge, bool partition)
+    : L_(L), x_(x), gauge_(gauge), opt_(std::move(opt)), partition_(partition) {
   const int N = L.num_sensors(), H = L.num_head_coils();
   if (opt_.active.empty()) opt_.active.assign(N, true);
   if (opt_.head_active.empty()) opt_.head_active.assign(H, true);
@@ -43,7 +44,7 @@ NetworkCovariance::NetworkCovariance(const Layout& L, const MeasurementGraph& gr
     }
     S_.resize(0, 0);
   }
-  if (S_.rows() != index_.dimension()) {  // nothing could be inverted
+  if (!partitioned_ && S_.rows() != index_.dimension()) {  // nothing could be inverted
     for (int i = 0; i < N; ++i)
       if (sensor_status_[i] == Status::kOk && index_.pose(SensorIndex(i)) >= 0) sensor_status_[i] = Status::kUnderdetermined;
     S_ = Eigen::MatrixXd::Zero(index_.dimension(), index_.dimension());
@@ -54,6 +55,7 @@ NetworkCovariance::NetworkCovariance(const Layout& L, const MeasurementGraph& gr
 bool NetworkCovariance::invert(const Eigen::MatrixXd& F, std::vector<int>* bad_sensors,
                                std::vector<int>* bad_heads) {
   const int D = static_cast<int>(F.rows());
+  if (invert_partitioned(F)) return true;
   // Scale to unit diagonal for a meaningful conditioning test (metres vs radians); in
   // place, the matrices of a calibrated helmet are large.
   const Eigen::VectorXd d = F.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
@@ -131,16 +133,101 @@ void NetworkCovariance::prepare_projection() {
     if (o < 0 || !active(SensorIndex(i))) continue;
     const Eigen::Matrix<double, 6, 3> Ai = Hinv * G_.block<3, 6>(o, 0).transpose();
     A.emplace_back(o, Ai);
-    AS_.noalias() += Ai * S_.middleRows(o, 3);
+    AS_.noalias() += Ai * rows(o, 3);
   }
   ASA_.setZero();
   for (const auto& [o, Ai] : A) ASA_.noalias() += AS_.middleCols(o, 3) * Ai.transpose();
 }
 
 void NetworkCovariance::inflate(double k, const Eigen::MatrixXd& extra) {
-  S_ *= k;
-  if (extra.rows() == S_.rows()) S_ += extra;
+  if (partitioned_) {
+    if (extra.size() > 0) throw std::logic_error("NetworkCovariance::inflate: a model-error term on a partitioned inverse");
+    part_.kept_block *= k;
+    for (auto& c : part_.cross) c *= k;
+    for (auto& g : part_.group_block) g *= k;
+  } else {
+    S_ *= k;
+    if (extra.rows() == S_.rows()) S_ += extra;
+  }
   prepare_projection();
+}
+
+const Eigen::MatrixXd& NetworkCovariance::unprojected() const {
+  if (partitioned_) throw std::logic_error("NetworkCovariance::unprojected: the inverse was partitioned");
+  return S_;
+}
+
+Eigen::VectorXd NetworkCovariance::unprojected_diagonal() const {
+  if (!partitioned_) return S_.diagonal();
+  Eigen::VectorXd d(index_.dimension());
+  for (int i = 0; i < d.size(); ++i) d(i) = entry(i, i);
+  return d;
+}
+
+// Each active receiver's own components: its gains and axis tilts (CalibrationLayout)
+// and its gain curvature. No edge holds two receivers, so F between groups is zero
+// (checked before use).
+std::vector<std::vector<int>> NetworkCovariance::receiver_groups() const {
+  std::vector<std::vector<int>> groups;
+  if (opt_.calibration == CalibrationLevel::kNone) return groups;
+  for (int i = 0; i < L_.num_sensors(); ++i) {
+    const SensorIndex s(i);
+    const CalibrationLayout cl(L_.sensor(s).model.n(), L_.sensor(s).model.m());
+    const std::vector<int>& comp = index_.calib_components(s);
+    std::vector<int> g;
+    auto add = [&](int k) {
+      if (k >= 0 && k < static_cast<int>(comp.size()) && comp[k] >= 0) g.push_back(comp[k]);
+    };
+    for (int a = 0; a < cl.n; ++a) {
+      add(cl.gain(a));
+      add(cl.axis_tilt(a));
+      add(cl.axis_tilt(a) + 1);
+    }
+    if (index_.receiver_curvature(s) >= 0) g.push_back(index_.receiver_curvature(s));
+    if (!g.empty()) groups.push_back(std::move(g));
+  }
+  return groups;
+}
+
+// The partitioned inverse (conditioning tested at unit diagonal, as in invert()); false
+// (nothing stored) when there is no such structure or it is not well conditioned: the dense path
+// then decides, and names what is degenerate.
+bool NetworkCovariance::invert_partitioned(const Eigen::MatrixXd& F) {
+  partitioned_ = false;
+  if (!partition_) return false;
+  const std::vector<std::vector<int>> groups = receiver_groups();
+  if (groups.empty() || !groups_decoupled(F, groups)) return false;
+  double rcond = 0;
+  if (!partitioned_spd_inverse(F, groups, &part_, &rcond) || rcond <= kSingularRcond) return false;
+  group_of_.assign(F.rows(), -1);
+  row_in_.assign(F.rows(), -1);
+  for (size_t k = 0; k < part_.kept.size(); ++k) row_in_[part_.kept[k]] = static_cast<int>(k);
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (size_t k = 0; k < groups[g].size(); ++k) {
+      group_of_[groups[g][k]] = static_cast<int>(g);
+      row_in_[groups[g][k]] = static_cast<int>(k);
+    }
+  S_.resize(0, 0);
+  partitioned_ = true;
+  return true;
+}
+
+double NetworkCovariance::entry(int i, int j) const {
+  if (!partitioned_) return S_(i, j);
+  const int gi = group_of_[i], gj = group_of_[j];
+  if (gi < 0 && gj < 0) return part_.kept_block(row_in_[i], row_in_[j]);
+  if (gi < 0) return part_.cross[gj](row_in_[i], row_in_[j]);
+  if (gj < 0) return part_.cross[gi](row_in_[j], row_in_[i]);
+  if (gi != gj) throw std::logic_error("NetworkCovariance: the covariance between two receivers is not formed");
+  return part_.group_block[gi](row_in_[i], row_in_[j]);
+}
+
+Eigen::MatrixXd NetworkCovariance::rows(int first, int count) const {
+  if (!partitioned_) return S_.middleRows(first, count);
+  Eigen::MatrixXd R(count, index_.dimension());
+  for (int a = 0; a < count; ++a)
+    for (int j = 0; j < index_.dimension(); ++j) R(a, j) = entry(first + a, j);
+  return R;
 }
 
 Eigen::MatrixXd NetworkCovariance::gauge_rows(const std::vector<int>& rows) const {
@@ -158,7 +245,7 @@ Eigen::MatrixXd NetworkCovariance::block(const std::vector<int>& r, const std::v
   Eigen::MatrixXd B = Eigen::MatrixXd::Zero(r.size(), c.size());
   for (size_t a = 0; a < r.size(); ++a)
     for (size_t b = 0; b < c.size(); ++b)
-      if (r[a] >= 0 && r[a] < D && c[b] >= 0 && c[b] < D) B(a, b) = S_(r[a], c[b]);
+      if (r[a] >= 0 && r[a] < D && c[b] >= 0 && c[b] < D) B(a, b) = entry(r[a], c[b]);
   if (!project_) return B;
   auto as_cols = [&](const std::vector<int>& idx) {
     Eigen::MatrixXd X = Eigen::MatrixXd::Zero(6, idx.size());

@@ -11,6 +11,12 @@
 // number is below kSingularRcond, the eigenvectors of the near-null space name the
 // sensors (or head coils) that carry them (weight > kNullWeight); they are reported
 // "underdetermined", dropped, and the inversion is repeated.
+//
+// With calibration, each receiver's own components (its gains, axis tilts and gain
+// curvature) meet no other receiver's in any edge: F restricted to them is block
+// diagonal, and S is formed by the Schur complement (math/dense.h,
+// partitioned_spd_inverse), without the blocks between two receivers that no accessor
+// reads (128 sensors calibrated: 0.5 s instead of 1.2 s).
 #pragma once
 
 #include <vector>
@@ -19,6 +25,7 @@
 
 #include "estimation/gauge.h"
 #include "estimation/network_problem.h"
+#include "math/dense.h"
 
 namespace opmloc {
 
@@ -33,8 +40,10 @@ class NetworkCovariance {
  public:
   /// Inverts the information of `problem` at x (dropping degenerate sensors, which get
   /// Status::kUnderdetermined) and prepares the gauge projection.
+  /// `partition`: use the receivers' block-diagonal structure when there is one (false:
+  /// the dense inverse throughout; the two agree to round-off).
   NetworkCovariance(const Layout& layout, const MeasurementGraph& graph, ProblemOptions options,
-                    const NetworkState& x, const Gauge& gauge);
+                    const NetworkState& x, const Gauge& gauge, bool partition = true);
 
   const ParameterIndex& index() const { return index_; }
   Status sensor_status(SensorIndex s) const { return sensor_status_[s.value]; }
@@ -49,10 +58,14 @@ class NetworkCovariance {
   /// Head coil position (3) and axis tilt (2, tangent_basis of its axis at x), moment error (1).
   Eigen::MatrixXd head_coil(HeadCoilIndex h) const;
 
-  /// F^-1 over the free components, before the gauge projection.
-  const Eigen::MatrixXd& unprojected() const { return S_; }
-  /// Replaces S by k S + extra (a model-error term over the same components) and
-  /// re-prepares the projection.
+  /// F^-1 over the free components, before the gauge projection. Only when it was
+  /// inverted whole (not partitioned(): calibration none); aborts otherwise.
+  const Eigen::MatrixXd& unprojected() const;
+  /// Its diagonal (either way).
+  Eigen::VectorXd unprojected_diagonal() const;
+  bool partitioned() const { return partitioned_; }
+  /// Replaces S by k S + extra (a model-error term over the same components; only when
+  /// not partitioned()) and re-prepares the projection.
   void inflate(double k, const Eigen::MatrixXd& extra);
 
  private:
@@ -61,6 +74,10 @@ class NetworkCovariance {
   Eigen::MatrixXd gauge_rows(const std::vector<int>& rows) const;  // G restricted (rows x 6)
   bool invert(const Eigen::MatrixXd& F, std::vector<int>* degenerate_sensors,
               std::vector<int>* degenerate_heads);
+  bool invert_partitioned(const Eigen::MatrixXd& F);
+  std::vector<std::vector<int>> receiver_groups() const;
+  double entry(int i, int j) const;           // S(i, j), 0 <= i, j < D (never between two groups)
+  Eigen::MatrixXd rows(int first, int count) const;  // S(first .. first + count - 1, :)
   void prepare_projection();
 
   const Layout& L_;
@@ -69,7 +86,11 @@ class NetworkCovariance {
   ProblemOptions opt_;
   ParameterIndex index_;
   std::vector<Status> sensor_status_, head_status_;
-  Eigen::MatrixXd S_;   // D x D
+  bool partition_ = true;
+  bool partitioned_ = false;
+  Eigen::MatrixXd S_;   // D x D (not partitioned)
+  PartitionedInverse part_;  // partitioned: its blocks
+  std::vector<int> group_of_, row_in_;  // per component: its group (-1: kept), its row there
   bool project_ = false;
   Eigen::MatrixXd G_;   // D x 6 (free components)
   Mat6d G_held_ = Mat6d::Zero();

@@ -152,10 +152,10 @@ double known_calibration_bound(const Layout& L, const MeasurementGraph& graph, P
 // Degrees of freedom of chi^2 with priors: residuals - trace(F_data S), the components
 // the measurements determine (a component fixed by its prior consumes none).
 void effective_dof(const NetworkProblem& P, const NetworkCovariance& cov, JointSummary* s) {
-  const Eigen::MatrixXd& S = cov.unprojected();
-  if (S.rows() != P.index().dimension() || S.rows() == 0) return;
+  const Eigen::VectorXd S = cov.unprojected_diagonal();
+  if (S.size() != P.index().dimension() || S.size() == 0) return;
   const Eigen::VectorXd prior = P.prior_information();
-  const double determined = S.rows() - prior.dot(S.diagonal());
+  const double determined = S.size() - prior.dot(S);
   s->dof = static_cast<int>(std::lround(s->residuals - determined)) + static_cast<int>(P.options().distances.size());
   s->chi2_per_dof = s->dof > 0 ? s->chi2 / s->dof : 0.0;
 }

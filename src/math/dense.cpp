@@ -2,11 +2,18 @@
 
 #include <vector>
 
+#include <Eigen/Cholesky>
+
 extern "C" {
 void dpotrf_(const char* uplo, const int* n, double* a, const int* lda, int* info);
 void dpocon_(const char* uplo, const int* n, const double* a, const int* lda, const double* anorm, double* rcond,
              double* work, int* iwork, int* info);
 void dpotri_(const char* uplo, const int* n, double* a, const int* lda, int* info);
+void dsyrk_(const char* uplo, const char* trans, const int* n, const int* k, const double* alpha, const double* a,
+            const int* lda, const double* beta, double* c, const int* ldc);
+void dgemm_(const char* transa, const char* transb, const int* m, const int* n, const int* k, const double* alpha,
+            const double* a, const int* lda, const double* b, const int* ldb, const double* beta, double* c,
+            const int* ldc);
 }
 
 namespace opmloc {
@@ -29,6 +36,125 @@ bool spd_inverse(Eigen::MatrixXd* A, double* rcond) {
   dpotri_(&uplo, &n, A->data(), &n, &info);
   if (info != 0) return false;
   A->triangularView<Eigen::StrictlyUpper>() = A->transpose();  // dpotri fills the lower triangle
+  return true;
+}
+
+namespace {
+
+// C = alpha A A^T + beta C, lower triangle (BLAS dsyrk).
+void syrk_lower(double alpha, const Eigen::MatrixXd& A, double beta, Eigen::MatrixXd* C) {
+  const int n = static_cast<int>(A.rows()), k = static_cast<int>(A.cols());
+  if (n == 0 || k == 0) return;
+  const char uplo = 'L', trans = 'N';
+  dsyrk_(&uplo, &trans, &n, &k, &alpha, A.data(), &n, &beta, C->data(), &n);
+}
+
+// C = A B (BLAS dgemm).
+Eigen::MatrixXd gemm(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(A.rows(), B.cols());
+  const int m = static_cast<int>(A.rows()), n = static_cast<int>(B.cols()), k = static_cast<int>(A.cols());
+  if (m == 0 || n == 0 || k == 0) return C;
+  const char no = 'N';
+  const double one = 1.0, zero = 0.0;
+  dgemm_(&no, &no, &m, &n, &k, &one, A.data(), &m, B.data(), &k, &zero, C.data(), &m);
+  return C;
+}
+
+std::vector<int> kept_rows(int n, const std::vector<std::vector<int>>& groups) {
+  std::vector<bool> grouped(n, false);
+  for (const auto& g : groups)
+    for (int i : g) grouped[i] = true;
+  std::vector<int> kept;
+  for (int i = 0; i < n; ++i)
+    if (!grouped[i]) kept.push_back(i);
+  return kept;
+}
+
+// The groups' Cholesky factors and W = [B_1 L_1^-T, ..., B_G L_G^-T] (K x E), so that
+// W W^T = B C^-1 B^T, all of the scaled F: diag(d) F diag(d). False when a group's
+// block is not positive definite.
+bool factor_groups(const Eigen::MatrixXd& F, const Eigen::VectorXd& d, const PartitionedInverse& out,
+                   std::vector<Eigen::LLT<Eigen::MatrixXd>>* llt, Eigen::MatrixXd* W, double* rcond) {
+  int E = 0;
+  for (const auto& g : out.groups) E += static_cast<int>(g.size());
+  *W = Eigen::MatrixXd(out.kept.size(), E);
+  const Eigen::VectorXd dk = d(out.kept);
+  int col = 0;
+  for (const auto& g : out.groups) {
+    const Eigen::VectorXd dg = d(g);
+    llt->emplace_back(dg.asDiagonal() * F(g, g) * dg.asDiagonal());
+    if (llt->back().info() != Eigen::Success) return false;
+    *rcond = std::min(*rcond, llt->back().rcond());
+    const Eigen::MatrixXd Bt = dg.asDiagonal() * F(g, out.kept) * dk.asDiagonal();  // |g| x K: B_g^T
+    W->middleCols(col, g.size()) = llt->back().matrixL().solve(Bt).transpose();
+    col += static_cast<int>(g.size());
+  }
+  return true;
+}
+
+// The blocks of the scaled inverse back to F^-1's: (diag(d) F diag(d))^-1 = diag(d)^-1 F^-1 diag(d)^-1.
+void unscale(const Eigen::VectorXd& d, PartitionedInverse* out) {
+  const Eigen::VectorXd dk = d(out->kept);
+  out->kept_block.array().colwise() *= dk.array();
+  out->kept_block.array().rowwise() *= dk.transpose().array();
+  for (size_t g = 0; g < out->groups.size(); ++g) {
+    const Eigen::VectorXd dg = d(out->groups[g]);
+    out->cross[g].array().colwise() *= dk.array();
+    out->cross[g].array().rowwise() *= dg.transpose().array();
+    out->group_block[g].array().colwise() *= dg.array();
+    out->group_block[g].array().rowwise() *= dg.transpose().array();
+  }
+}
+
+}  // namespace
+
+bool groups_decoupled(const Eigen::MatrixXd& F, const std::vector<std::vector<int>>& groups) {
+  for (size_t g = 0; g < groups.size(); ++g)
+    for (int j : groups[g])
+      for (size_t h = 0; h < groups.size(); ++h)
+        if (h != g)
+          for (int i : groups[h])
+            if (F(i, j) != 0.0) return false;
+  return true;
+}
+
+bool partitioned_spd_inverse(const Eigen::MatrixXd& F, const std::vector<std::vector<int>>& groups,
+                             PartitionedInverse* out, double* rcond) {
+  out->groups = groups;
+  out->kept = kept_rows(static_cast<int>(F.rows()), groups);
+  *rcond = 1.0;
+  // Scaled to unit diagonal (metres against radians against relative gains) for the
+  // conditioning tests, as spd_inverse's callers do.
+  const Eigen::VectorXd d = F.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> llt;
+  Eigen::MatrixXd W;
+  if (!factor_groups(F, d, *out, &llt, &W, rcond)) return false;
+  const Eigen::VectorXd dk = d(out->kept);
+  Eigen::MatrixXd S = dk.asDiagonal() * F(out->kept, out->kept) * dk.asDiagonal();
+  syrk_lower(-1.0, W, 1.0, &S);  // S = A - W W^T (lower)
+  S.triangularView<Eigen::StrictlyUpper>() = S.transpose();
+  double rcond_s = 0;
+  if (!spd_inverse(&S, &rcond_s)) return false;
+  *rcond = std::min(*rcond, rcond_s);
+  const Eigen::MatrixXd Y = gemm(S, W);  // S^-1 W: K x E
+  out->cross.clear();
+  out->group_block.clear();
+  int col = 0;
+  for (size_t g = 0; g < groups.size(); ++g) {
+    const int n = static_cast<int>(groups[g].size());
+    const auto Lg = llt[g].matrixL();
+    const Eigen::MatrixXd Yg = Y.middleCols(col, n);  // S^-1 B_g L_g^-T
+    // F^-1(kept, g) = -S^-1 B_g C_g^-1 = -Yg L_g^-1.
+    out->cross.push_back(-Lg.transpose().solve(Yg.transpose()).transpose());
+    // F^-1(g, g) = C_g^-1 + L_g^-T (W_g^T S^-1 W_g) L_g^-1.
+    const Eigen::MatrixXd M = W.middleCols(col, n).transpose() * Yg;
+    const Eigen::MatrixXd T = Lg.transpose().solve(Lg.transpose().solve(M).transpose());
+    const Eigen::MatrixXd Cinv = llt[g].solve(Eigen::MatrixXd::Identity(n, n));
+    out->group_block.push_back(Cinv + 0.5 * (T + T.transpose()));
+    col += n;
+  }
+  out->kept_block = std::move(S);
+  unscale(d, out);
   return true;
 }
 
