@@ -41,16 +41,6 @@ void put_matrix(std::string* out, const Eigen::MatrixXd& M, const std::string& k
   out->push_back(']');
 }
 
-Eigen::MatrixXd sigma_of(const Measurement& m) {
-  Eigen::MatrixXd s(m.coupling.rows(), m.coupling.cols());
-  for (int r = 0; r < s.rows(); ++r)
-    for (int c = 0; c < s.cols(); ++c) {
-      const int q = r * static_cast<int>(s.cols()) + c;
-      s(r, c) = std::sqrt(m.covariance(q, q));
-    }
-  return s;
-}
-
 // One measurement, its keys in nlohmann's (sorted) order.
 void put_measurement(std::string* out, const Measurement& m, const std::string& key,
                      std::unordered_map<std::string, std::string>* quoted) {
@@ -86,6 +76,16 @@ void put_measurement(std::string* out, const Measurement& m, const std::string& 
 }
 
 }  // namespace
+
+Eigen::MatrixXd sigma_of(const Measurement& m) {
+  Eigen::MatrixXd s(m.coupling.rows(), m.coupling.cols());
+  for (int r = 0; r < s.rows(); ++r)
+    for (int c = 0; c < s.cols(); ++c) {
+      const int q = r * static_cast<int>(s.cols()) + c;
+      s(r, c) = std::sqrt(m.covariance(q, q));
+    }
+  return s;
+}
 
 std::string couplings_text(const CouplingSet& set, const std::string& what) {
   std::string out;

@@ -17,4 +17,8 @@ namespace opmloc {
 /// measurements[i].key: not finite" for a non-finite number (JSON has no NaN).
 std::string couplings_text(const CouplingSet& set, const std::string& what);
 
+/// The n x m sigma a measurement's file entry gives: the square roots of its
+/// covariance's diagonal (row-major order). Requires a covariance.
+Eigen::MatrixXd sigma_of(const Measurement& m);
+
 }  // namespace opmloc

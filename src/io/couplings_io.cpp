@@ -4,6 +4,7 @@
 #include <Eigen/Cholesky>
 
 #include "io/couplings_check.h"
+#include "io/couplings_rules.h"
 #include "io/couplings_fast.h"
 #include "io/file_guard.h"
 #include "io/file_util.h"
@@ -11,20 +12,43 @@
 
 namespace opmloc {
 
-namespace {
-constexpr double kSymmetryTolerance = 1e-9;  // relative, of a given covariance
-// A coupling is the field of a nominal drive at a magnetometer (T): far beyond 10 mT it
-// is not a reading (an OPM saturates at nanotesla), and sigma likewise.
-constexpr double kMaxCoupling = 1e-2;
-// Below a yoctotesla a sigma is no magnetometer's either, and its information 1/sigma^2
-// would overflow (a sigma of 1e-183 T squared is 0: fuzz finding).
-constexpr double kMinSigma = 1e-24;
+namespace couplings_rules {
 
-void check_bounded(const JsonCursor& c, const Eigen::MatrixXd& M, double bound, const char* what) {
+bool first_unbounded(const Eigen::MatrixXd& M, double bound, int* row, int* col) {
   for (int r = 0; r < M.rows(); ++r)
     for (int k = 0; k < M.cols(); ++k)
-      if (!(std::abs(M(r, k)) <= bound))
-        c.at(r).at(k).fail(std::string(what) + " beyond 0.01 T is not a magnetometer reading");
+      if (!(std::abs(M(r, k)) <= bound)) {
+        *row = r;
+        *col = k;
+        return true;
+      }
+  return false;
+}
+
+const char* covariance_problem(const Eigen::MatrixXd& C) {
+  const double asym = (C - C.transpose()).cwiseAbs().maxCoeff();
+  if (asym > kSymmetryTolerance * C.cwiseAbs().maxCoeff()) return "not symmetric";
+  Eigen::LLT<Eigen::MatrixXd> llt(C);
+  if (llt.info() != Eigen::Success) return "not positive definite";
+  if (!(C.diagonal().maxCoeff() <= kMaxCoupling * kMaxCoupling)) return "variances beyond (0.01 T)^2";
+  if (!(C.diagonal().minCoeff() >= kMinSigma * kMinSigma)) return "variances below (1e-24 T)^2";
+  return nullptr;
+}
+
+Eigen::MatrixXd covariance_of_sigma(const Eigen::MatrixXd& sigma) {
+  const Eigen::Index n = sigma.rows(), m = sigma.cols();
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(n * m, n * m);
+  for (Eigen::Index r = 0; r < n; ++r)
+    for (Eigen::Index c = 0; c < m; ++c) C(r * m + c, r * m + c) = sigma(r, c) * sigma(r, c);  // row-major order
+  return C;
+}
+
+void take_receivers(const Json& j, CouplingSet* set) {
+  if (j.is_object()) set->receivers = j;
+}
+
+void take_diagnostics(const Json& j, CouplingSet* set) {
+  if (j.is_array()) set->diagnostics = j;
 }
 
 // Resolves one measurement's ends; returns the reason it is invalid ("" when fine).
@@ -45,6 +69,35 @@ std::string resolve_one(Measurement* m, const Layout& layout, bool* source_bad) 
   m->source_ref = *s;
   m->receiver_ref = r->sensor();
   return "";
+}
+
+}  // namespace couplings_rules
+
+using namespace couplings_rules;
+
+namespace {
+void check_bounded(const JsonCursor& c, const Eigen::MatrixXd& M, double bound, const char* what) {
+  int r = 0, k = 0;
+  if (first_unbounded(M, bound, &r, &k))
+    c.at(r).at(k).fail(std::string(what) + " beyond 0.01 T is not a magnetometer reading");
+}
+
+// The noise model of one measurement: a full covariance (precedence) or sigma, or none.
+void parse_noise(const JsonCursor& mc, Measurement* m, int n, int mm) {
+  const int q = n * mm;
+  if (mc.has("covariance")) {
+    m->covariance = mc.at("covariance").matrix(q, q);
+    m->diagonal = false;
+    if (const char* why = covariance_problem(m->covariance)) mc.at("covariance").fail(why);
+  } else if (mc.has("sigma")) {
+    const JsonCursor sc = mc.at("sigma");
+    const Eigen::MatrixXd s = sc.matrix(n, mm);
+    for (int r = 0; r < n; ++r)
+      for (int c = 0; c < mm; ++c)
+        if (!sigma_ok(s(r, c))) sc.at(r).at(c).fail("sigma must be in [1e-24, 0.01] T");
+    m->covariance = covariance_of_sigma(s);
+    if (!m->covariance.allFinite()) sc.fail("sigma too large (its square overflows)");
+  }
 }
 }  // namespace
 
@@ -104,38 +157,15 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
       fc.array_size(mm, mm);
       for (int c = 0; c < mm; ++c) {
         const double f = fc.at(c).number();
-        if (!(f >= 0) || f > 1e5) fc.at(c).fail("a drive frequency in [0, 1e5] Hz");
+        if (!frequency_ok(f)) fc.at(c).fail("a drive frequency in [0, 1e5] Hz");
         m.frequency.push_back(f);
       }
     }
-    const int q = n * mm;
-    if (mc.has("covariance")) {
-      m.covariance = mc.at("covariance").matrix(q, q);
-      m.diagonal = false;
-      const double asym = (m.covariance - m.covariance.transpose()).cwiseAbs().maxCoeff();
-      if (asym > kSymmetryTolerance * m.covariance.cwiseAbs().maxCoeff())
-        mc.at("covariance").fail("not symmetric");
-      Eigen::LLT<Eigen::MatrixXd> llt(m.covariance);
-      if (llt.info() != Eigen::Success) mc.at("covariance").fail("not positive definite");
-      if (!(m.covariance.diagonal().maxCoeff() <= kMaxCoupling * kMaxCoupling))
-        mc.at("covariance").fail("variances beyond (0.01 T)^2");
-      if (!(m.covariance.diagonal().minCoeff() >= kMinSigma * kMinSigma))
-        mc.at("covariance").fail("variances below (1e-24 T)^2");
-    } else if (mc.has("sigma")) {
-      const JsonCursor sc = mc.at("sigma");
-      const Eigen::MatrixXd s = sc.matrix(n, mm);
-      for (int r = 0; r < n; ++r)
-        for (int c = 0; c < mm; ++c)
-          if (!(s(r, c) >= kMinSigma) || !(s(r, c) <= kMaxCoupling)) sc.at(r).at(c).fail("sigma must be in [1e-24, 0.01] T");
-      m.covariance = flatten_row_major(s).array().square().matrix().asDiagonal();
-      if (!m.covariance.allFinite()) sc.fail("sigma too large (its square overflows)");
-    }
+    parse_noise(mc, &m, n, mm);
     set.measurements.push_back(std::move(m));
   }
-  if (root.has("receivers") && root.at("receivers").json().is_object())
-    set.receivers = root.at("receivers").json();
-  if (root.has("diagnostics") && root.at("diagnostics").json().is_array())
-    set.diagnostics = root.at("diagnostics").json();
+  if (root.has("receivers")) take_receivers(root.at("receivers").json(), &set);
+  if (root.has("diagnostics")) take_diagnostics(root.at("diagnostics").json(), &set);
   return set;
 }
 
@@ -212,7 +242,7 @@ void check_against_layout(const CouplingSet& set, const Layout& layout, const st
     if (!m.frequency.empty() && static_cast<int>(m.frequency.size()) != mm)
       throw InputError(key + ".frequency: expected " + std::to_string(mm) + " entries");
     for (double f : m.frequency)
-      if (!(f >= 0) || f > 1e5) throw InputError(key + ".frequency: a drive frequency in [0, 1e5] Hz");
+      if (!frequency_ok(f)) throw InputError(key + ".frequency: a drive frequency in [0, 1e5] Hz");
     const std::string why = value_problem(m);
     if (!why.empty()) throw InputError(key + ": " + why);
     if (m.covariance.size() > 0 && !m.diagonal) {
