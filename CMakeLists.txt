@@ -60,6 +60,7 @@ add_library(opmloc_io STATIC
   src/io/layout.cpp
   src/io/couplings_io.cpp
   src/io/couplings_fast.cpp
+  src/io/couplings_bin.cpp
   src/io/poses_io.cpp
   src/io/exports.cpp
   src/io/tsv_table.cpp

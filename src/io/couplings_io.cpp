@@ -3,6 +3,7 @@
 
 #include <Eigen/Cholesky>
 
+#include "io/couplings_bin.h"
 #include "io/couplings_check.h"
 #include "io/couplings_rules.h"
 #include "io/couplings_fast.h"
@@ -169,8 +170,12 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
   return set;
 }
 
+// The JSON is read (and hashed) always: it is the truth, and the binary companion beside
+// it (io/couplings_bin.h) is used only when it was written for exactly these bytes.
 CouplingSet read_couplings(const std::string& path, const Layout& layout) {
-  return parse_couplings(read_json_file(path), path, layout);
+  const std::string text = read_file(path);
+  if (std::optional<CouplingSet> fast = read_couplings_bin(path, text, layout)) return std::move(*fast);
+  return parse_couplings(parse_json_text(text, path), path, layout);
 }
 
 Json couplings_to_json(const CouplingSet& set) {
@@ -278,8 +283,12 @@ void write_couplings(const std::string& path, const CouplingSet& set, const Layo
     StageTimer t("write: text");
     text = couplings_text(set, path);
   }
-  StageTimer t("write: file");
-  write_text_file(path, text);
+  {
+    StageTimer t("write: file");
+    write_text_file(path, text);
+  }
+  StageTimer t("write: companion");
+  write_couplings_bin(path, set, text);
 }
 
 void write_couplings(const std::string& path, const CouplingSet& set) { write_couplings(path, set, nullptr); }
