@@ -214,7 +214,7 @@ if(OPMLOC_BUILD_TESTS)
   set(OPMLOC_FAST_SUITES MotionKind SampleFlagKind ContentHash FaultKind Loss Assignment Layout Coupling
       HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
-      Plan Cli Hardening2 NetworkProblem Options)
+      Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)
@@ -243,7 +243,7 @@ if(OPMLOC_BUILD_TESTS)
       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MPLBACKEND=Agg;OPMLOC_BINARY=$<TARGET_FILE:opmloc>")
   endif()
   # The fuzz targets outside libFuzzer: the seed corpus and every kept reproducer.
-  foreach(t layout couplings poses schedule npy recording fif fil)
+  foreach(t layout couplings couplings_bin poses schedule npy recording fif fil)
     add_executable(replay_${t} tests/fuzz/fuzz_${t}.cpp tests/fuzz/replay_main.cpp)
     target_link_libraries(replay_${t} PRIVATE opmloc_acquisition)
     target_compile_definitions(replay_${t} PRIVATE OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
@@ -262,7 +262,7 @@ if(OPMLOC_BUILD_TESTS)
 endif()
 
 if(OPMLOC_FUZZ)
-  foreach(t layout couplings poses schedule npy recording fif fil)
+  foreach(t layout couplings couplings_bin poses schedule npy recording fif fil)
     add_executable(fuzz_${t} tests/fuzz/fuzz_${t}.cpp)
     target_link_libraries(fuzz_${t} PRIVATE opmloc_acquisition)
     target_compile_definitions(fuzz_${t} PRIVATE OPMLOC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")

@@ -18,7 +18,7 @@ cd "$(dirname "$0")/.."
 SECS="${1:-60}"
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(layout couplings poses schedule npy recording fif fil)
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(layout couplings couplings_bin poses schedule npy recording fif fil)
 
 CXX_BIN="${OPMLOC_FUZZ_CXX:-clang++-14}"
 command -v "$CXX_BIN" >/dev/null || { echo "fuzz: $CXX_BIN not found (apt install clang-14 libclang-rt-14-dev)" >&2; exit 2; }
