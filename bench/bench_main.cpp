@@ -14,6 +14,7 @@
 #include "physics/coupling_jacobian.h"
 #include "estimation/joint_solver.h"
 #include "estimation/pair_estimator.h"
+#include "io/couplings_bin.h"
 #include "io/couplings_fast.h"
 #include "io/helmet_presets.h"
 #include "io/json_util.h"
@@ -342,6 +343,23 @@ static void BM_CouplingsParse128(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_CouplingsParse128)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+// Its twin from the binary companion C.json.bin (what read_couplings does when the
+// companion matches): the JSON's bytes hashed, the companion's decoded and checked by the
+// same rules against the layout.
+static void BM_CouplingsCompanionRead128(benchmark::State& state) {
+  const std::string text = couplings_text(couplings128(), "bench");
+  const std::string bin = couplings_bin_bytes(couplings128(), text);
+  const Layout L = helmet_preset("adult128");
+  for (auto _ : state) {
+    std::optional<CouplingSet> C = couplings_from_bin(bin, text, L);
+    if (!C) state.SkipWithError("the companion was refused");
+    benchmark::DoNotOptimize(C);
+  }
+  state.counters["MB"] = static_cast<double>(bin.size()) / 1e6;
+  state.counters["json_MB"] = static_cast<double>(text.size()) / 1e6;
+}
+BENCHMARK(BM_CouplingsCompanionRead128)->Unit(benchmark::kMillisecond)->Iterations(5);
 
 static void BM_TrackJobs128(benchmark::State& state) {
   const Layout& truth = track128_input().truth;

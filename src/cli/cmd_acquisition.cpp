@@ -131,7 +131,8 @@ Command register_demodulate(CLI::App& app) {
       "recording -> couplings (opmloc.couplings/1): phase and quadrature of every drive, the receivers' response "
       "(bandwidth, delay) estimated and corrected, sigma from the residuals");
   c->add_option("recording", o->input, "recording directory, a .fif raw file, or a FIL/BIDS _meg.bin")->required();
-  c->add_option("--output", o->output, "couplings file to write")->required();
+  c->add_option("--output", o->output, "couplings file to write, and FILE.bin beside it: its binary companion, "
+                "which localize reads ~10x faster (OPMLOC_NO_COUPLINGS_BIN=1: not written)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names (needed for .fif and .bin)");
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1; needed for .fif and .bin)");
   c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");

@@ -66,7 +66,8 @@ Command register_couplings(CLI::App& app) {
   auto* c = app.add_subcommand("couplings",
                                "couplings (opmloc.couplings/1) of every source->receiver pair of a layout taken as truth");
   c->add_option("--layout", o->layout, "layout file (opmloc.layout/1), poses taken as true")->required();
-  c->add_option("--output", o->output, "couplings file to write")->required();
+  c->add_option("--output", o->output, "couplings file to write, and FILE.bin beside it: its binary companion, "
+                "which localize reads ~10x faster (OPMLOC_NO_COUPLINGS_BIN=1: not written)")->required();
   c->add_option("--model", o->model, "field model: exact (elliptic integrals) or dipole")->capture_default_str();
   c->add_option("--max-distance", o->sim.max_distance, "m, only pairs within this distance")->capture_default_str();
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz): add white noise sigma = RHO/sqrt(T) per entry");

@@ -50,7 +50,9 @@ Command register_localize(CLI::App& app) {
   auto o = std::make_shared<Opt>();
   auto* c = app.add_subcommand("localize", "estimate every sensor pose (and, with --calibrate, its calibration) from measured couplings");
   c->add_option("--layout", o->layout, "nominal layout (opmloc.layout/1): models, tolerances and prior")->required();
-  c->add_option("--couplings", o->couplings, "measured couplings (opmloc.couplings/1)")->required();
+  c->add_option("--couplings", o->couplings, "measured couplings (opmloc.couplings/1); its binary companion "
+                "FILE.bin is read instead of parsing the JSON when it was written for exactly this file's bytes "
+                "(OPMLOC_NO_COUPLINGS_BIN=1: never)")->required();
   c->add_option("--output", o->output, "poses file to write (opmloc.poses/1)")->required();
   c->add_option("--method", o->lo.method, "joint (one ML estimate of all poses) or patent (pairwise, averaged, chained)")->capture_default_str();
   c->add_option("--reference", o->lo.reference, "sensor id whose layout pose anchors the frame (default: rigid fit to the nominal layout, or the fixed sources)");
