@@ -255,3 +255,15 @@ TEST(CouplingsCompanionCli, CouplingsWritesItAndLocalizeGivesTheSamePosesWithout
                     "OPMLOC_NO_COUPLINGS_BIN=1 "), 0) << err;
   EXPECT_FALSE(std::filesystem::exists(C + ".bin"));
 }
+
+TEST(CouplingsCompanionCli, NoneBesideADescriptorEvenWhenItIsAFile) {
+  // --output /dev/fd/3 with descriptor 3 a regular file (as /dev/stdout redirected to
+  // one): the JSON goes there, and no companion is tried beside /dev/fd (no warning).
+  using opmloc::test::run_cli;
+  const std::string d = workdir("cbin_cli");
+  std::string err;
+  ASSERT_EQ(run_cli("couplings --layout " + test::shared_examples("mini8_true_layout.json") +
+                    " --output /dev/fd/3 -q 3>" + d + "/C.json", &err), 0) << err;
+  EXPECT_EQ(err, "");
+  EXPECT_GT(std::filesystem::file_size(d + "/C.json"), 1000u);
+}

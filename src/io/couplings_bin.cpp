@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <unordered_map>
 
 #include "io/couplings_fast.h"
@@ -208,6 +209,19 @@ void check_header(std::string_view bin, std::string_view json_text) {
   require(h.u64() == payload.size() && h.u64() == hash_of(payload));
 }
 
+// Whether a companion belongs beside this path: a regular file, not named through /dev or
+// /proc (/dev/stdout redirected to a file stats as one, and /dev/stdout.bin is no place).
+bool companion_place(const std::string& json_path) {
+  namespace fs = std::filesystem;
+  if (file_size(json_path) < 0) return false;
+  std::error_code ec;
+  const fs::path given = fs::absolute(json_path, ec).lexically_normal();
+  const fs::path target = fs::canonical(json_path, ec);
+  for (const std::string& s : {given.string(), target.string()})
+    if (s.rfind("/dev/", 0) == 0 || s.rfind("/proc/", 0) == 0) return false;
+  return true;
+}
+
 CouplingSet decode(std::string_view bin, std::string_view json_text, const Layout& layout) {
   check_header(bin, json_text);
   In in(bin.data() + kHeaderBytes, bin.size() - kHeaderBytes);
@@ -265,7 +279,7 @@ std::optional<CouplingSet> couplings_from_bin(std::string_view bin, std::string_
 
 std::optional<CouplingSet> read_couplings_bin(const std::string& json_path, std::string_view json_text,
                                               const Layout& layout) {
-  if (!couplings_bin_enabled()) return std::nullopt;
+  if (!couplings_bin_enabled() || !companion_place(json_path)) return std::nullopt;
   const std::string bin = couplings_bin_path(json_path);
   const long long size = file_size(bin);
   // A companion is smaller than twice its JSON (8 bytes a number against >= 4 characters):
@@ -281,7 +295,7 @@ std::optional<CouplingSet> read_couplings_bin(const std::string& json_path, std:
 }
 
 void write_couplings_bin(const std::string& json_path, const CouplingSet& set, std::string_view json_text) {
-  if (!couplings_bin_enabled() || file_size(json_path) < 0) return;
+  if (!couplings_bin_enabled() || !companion_place(json_path)) return;
   try {
     write_binary_file(couplings_bin_path(json_path), couplings_bin_bytes(set, json_text));
   } catch (const std::exception& e) {

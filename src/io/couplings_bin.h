@@ -49,7 +49,8 @@ std::optional<CouplingSet> read_couplings_bin(const std::string& json_path, std:
                                               const Layout& layout);
 /// Writes the companion of the JSON just written at `json_path` (a temporary renamed over
 /// it). Never throws: a failure is one warning on stderr per process. Nothing when
-/// disabled or when json_path is not a regular file (/dev/stdout, a FIFO).
+/// disabled, when json_path is not a regular file (a FIFO) or is named through /dev or
+/// /proc (/dev/stdout, even when redirected to a file).
 void write_couplings_bin(const std::string& json_path, const CouplingSet& set, std::string_view json_text);
 
 }  // namespace opmloc
