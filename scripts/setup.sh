@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 PKGS=(build-essential cmake pkg-config libeigen3-dev libceres-dev libcli11-dev
       nlohmann-json3-dev libgtest-dev googletest libbenchmark-dev pybind11-dev
       python3-dev python3-numpy python3-scipy python3-mne chromium libgoogle-glog-dev
-      libblas-dev liblapack-dev libopenblas0-serial libmatio-dev octave
+      libblas-dev liblapack-dev libopenblas0-serial libopenblas0-pthread libmatio-dev octave
       clang-14 libclang-rt-14-dev python3-pip python3-setuptools python3-wheel python3-tqdm ccache)
 missing=()
 for p in "${PKGS[@]}"; do

@@ -1,6 +1,7 @@
 // opmloc — command-line interface. Thin layer over the library: each command registers
 // its options (commands.h) and calls one library function. Every failure is one line
 // "opmloc: file: key: reason" on stderr with exit status 2.
+#include <dlfcn.h>
 #include <malloc.h>
 #include <unistd.h>
 
@@ -19,6 +20,7 @@
 #include "io/file_guard.h"
 #include "io/file_util.h"
 #include "io/json_util.h"
+#include "io/parallel.h"
 #include "opmloc_version.h"
 
 namespace opmloc::cli {
@@ -140,6 +142,21 @@ void silence_ceres_logging() {
 }  // namespace
 }  // namespace opmloc::cli
 
+namespace {
+
+// The dense factorizations of a calibrated solve and its covariance run in the BLAS;
+// scripts/setup.sh installs Debian's threaded OpenBLAS, which uses every core. An explicit
+// OPMLOC_JOBS bounds it too (as it bounds opmloc's own threads); the symbol is looked up
+// at run time, so any other BLAS behind liblapack.so.3 works unchanged.
+void limit_blas_threads_to_jobs() {
+  if (!std::getenv("OPMLOC_JOBS")) return;
+  using SetThreads = void (*)(int);
+  if (auto* set = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
+    set(opmloc::default_jobs());
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   using namespace opmloc;
   using namespace opmloc::cli;
@@ -151,6 +168,7 @@ int main(int argc, char** argv) {
   // faults were a fifth of `demodulate` on a virtual machine (issue 25).
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  limit_blas_threads_to_jobs();
   guard_inputs(true);                // an output that replaces any file read is refused
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind
   CLI::App app{
