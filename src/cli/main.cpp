@@ -11,10 +11,12 @@
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <exception>
 #include <iostream>
 #include <new>
 #include <regex>
+#include <string>
 
 #include "cli/commands.h"
 #include "io/file_guard.h"
@@ -155,11 +157,39 @@ void limit_blas_threads_to_jobs() {
     set(opmloc::default_jobs());
 }
 
+bool contains(const char* haystack, const char* needle) { return haystack && std::strstr(haystack, needle); }
+
+// Transparent huge pages for the heap. The large working sets (a 78 MB recording, a
+// 3,195-square information matrix, the factorizations) fault in 4 kB at a time, a tenth
+// of `localize --calibrate full` on a virtual machine. When the kernel gives huge pages
+// on request only ("madvise", Debian's default), glibc asks for them when the tunable
+// glibc.malloc.hugetlb=1 is set at start-up; the process re-executes itself once with it
+// (same pid, arguments and environment). Not under valgrind, and never when
+// OPMLOC_NO_HUGEPAGES is set or the re-execution fails (then it simply runs on).
+void reexec_with_huge_pages(char** argv) {
+  if (std::getenv("OPMLOC_NO_HUGEPAGES") || contains(std::getenv("GLIBC_TUNABLES"), "glibc.malloc.hugetlb") ||
+      contains(std::getenv("LD_PRELOAD"), "vgpreload"))
+    return;
+  std::FILE* f = std::fopen("/sys/kernel/mm/transparent_hugepage/enabled", "r");
+  if (!f) return;
+  char mode[128] = {0};
+  const bool read = std::fgets(mode, sizeof mode, f) != nullptr;
+  std::fclose(f);
+  if (!read || !std::strstr(mode, "[madvise]")) return;
+  const char* old = std::getenv("GLIBC_TUNABLES");
+  const std::string tunables = (old && *old ? std::string(old) + ":" : std::string()) + "glibc.malloc.hugetlb=1";
+  if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+  execv("/proc/self/exe", argv);
+  if (old) setenv("GLIBC_TUNABLES", old, 1);  // exec failed: run on as we are
+  else unsetenv("GLIBC_TUNABLES");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   using namespace opmloc;
   using namespace opmloc::cli;
+  reexec_with_huge_pages(argv);
   // Beyond a file-size limit a write fails (EFBIG, reported) instead of killing us.
   std::signal(SIGXFSZ, SIG_IGN);
   std::set_terminate(on_terminate);
