@@ -11,6 +11,7 @@
 
 #include "estimation/gauge.h"
 #include "estimation/pair_estimator.h"
+#include "io/parallel.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
@@ -84,23 +85,32 @@ bool in_zone(const Layout& L, const PatentOptions& opt, const std::vector<std::v
   return d.norm() <= opt.zone_radius;
 }
 
-// Step 1: every receiver in the source's zone localized in the source's frame.
+PairResult solve_in_source_frame(const Layout& L, const Measurement& m, const PatentOptions& opt) {
+  const Element& src = L.element(m.source_ref);
+  const Element& rcv = L.sensor(m.receiver_ref);
+  PairProblem P = pair_problem(L, m);
+  P.model = opt.model;
+  PairOptions po;
+  po.loss = opt.loss;
+  po.prior_position = src.pose.R.transpose() * (rcv.pose.position - src.pose.position);
+  po.prior_rotation = src.pose.R.transpose() * rcv.pose.R;
+  return estimate_pair(P, po);
+}
+
+// Step 1: every receiver in the source's zone localized in the source's frame. The
+// pairs are independent: solved on OPMLOC_JOBS threads (else 2), gathered in file order.
 Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt,
                       PatentSummary* sum) {
   std::vector<std::vector<bool>> zone;
   if (opt.zone_hops > 0) zone = hop_zones(L, opt.zone_hops);
+  std::vector<const Measurement*> todo;
+  for (const auto& m : couplings.measurements)
+    if (!m.source_ref.is_head_coil() && in_zone(L, opt, zone, m)) todo.push_back(&m);
+  std::vector<PairResult> results(todo.size());
+  parallel_for(todo.size(), 0, [&](size_t k) { results[k] = solve_in_source_frame(L, *todo[k], opt); });
   Frames frames;
-  for (const auto& m : couplings.measurements) {
-    if (m.source_ref.is_head_coil() || !in_zone(L, opt, zone, m)) continue;
-    const Element& src = L.element(m.source_ref);
-    const Element& rcv = L.sensor(m.receiver_ref);
-    PairProblem P = pair_problem(L, m);
-    P.model = opt.model;
-    PairOptions po;
-    po.loss = opt.loss;
-    po.prior_position = src.pose.R.transpose() * (rcv.pose.position - src.pose.position);
-    po.prior_rotation = src.pose.R.transpose() * rcv.pose.R;
-    const PairResult r = estimate_pair(P, po);
+  for (size_t k = 0; k < todo.size(); ++k) {
+    const PairResult& r = results[k];
     switch (r.status) {
       case PairStatus::kOk: ++sum->pairs_ok; break;
       case PairStatus::kAmbiguous: ++sum->pairs_ambiguous; break;
@@ -108,7 +118,7 @@ Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const Paten
       default: ++sum->pairs_failed; break;
     }
     if (r.status != PairStatus::kOk) continue;
-    frames[m.source_ref].push_back(Obs{m.receiver_ref.value, r.chosen.pose, r.chosen.covariance});
+    frames[todo[k]->source_ref].push_back(Obs{todo[k]->receiver_ref.value, r.chosen.pose, r.chosen.covariance});
   }
   // A sensor frame sees its own sensor exactly at the origin; weight it like its best
   // neighbour (the frame's pose is known no better than its best-measured point).
