@@ -7,6 +7,8 @@
 
 #include <glog/logging.h>
 
+#include <algorithm>
+#include <cmath>
 #include <csignal>
 #include <cstdarg>
 #include <cstdio>
@@ -17,6 +19,7 @@
 #include <new>
 #include <regex>
 #include <string>
+#include <thread>
 
 #include "cli/commands.h"
 #include "io/file_guard.h"
@@ -147,14 +150,26 @@ void silence_ceres_logging() {
 namespace {
 
 // The dense factorizations of a calibrated solve and its covariance run in the BLAS;
-// scripts/setup.sh installs Debian's threaded OpenBLAS, which uses every core. An explicit
-// OPMLOC_JOBS bounds it too (as it bounds opmloc's own threads); the symbol is looked up
-// at run time, so any other BLAS behind liblapack.so.3 works unchanged.
-void limit_blas_threads_to_jobs() {
-  if (!std::getenv("OPMLOC_JOBS")) return;
+// scripts/setup.sh installs Debian's threaded OpenBLAS. It splits each product evenly
+// between its threads, so one thread on a core that something else holds stalls the
+// whole product (128 sensors calibrated, 2 cores busy with other work: 10.5 s on two
+// BLAS threads, 6.7 s on one). Its threads: OPMLOC_JOBS when given, else the cores the
+// load average leaves free at start-up (at least 1). Looked up at run time, so any other
+// BLAS behind liblapack.so.3 works unchanged.
+int blas_threads() {
+  if (std::getenv("OPMLOC_JOBS")) return opmloc::default_jobs();
+  const int cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  double load = 0;
+  if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf", &load) != 1) load = 0;
+    std::fclose(f);
+  }
+  return std::clamp(cores - static_cast<int>(std::lround(load)), 1, cores);
+}
+
+void limit_blas_threads() {
   using SetThreads = void (*)(int);
-  if (auto* set = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
-    set(opmloc::default_jobs());
+  if (auto* set = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) set(blas_threads());
 }
 
 bool contains(const char* haystack, const char* needle) { return haystack && std::strstr(haystack, needle); }
@@ -198,7 +213,7 @@ int main(int argc, char** argv) {
   // faults were a fifth of `demodulate` on a virtual machine (issue 25).
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
-  limit_blas_threads_to_jobs();
+  limit_blas_threads();
   guard_inputs(true);                // an output that replaces any file read is refused
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind
   CLI::App app{
