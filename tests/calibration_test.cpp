@@ -12,17 +12,9 @@
 #include "test_util.h"
 
 using namespace opmloc;
+using opmloc::test::datasheet;
 
 namespace {
-
-Tolerances datasheet() {
-  Tolerances t;
-  t.gain = 0.03;
-  t.moment = 0.03;
-  t.axis = 2.0 * kPi / 180;
-  t.coil_axis = 2.0 * kPi / 180;
-  return t;
-}
 
 CrbOptions bound_options(CalibrationLevel level) {
   return test::crb_options(200e-15, 0.5, 0.20, level);

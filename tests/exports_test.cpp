@@ -19,6 +19,7 @@
 #include "test_util.h"
 
 using namespace opmloc;
+using opmloc::test::datasheet;
 using opmloc::test::run_cli;
 
 namespace {
@@ -60,15 +61,6 @@ std::string fil_recording(const std::string& d) {
   std::filesystem::create_directories(d + "/meg");
   write_fil_raw(d + "/meg/sub-01_task-loc_meg.bin", raw);
   return d + "/meg/sub-01_task-loc";
-}
-
-Tolerances datasheet() {
-  Tolerances t;
-  t.gain = 0.03;
-  t.moment = 0.03;
-  t.axis = 2.0 * kPi / 180;
-  t.coil_axis = 2.0 * kPi / 180;
-  return t;
 }
 
 }  // namespace

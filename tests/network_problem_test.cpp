@@ -11,17 +11,9 @@
 #include "test_util.h"
 
 using namespace opmloc;
+using opmloc::test::datasheet;
 
 namespace {
-
-Tolerances datasheet() {
-  Tolerances t;
-  t.gain = 0.03;
-  t.moment = 0.03;
-  t.axis = 2.0 * kPi / 180;
-  t.coil_axis = 2.0 * kPi / 180;
-  return t;
-}
 
 struct Case {
   Layout nominal;

@@ -17,8 +17,19 @@
 #include "io/json_util.h"
 #include "physics/rotation.h"
 #include "physics/scalar.h"
+#include "physics/sensor_model.h"
 
 namespace opmloc::test {
+
+/// A typical OPM datasheet's tolerances: gains and moments 3 %, axes and coils 2 deg.
+inline Tolerances datasheet() {
+  Tolerances t;
+  t.gain = 0.03;
+  t.moment = 0.03;
+  t.axis = 2.0 * kPi / 180;
+  t.coil_axis = 2.0 * kPi / 180;
+  return t;
+}
 
 inline Vec3d random_unit(std::mt19937_64& rng) {
   std::normal_distribution<double> g;
