@@ -13,6 +13,7 @@
 #include "estimation/metrics.h"
 #include "io/helmet_presets.h"
 #include "network/localize.h"
+#include "planning/plan.h"
 
 using namespace opmloc;
 
@@ -153,4 +154,132 @@ TEST(Response, NoiseShapeKeepsLowCarrierSigmasHonestUnderOneOverFNoise) {
     EXPECT_GE(std::sqrt(s2[j] / n[j]), 0.9);
     EXPECT_LE(std::sqrt(s2[j] / n[j]), 1.1);
   }
+}
+
+namespace {
+
+// z of every demodulated entry against the exact coupling, pooled by carrier band.
+struct BandZ {
+  double s2[2] = {0, 0};
+  int n[2] = {0, 0};
+  double rms(int b) const { return std::sqrt(s2[b] / n[b]); }
+};
+
+BandZ band_z(const CouplingSet& C, const Layout& truth, double split) {
+  BandZ z;
+  for (const auto& m : C.measurements) {
+    const auto X = element_coupling(truth.element(truth.ref(m.source)), truth.element(truth.ref(m.receiver)), FieldModel::kExact);
+    for (int q = 0; q < m.coupling.size(); ++q) {
+      const int b = m.frequency[q % 3] < split ? 0 : 1;
+      const double e = (m.coupling(q / 3, q % 3) - X(q / 3, q % 3)) / std::sqrt(m.covariance(q, q));
+      z.s2[b] += e * e;
+      ++z.n[b];
+    }
+  }
+  return z;
+}
+
+}  // namespace
+
+// A plan puts a carrier on nearly every bin of its windows, so few carriers keep clear
+// sidebands of their own; the noise's shape then comes from the pooled fit (white + 1/f
+// over every clear bin). Before it, those carriers kept a shape factor of 1: with a 10 Hz
+// corner their sigmas were ~1.3x too small (and with the default 2 Hz corner chi2/dof
+// was 1.03-1.05 on fault-free data).
+TEST(Response, NoiseShapeHoldsOnADensePlanUnderOneOverFNoise) {
+  const Layout nominal = helmet_preset("adult32");
+  const Layout truth = perturb_layout(nominal, 0.004, 0.1, 5);
+  PlanOptions po;  // the demo's targets
+  po.target_position = 30e-6;
+  const PlanResult plan = plan_drives(nominal, po);
+  RecordingSimOptions o;
+  o.program = plan.schedule;
+  o.corner_frequency = 10.0;
+  o.ambient = "shielded";
+  o.seed = 12;
+  const SimulatedRecording rec = simulate_recording(truth, o);
+  const CouplingSet C = demodulate(rec.info, rec.samples);
+  const BandZ z = band_z(C, truth, 40.0);
+  for (int b = 0; b < 2; ++b) {
+    std::printf("[ noise shape ] plan, carriers %s 40 Hz: z rms %.3f over %d entries\n", b ? "above" : "below",
+                z.rms(b), z.n[b]);
+    EXPECT_GE(z.rms(b), 0.93);  // own-sideband shapes alone: 1.12 below 40 Hz
+    EXPECT_LE(z.rms(b), 1.07);
+  }
+}
+
+// Where a receiver's phases do not show its low-pass (one near the top of the band), the
+// estimate must not claim it is flat: the cut-offs the phases allow are bounded, the
+// joint solve estimates that receiver's gain curvature under the bound, and the demodulator
+// says so. Synthetic phases of a 190 Hz low-pass at a precision that leaves it undetected.
+TEST(Response, AnUndetectedLowPassIsBoundedNotExcluded) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> g;
+  const char* const kIds[4] = {"R0", "R1", "R2", "R3"};
+  int undetected = 0, covered = 0;
+  for (int draw = 0; draw < 20; ++draw) {
+    std::map<std::string, std::map<double, PhaseSums>> data;
+    const double tau = 1.2e-3, fc = 190;
+    for (int r = 0; r < 4; ++r)
+      for (double f : {18.0, 22.0, 42.0, 54.0, 78.0, 90.0}) {
+        const double lag = 2 * kPi * f * tau + (r == 0 ? std::atan(f / fc) : 0.0);
+        for (int k = 0; k < 20; ++k) {
+          const double c = (k % 2 ? 1 : -1) * 2e-10, s = r == 0 ? 4e-12 : 2e-13;
+          data[kIds[r]][f].add(c * std::cos(lag) + s * g(rng), c * std::sin(lag) + s * g(rng),
+                                               1 / (s * s));
+        }
+      }
+    const ResponseEstimate e = estimate_response(data, 1e-3, 2000);
+    const ReceiverResponse& rr = e.receivers.at("R0");
+    if (rr.nu > 0) continue;
+    ++undetected;
+    EXPECT_EQ(rr.identified, "delay (no low-pass detected)");
+    EXPECT_EQ(rr.gain_curvature_std(), 0.0);  // nothing added to the couplings' variances
+    covered += rr.nu_bound >= 1 / fc;
+    EXPECT_DOUBLE_EQ(rr.gain_curvature_bound(), 0.5 * rr.nu_bound * rr.nu_bound);
+    EXPECT_GT(e.to_json()["R0"].value("bandwidth_bound_hz", 0.0), 0.0);
+    // The flat, precise receivers: a bound far above the band, or a detected low-pass.
+    for (int r = 1; r < 4; ++r) {
+      const ReceiverResponse& flat = e.receivers.at(kIds[r]);
+      if (flat.nu_bound > 0) {
+        EXPECT_LT(flat.nu_bound, 1 / 400.0) << r;
+      }
+    }
+  }
+  std::printf("[ response ] 190 Hz low-pass undetected in %d of 20 draws; bound below 190 Hz in %d of them\n",
+              undetected, covered);
+  EXPECT_GE(undetected, 5);  // the test is about the undetected case
+  EXPECT_GE(covered, undetected - 1);
+}
+
+// End to end: 16 sensors, tdm (a quarter of each span per coil, so weaker phases), every
+// receiver behind a 170-200 Hz low-pass. Some low-passes go undetected (the phase of
+// one near the top of the band is almost a delay) yet their gains at 90 Hz are 10-13 %
+// off. With the bound, the joint solve estimates those receivers' gain curvature: the
+// positions stay close to the same helmets with flat receivers (1.42 x before the bound,
+// in the CLI runs of this change).
+TEST(Response, UndetectedLowPassesNearTheTopOfTheBandDoNotSpoilThePositions) {
+  double s_lp = 0, s_flat = 0;
+  for (std::uint64_t seed : {1, 2, 3, 4}) {
+    const Layout nominal = helmet_preset("adult16");
+    const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 40 + seed);
+    double rms[2];
+    for (int lp = 0; lp < 2; ++lp) {
+      RecordingSimOptions o;
+      o.protocol = "tdm";
+      o.ambient = "shielded";
+      o.seed = 10 + seed;
+      o.delay = 1.2e-3;
+      o.bandwidth_lo = lp ? 170 : 0;
+      o.bandwidth_hi = lp ? 200 : 0;
+      const SimulatedRecording rec = simulate_recording(truth, o);
+      const PosesFile P = localize(nominal, demodulate(rec.info, rec.samples));
+      rms[lp] = shape_error(P.sensors, truth).rms_position;
+    }
+    std::printf("[ response ] tdm 16, seed %lu: flat %.1f um, 170-200 Hz %.1f um\n", seed, rms[0] * 1e6, rms[1] * 1e6);
+    s_flat += rms[0] * rms[0];
+    s_lp += rms[1] * rms[1];
+  }
+  std::printf("[ response ] RMS over the draws, low-passes / flat: %.2f\n", std::sqrt(s_lp / s_flat));
+  EXPECT_LE(std::sqrt(s_lp / s_flat), 1.3);
 }

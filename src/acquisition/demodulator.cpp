@@ -54,28 +54,72 @@ void DemodOptions::validate() const {
 
 // The noise's spectral shape at each carrier: (x_s^T e)^2 summed over sidebands against its
 // white-noise expectation s^2 x_s^T (I - H) x_s.
+// The noise's spectral shape relative to the residuals' broadband variance s^2, from the
+// residual's projections on sidebands clear of every regressor. Per carrier: the ratio of
+// its own sidebands' power to its expectation; pooled over every sideband: white plus 1/f,
+// alpha + beta / f, fitted to the ratios. A carrier's factor leans on its own ratio as far
+// as that is measured (kOwnTerms terms: a ratio of N terms has a relative std of
+// sqrt(2 / N)) and on the pooled fit otherwise. Dense carrier grids (`opmloc plan`) leave
+// most carriers no clear sideband of their own: with only their own ratio they kept a
+// factor of 1, and 1/f noise (2 Hz corner) left chi2/dof at 1.03-1.05.
 struct Demodulator::NoiseShape {
-  std::map<double, std::pair<double, double>> sums;
+  struct Own {
+    double proj2 = 0, expect = 0;
+    long terms = 0;
+  };
+  std::map<double, Own> sums;
+  // Unweighted least squares of each term's ratio on (1, 1 / f_sideband).
+  Eigen::Matrix2d AtA = Eigen::Matrix2d::Zero();
+  Eigen::Vector2d Atb = Eigen::Vector2d::Zero();
+  Eigen::Vector2d pooled = Eigen::Vector2d(1.0, 0.0);
+  double lo_ = HUGE_VAL, hi_ = 0;  // Hz, the probes' range
   // With `record`, the terms are kept in order (a span fitted on another thread) and
   // added later by replay(), in span order: the sums do not depend on the threads.
   bool record = false;
-  std::vector<std::array<double, 3>> terms;  // (carrier, projection^2, expectation)
-  void add(double f, double proj2, double expect) {
+  std::vector<std::array<double, 4>> terms;  // (carrier, sideband, projection^2, expectation)
+  void add(double f, double side, double proj2, double expect) {
     if (record) {
-      terms.push_back({f, proj2, expect});
+      terms.push_back({f, side, proj2, expect});
       return;
     }
-    auto& s = sums[f];
-    s.first += proj2;
-    s.second += expect;
+    if (f > 0) {  // a carrier's own sideband (0: a probe of the band)
+      auto& s = sums[f];
+      s.proj2 += proj2;
+      s.expect += expect;
+      ++s.terms;
+    }
+    if (!(expect > 0) || !(side > 0)) return;
+    lo_ = std::min(lo_, side);
+    hi_ = std::max(hi_, side);
+    const Eigen::Vector2d a(1.0, 1.0 / side);
+    AtA += a * a.transpose();
+    Atb += a * (proj2 / expect);
   }
   void replay(const NoiseShape& o) {
-    for (const auto& t : o.terms) add(t[0], t[1], t[2]);
+    for (const auto& t : o.terms) add(t[0], t[1], t[2], t[3]);
+  }
+  // The pooled fit: white plus 1/f where the probes spread over 1 / f (their largest 1 / f
+  // at least 1.5 x their smallest), white alone otherwise. `lo_`, `hi_`: the probes'
+  // frequency range; the model is not extrapolated beyond it (a carrier outside takes the
+  // model at the nearest end).
+  void finish() {
+    constexpr double kMinPooledTerms = 100, kMinSpread = 1.5;
+    pooled = Eigen::Vector2d(1.0, 0.0);
+    if (AtA(0, 0) < kMinPooledTerms) return;
+    if (hi_ >= kMinSpread * lo_)
+      pooled = AtA.ldlt().solve(Atb);
+    else
+      pooled = Eigen::Vector2d(Atb(0) / AtA(0, 0), 0.0);
   }
   double factor(double f) const {
+    constexpr double kOwnTerms = 2000;
+    const double at = std::clamp(f, lo_, std::max(lo_, hi_));
+    const double model = f > 0 && hi_ > 0 ? pooled(0) + pooled(1) / at : 1.0;
     const auto it = sums.find(f);
-    if (it == sums.end() || !(it->second.second > 0)) return 1.0;
-    return std::clamp(it->second.first / it->second.second, kMinShape, kMaxShape);
+    const bool has_own = it != sums.end() && it->second.expect > 0;
+    const double own = has_own ? it->second.proj2 / it->second.expect : model;
+    const double w = has_own ? it->second.terms / (it->second.terms + kOwnTerms) : 0.0;
+    return std::clamp(w * own + (1 - w) * model, kMinShape, kMaxShape);
   }
 };
 
@@ -91,6 +135,7 @@ struct Demodulator::Design {
   Eigen::MatrixXd Xs, XstX;
   Eigen::VectorXd expect;
   std::vector<double> side_target;  // per sideband column: the carrier it measures
+  std::vector<double> side_freq;    // per sideband column: its own frequency (Hz)
   std::vector<const Drive*> others;  // drives of other spans active in [a, b): nuisance columns
   int others_col0 = 0, base = 0;     // first column of the others, of the drift polynomial
   bool ok = false;
@@ -229,6 +274,28 @@ void Demodulator::fill_design(Design* d, const std::vector<size_t>& targets) con
 
 // Sidebands of every target carrier, clear of every regressor frequency: what the
 // residual's spectrum is near each carrier (the identification pass's noise shape).
+// Probes of the noise's shape for the pooled fit alone (carrier 0): every bin of the
+// window from 3 bins up to 1.5 x the highest carrier (at most 0.4 fs) clear of every
+// regressor, of every line multiple and of the sidebands already taken. Dense carrier
+// grids leave few sidebands of their own (3 frequencies on the demo's plan).
+void Demodulator::add_band_probes(Design& d, const std::set<double>& taken, double df, std::vector<double>* sf) const {
+  double fmax = 0;
+  for (const auto& fv : d.freq)
+    for (double f : fv) fmax = std::max(fmax, f);
+  const double hi = std::min(1.5 * fmax, 0.4 * info_.sample_rate);
+  for (double s = 3 * df; s <= hi; s += df) {
+    bool clear = std::abs(s - line_ * std::round(s / line_)) > 1.5 * df;
+    for (double t : taken) clear = clear && std::abs(s - t) > 1.5 * df;
+    for (double t : *sf) clear = clear && std::abs(s - t) > 0.5 * df;
+    if (!clear) continue;
+    sf->push_back(s);
+    for (int k = 0; k < 2; ++k) {
+      d.side_target.push_back(0.0);
+      d.side_freq.push_back(s);
+    }
+  }
+}
+
 void Demodulator::add_sidebands(Design* d) const {
   const double fs = info_.sample_rate;
   const long N = static_cast<long>(d->rows.size());
@@ -248,7 +315,10 @@ void Demodulator::add_sidebands(Design* d) const {
         sf.push_back(s);
         d->side_target.push_back(f);
         d->side_target.push_back(f);
+        d->side_freq.push_back(s);
+        d->side_freq.push_back(s);
       }
+  add_band_probes(*d, taken, df, &sf);
   d->Xs.resize(N, 2 * sf.size());
   for (long i = 0; i < N; ++i)
     for (size_t k = 0; k < sf.size(); ++k) {
@@ -360,7 +430,8 @@ std::vector<Demodulator::ChannelFit> Demodulator::fit_channels(const Design& d, 
     f.ok = f.beta.allFinite() && std::isfinite(f.s2) && f.s2 > 0;
     if (acc && f.ok && excluded[k].empty() && XsY.cols() > 0) {
       const Eigen::VectorXd proj = XsY.col(k) - d.XstX * f.beta;
-      for (int q = 0; q < proj.size(); ++q) acc->add(d.side_target[q], proj(q) * proj(q), f.s2 * d.expect(q));
+      for (int q = 0; q < proj.size(); ++q)
+        acc->add(d.side_target[q], d.side_freq[q], proj(q) * proj(q), f.s2 * d.expect(q));
     }
   }
   return fits;
@@ -509,11 +580,45 @@ std::vector<Measurement> Demodulator::interval(long a, long b, const std::vector
   return out;
 }
 
+namespace {
+
+// The groups the identification pass fits: every step-th (at most `count`), then each
+// group that drives a carrier none of those drives, so that every carrier's noise shape
+// and phase is measured. (A plain stride aliases with the protocols' alternation: on 64
+// sensors a step of 2 kept only the {18, 42, 78} Hz spans, the other carriers kept a
+// shape factor of 1, and 1/f noise then left chi2/dof at 1.024-1.026 instead of 1.01.)
+std::vector<size_t> probe_groups(const RecordingInfo& info, const std::vector<std::vector<size_t>>& groups, int count) {
+  const size_t step = std::max<size_t>(1, groups.size() / static_cast<size_t>(count));
+  std::vector<bool> take(groups.size(), false);
+  std::set<double> covered;
+  const auto carriers = [&](size_t g) {
+    std::set<double> f;
+    for (size_t k : groups[g])
+      for (const Drive& d : info.schedule[k].drives)
+        if (d.frequency > 0) f.insert(d.frequency);
+    return f;
+  };
+  for (size_t g = 0; g < groups.size(); g += step) {
+    take[g] = true;
+    for (double f : carriers(g)) covered.insert(f);
+  }
+  for (size_t g = 0; g < groups.size(); ++g) {
+    if (take[g]) continue;
+    for (double f : carriers(g))
+      if (covered.insert(f).second) take[g] = true;
+  }
+  std::vector<size_t> out;
+  for (size_t g = 0; g < groups.size(); ++g)
+    if (take[g]) out.push_back(g);
+  return out;
+}
+
+}  // namespace
+
 void Demodulator::identify(DemodReport* rep) {
   const auto groups = simultaneous_spans(info_);
   const double fs = info_.sample_rate;
   const long settle = std::lround(opt_.probe_settle_ms * 1e-3 * fs);
-  const size_t step = std::max<size_t>(1, groups.size() / static_cast<size_t>(opt_.probe_groups));
   // The probe slices (spans, or a few one-second slices of a long emission), fitted on
   // every core; their phases and noise terms are then summed in slice order.
   struct Slice {
@@ -521,7 +626,7 @@ void Demodulator::identify(DemodReport* rep) {
     long a, b;
   };
   std::vector<Slice> slices;
-  for (size_t g = 0; g < groups.size(); g += step) {
+  for (size_t g : probe_groups(info_, groups, opt_.probe_groups)) {
     const Span& s = info_.schedule[groups[g].front()];
     // Long continuous emissions: a few slices of one second.
     const long len = s.stop - s.start, slice = std::lround(fs);
@@ -544,6 +649,7 @@ void Demodulator::identify(DemodReport* rep) {
     acc.replay(terms[i]);
     for (const RawCoupling& r : raws[i]) add_phases(r, &phases);
   }
+  acc.finish();
   *noise_ = acc;
   if (!opt_.no_response) response_ = estimate_response(phases, opt_.delay_prior, info_.sample_rate);
   if (rep) {
@@ -722,6 +828,9 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
                                  rep.carrier_inflation, opt.max_carrier_inflation, settle * 1e3 / info.sample_rate),
                        opt, &rep);
   if (!opt.no_response) {
+    // The final estimate supersedes the identification pass's: its warnings replace those.
+    for (const std::string& w : demod.response().warnings)
+      rep.warnings.erase(std::remove(rep.warnings.begin(), rep.warnings.end(), w), rep.warnings.end());
     demod.set_response(estimate_response(phases, opt.delay_prior, info.sample_rate));
     rep.response = demod.response().summary;
     rep.warnings.insert(rep.warnings.end(), demod.response().warnings.begin(), demod.response().warnings.end());

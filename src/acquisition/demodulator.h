@@ -27,6 +27,7 @@
 
 #include <functional>
 #include <map>
+#include <set>
 #include <memory>
 #include <string>
 #include <vector>
@@ -136,6 +137,7 @@ class Demodulator {
   void design_columns(Design* d, const std::vector<size_t>& targets, long settle, std::vector<long>* edges) const;
   void fill_design(Design* d, const std::vector<size_t>& targets) const;
   void add_sidebands(Design* d) const;
+  void add_band_probes(Design& d, const std::set<double>& taken, double df, std::vector<double>* sf) const;
   static double carrier_inflation(const Design& d);
   std::vector<RawCoupling> fit(const Design& d, const std::vector<size_t>& targets, long settle,
                                DemodReport* report, NoiseShape* accumulate) const;

@@ -167,17 +167,40 @@ double receiver_chi2(const std::vector<Obs>& obs, int r, double tau, double nu, 
   return chi;
 }
 
-// chi^2 of one receiver with no low-pass and its delay re-fitted (tau_c held): the
-// linear weighted least squares of delta under its prior.
-double chi2_without_lowpass(const std::vector<Obs>& obs, int r, double tau, double delay_prior) {
+// chi^2 of one receiver with the low-pass held at nu and its delay re-fitted (tau_c
+// held): the linear weighted least squares of delta under its prior.
+double chi2_at_nu(const std::vector<Obs>& obs, int r, double tau, double nu, double delay_prior) {
   double a = 1.0 / (delay_prior * delay_prior), b = 0;
   for (const Obs& o : obs) {
     if (o.receiver != r) continue;
-    const double d = wrap_half(kPi2 * o.f * tau - o.phase);
+    const double d = wrap_half(kPi2 * o.f * tau + std::atan(o.f * nu) - o.phase);
     a += o.precision * (kPi2 * o.f) * (kPi2 * o.f);
     b -= o.precision * (kPi2 * o.f) * d;
   }
-  return receiver_chi2(obs, r, tau, 0.0, b / a, delay_prior);
+  return receiver_chi2(obs, r, tau, nu, b / a, delay_prior);
+}
+
+double chi2_without_lowpass(const std::vector<Obs>& obs, int r, double tau, double delay_prior) {
+  return chi2_at_nu(obs, r, tau, 0.0, delay_prior);
+}
+
+// For a receiver whose low-pass was not detected: the largest 1 / fc its phases still
+// allow, i.e. whose profile chi^2 (delay re-fitted) is within kLowpassDetection of the
+// best over a geometric grid of cut-offs from 5 kHz down to kLowestBound Hz (then 1 /
+// kLowestBound: nothing excluded). Not detecting a low-pass is not the same as excluding
+// one: near the top of the band its phase is almost a delay, yet its gain at the highest
+// carrier is 1 - |H| off (10-13 % at 90 Hz for 170-200 Hz cut-offs on 16 sensors, tdm).
+double undetected_nu_bound(const std::vector<Obs>& obs, int r, double tau, double delay_prior) {
+  constexpr double kLowestBound = 10.0, kStep = 0.97;
+  std::vector<std::pair<double, double>> profile{{0.0, chi2_at_nu(obs, r, tau, 0.0, delay_prior)}};
+  for (double fc = 5000; fc >= kLowestBound; fc *= kStep)
+    profile.emplace_back(1.0 / fc, chi2_at_nu(obs, r, tau, 1.0 / fc, delay_prior));
+  double best = 1e300;
+  for (const auto& [nu, chi] : profile) best = std::min(best, chi);
+  double bound = 0;
+  for (const auto& [nu, chi] : profile)
+    if (chi <= best + kLowpassDetection) bound = nu;
+  return bound;
 }
 
 // Covariance of (tau_c, nu_r, delta_r) from (J^T J)^-1, held parameters left out.
@@ -238,6 +261,11 @@ Json ResponseEstimate::to_json() const {
     e["bandwidth_std_hz"] = r.nu > 0 ? r.nu_std / (r.nu * r.nu) : 0.0;
     e["common_delay_s"] = common_delay;
     e["gain_curvature_std"] = r.gain_curvature_std();
+    // bandwidth_bound_hz: no low-pass detected, yet none with a higher cut-off excluded.
+    if (r.nu_bound > 0) {
+      e["bandwidth_bound_hz"] = 1.0 / r.nu_bound;
+      e["gain_curvature_bound"] = r.gain_curvature_bound();
+    }
     j[id] = e;
   }
   return j;
@@ -296,6 +324,31 @@ ReceiverResponse receiver_response(const PhaseData& d, int r, double tau, const 
   return rr;
 }
 
+// Receivers whose phases neither show nor exclude a low-pass that would cost more than
+// kUndetectedWarning of gain at the highest carrier: said once, with the worst case.
+void warn_undetected(const PhaseData& d, ResponseEstimate* out) {
+  constexpr double kUndetectedWarning = 0.02;
+  const double fmax = d.all_f.empty() ? 0.0 : *d.all_f.rbegin();
+  int count = 0;
+  const ReceiverResponse* worst = nullptr;
+  std::string worst_id;
+  for (const auto& [id, rr] : out->receivers) {
+    if (rr.nu_bound <= 0 || 1.0 - 1.0 / std::sqrt(1.0 + std::pow(fmax * rr.nu_bound, 2)) < kUndetectedWarning) continue;
+    ++count;
+    if (!worst || rr.nu_bound > worst->nu_bound) {
+      worst = &rr;
+      worst_id = id;
+    }
+  }
+  if (count == 0) return;
+  const double loss = 1.0 - 1.0 / std::sqrt(1.0 + std::pow(fmax * worst->nu_bound, 2));
+  out->warnings.push_back(strformat(
+      "%d receiver(s) with no low-pass detected whose phases do not exclude one (%s: cut-offs down to %.0f Hz, up to "
+      "%.0f %% of gain at %.0f Hz); each one's gain curvature is left to the joint solve "
+      "(receivers.<id>.bandwidth_bound_hz, gain_curvature_bound); drives spread wider over the band would identify them",
+      count, worst_id.c_str(), 1.0 / worst->nu_bound, 100 * loss, fmax));
+}
+
 void summarise(const PhaseData& d, bool one_frequency, int detected, int bad, ResponseEstimate* out) {
   if (one_frequency) {
     out->summary = strformat("one drive frequency: bandwidth and delay cannot be separated; the phase is "
@@ -310,6 +363,7 @@ void summarise(const PhaseData& d, bool one_frequency, int detected, int bad, Re
                              "receivers, %zu drive frequencies",
                              1e3 * out->common_delay, 1e3 * stds[stds.size() / 2], detected, d.ids.size(), d.all_f.size());
   }
+  warn_undetected(d, out);
   if (bad > 0) {
     std::string names;
     int listed = 0;
@@ -339,6 +393,7 @@ ResponseEstimate estimate_response(const std::map<std::string, std::map<double, 
   std::vector<bool> lowpass(R, !one_frequency);
   for (int r = 0; r < R; ++r)
     if (d.nfreq[r] < 2) lowpass[r] = false;
+  const std::vector<bool> tested = lowpass;
   fit_phases(d.obs, delay_prior, one_frequency, lowpass, &tau, &nu, &delta);
   // A low-pass is kept where it is detected: the chi^2 without it (delay re-fitted) must be
   // worse by kLowpassDetection; otherwise the receiver is taken as flat (at zero cut-off the
@@ -359,7 +414,8 @@ ResponseEstimate estimate_response(const std::map<std::string, std::map<double, 
   out.common_delay_std = std::sqrt(std::max(0.0, C(0, 0)));
   int bad = 0, detected = 0;
   for (int r = 0; r < R; ++r) {
-    const ReceiverResponse rr = receiver_response(d, r, tau, nu, delta, lowpass[r], one_frequency, C, delay_prior, fs);
+    ReceiverResponse rr = receiver_response(d, r, tau, nu, delta, lowpass[r], one_frequency, C, delay_prior, fs);
+    if (tested[r] && !lowpass[r]) rr.nu_bound = undetected_nu_bound(d.obs, r, tau, delay_prior);
     detected += lowpass[r];
     bad += !rr.fits;
     out.receivers[d.ids[r]] = rr;

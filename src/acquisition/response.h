@@ -46,6 +46,9 @@ struct PhaseSums {
 struct ReceiverResponse {
   double delay = 0, delay_std = 0;  ///< s, tau_c + delta_r
   double nu = 0, nu_std = 0;        ///< s, 1 / fc (0: flat)
+  /// s: where no low-pass was detected (nu = 0) on several frequencies, the largest 1 / fc
+  /// the phases still allow (their profile chi^2 within the detection threshold); 0 else.
+  double nu_bound = 0;
   double chi2 = 0;
   int frequencies = 0;              ///< distinct drive frequencies seen
   bool fits = true;                 ///< phases consistent with the model
@@ -54,8 +57,15 @@ struct ReceiverResponse {
   double gain(double f) const;      ///< |H(f)|
   /// Std of the gain's curvature (Hz^-2): the gain at f is uncertain by f^2 times it, the
   /// same error at every coupling the receiver saw (nu sigma_nu, the first order of
-  /// ln |H| in nu). The joint solver estimates it (network_problem.h).
+  /// ln |H| in nu), included in the couplings' variances. The joint solver estimates it
+  /// (network_problem.h).
   double gain_curvature_std() const { return nu * nu_std; }
+  /// Without a detected low-pass (Hz^-2): nu_bound^2 / 2, the gain curvature -f^2 nu^2 / 2
+  /// of the strongest low-pass the phases do not exclude. A low-pass near the top of the
+  /// band has the phase of a delay but not its gain: the joint solver estimates each such
+  /// receiver's curvature under this prior std. Not in the couplings' variances (a common
+  /// error of the receiver, not noise of each coupling); 0 with a detected low-pass.
+  double gain_curvature_bound() const { return 0.5 * nu_bound * nu_bound; }
   double log_gain_var(double f) const;  ///< var(ln |H(f)|) = (f^2 gain_curvature_std)^2
 };
 

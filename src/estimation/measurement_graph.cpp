@@ -69,13 +69,20 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
       cnt += m.coupling.size();
     }
   const double unit_sigma = cnt > 0 ? std::max(1e-300, kUnitWeightFraction * std::sqrt(ss / cnt)) : 1.0;
+  // The curvature std the demodulator put into the couplings' variances, and the prior
+  // of each receiver's curvature: that std, or the bound of a low-pass not detected.
+  std::vector<double> included(layout.num_sensors(), 0.0);
   g.curvature_prior_.assign(layout.num_sensors(), 0.0);
+  const auto positive = [](const Json& o, const char* key) {
+    const auto c = o.find(key);
+    return c != o.end() && c->is_number() && std::isfinite(c->get<double>()) && c->get<double>() > 0 ? c->get<double>()
+                                                                                                    : 0.0;
+  };
   for (auto it = set.receivers.begin(); it != set.receivers.end(); ++it) {
     const auto r = layout.find(it.key());
     if (!r || !r->is_sensor() || !it.value().is_object()) continue;
-    const auto c = it.value().find("gain_curvature_std");
-    if (c != it.value().end() && c->is_number() && std::isfinite(c->get<double>()) && c->get<double>() > 0)
-      g.curvature_prior_[r->index] = c->get<double>();
+    included[r->index] = positive(it.value(), "gain_curvature_std");
+    g.curvature_prior_[r->index] = std::max(included[r->index], positive(it.value(), "gain_curvature_bound"));
   }
   for (size_t k = 0; k < set.measurements.size(); ++k) {
     if (!keep.empty() && !keep[k]) continue;
@@ -84,7 +91,7 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
       g.unit_weights_ = true;
       m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (unit_sigma * unit_sigma);
     }
-    remove_curvature_variance(&m, g.curvature_prior_, layout);
+    remove_curvature_variance(&m, included, layout);
     Edge e = make_edge(layout, m, mask);
     e.measurement = static_cast<int>(k);
     const auto& f = set.measurements[k].frequency;

@@ -66,8 +66,9 @@ class MeasurementGraph {
   /// The distinct drive frequencies (Hz) the edges' coils were demodulated at.
   const std::vector<double>& frequencies() const { return frequencies_; }
   /// Per sensor: the prior std (Hz^-2) of its gain curvature from the demodulator's
-  /// response fit (couplings "receivers.<id>.gain_curvature_std"; 0: none). The edges'
-  /// noise excludes that part: the joint problem estimates it instead.
+  /// response fit (couplings "receivers.<id>.gain_curvature_std", or where no low-pass was
+  /// detected "gain_curvature_bound"; 0: none). The edges' noise excludes the part the
+  /// couplings' variances hold (gain_curvature_std): the joint problem estimates it instead.
   const std::vector<double>& receiver_curvature_prior() const { return curvature_prior_; }
   int frequency_index(double f);  ///< adds it when new
 
