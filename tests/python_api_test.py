@@ -123,6 +123,20 @@ class Commands(unittest.TestCase):
     def setUp(self):
         self.tmp = tempfile.mkdtemp()
 
+    def test_short_spans_are_refused_unless_allowed_and_then_warned(self):
+        with self.assertRaisesRegex(opmloc.InputError, "cycle"):
+            opmloc.simulate(TRUE, duration_per_source=0.05)
+        x, info = opmloc.simulate(TRUE, duration_per_source=0.05, allow_short_spans=True, seed=3)
+        with self.assertRaisesRegex(opmloc.InputError, "lengthen the spans"):
+            opmloc.demodulate(x, info)
+        import warnings
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            c = opmloc.demodulate(x, info, allow_short_spans=True)
+        self.assertGreater(len(c["source"]), 0)
+        self.assertTrue(any("short" in str(w.message) or "cycle" in str(w.message) for w in caught),
+                        [str(w.message) for w in caught])
+
     def test_schedule_plays_one_span_per_source_and_writes_its_files(self):
         out = os.path.join(self.tmp, "s.json")
         s = opmloc.schedule(NOMINAL, protocol="tdm", duration_per_source=0.3, output=out,

@@ -503,7 +503,8 @@ def crb(layout, *, noise_density=200e-15, window=1.0, max_distance=0.20, calibra
 
 @_input_errors
 def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_source=0.5, seed=1,
-             noise_density=200e-15, sample_rate=2000.0, zone=0.20, motion=None, duration=None, verbose=None):
+             noise_density=200e-15, sample_rate=2000.0, zone=0.20, motion=None, duration=None,
+             allow_short_spans=False, verbose=None):
     """Simulated recording of the emission protocol on `layout` taken as truth (``opmloc simulate``).
 
     Parameters
@@ -529,6 +530,10 @@ def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_sourc
         fixed sources and head coils then emit continuously.
     duration : float or None
         Total duration (s) with `motion` (default 10 s).
+    allow_short_spans : bool
+        Record spans too short for their carriers (refused by default), as a recording
+        made by another tool may hold them; ``demodulate`` then refuses them unless told
+        otherwise.
     verbose : bool | str | int | None
         Verbosity, as in MNE: progress of the simulation on stderr.
 
@@ -557,7 +562,8 @@ def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_sourc
                                        _seed(seed), _number(noise_density, "noise_density"),
                                        _number(sample_rate, "sample_rate"), _number(zone, "zone"),
                                        _text(motion or "", "motion"),
-                                       0.0 if duration is None else _number(duration, "duration"), bar.callback())
+                                       0.0 if duration is None else _number(duration, "duration"), bar.callback(),
+                                       bool(allow_short_spans))
     return samples, json.loads(info)
 
 
@@ -674,7 +680,7 @@ def schedule(layout, *, protocol="fdm", ambient="none", duration_per_source=0.5,
 
 
 @_input_errors
-def demodulate(samples, info, *, verbose=None):
+def demodulate(samples, info, *, allow_short_spans=False, verbose=None):
     """Couplings from a recording's samples and description (``opmloc demodulate``).
 
     For any mne.io.Raw (a FIF file) use ``opmloc.mne.demodulate(raw, layout, schedule)``.
@@ -686,6 +692,10 @@ def demodulate(samples, info, *, verbose=None):
         are refused.
     info : dict
         The recording's description, as ``simulate()`` returns it (recording.json).
+    allow_short_spans : bool
+        Demodulate spans too short for their carriers (refused by default: their
+        amplitudes cannot be told from the drift, ``opmloc demodulate
+        --allow-short-spans``) with a warning instead.
     verbose : bool | str | int | None
         Verbosity, as in MNE: progress on stderr.
 
@@ -711,8 +721,17 @@ def demodulate(samples, info, *, verbose=None):
     if not isinstance(info, dict):
         raise InputError(f"info: expected the recording's dict (as simulate() returns), got {type(info).__name__}")
     with _Progress("demodulate", verbose) as bar:
-        doc = _core.demodulate(x, json.dumps(info, default=_np_default), bar.callback())
+        doc, notes = _core.demodulate(x, json.dumps(info, default=_np_default), bar.callback(),
+                                      bool(allow_short_spans))
+    _warn_all(notes)
     return _couplings_arrays(json.loads(doc))
+
+
+def _warn_all(notes):
+    """The demodulator's warnings (what the CLI prints as ``warning: ...``) as Python warnings."""
+    import warnings
+    for n in notes:
+        warnings.warn(n, RuntimeWarning, stacklevel=3)
 
 
 @_input_errors

@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-from . import InputError, _couplings_arrays, _document, _input_errors
+from . import InputError, _couplings_arrays, _document, _input_errors, _warn_all
 from . import _core
 
 __all__ = ["make_info", "apply_poses", "demodulate", "COIL_TYPES", "InputError", "clean"]
@@ -358,7 +358,7 @@ def apply_poses(inst, poses, layout=None):
 
 
 @_input_errors
-def demodulate(raw, layout, schedule, *, trigger=None, t0=None):
+def demodulate(raw, layout, schedule, *, trigger=None, t0=None, allow_short_spans=False):
     """Couplings from any mne.io.Raw recorded while the schedule played.
 
     The layout's channels are picked by name; time 0 is the trigger channel's first
@@ -377,6 +377,9 @@ def demodulate(raw, layout, schedule, *, trigger=None, t0=None):
         Name of the trigger channel (e.g. ``"STI101"``).
     t0 : float | None
         Time 0 in seconds after the first sample, instead of a trigger.
+    allow_short_spans : bool
+        Demodulate spans too short for their carriers (refused by default) with a
+        warning instead, as ``opmloc demodulate --allow-short-spans``.
 
     Returns
     -------
@@ -396,9 +399,11 @@ def demodulate(raw, layout, schedule, *, trigger=None, t0=None):
     if trigger is None and t0 is None:
         raise InputError("demodulate: give trigger= (a channel name) or t0= (seconds): where time 0 of the schedule is")
     data = np.ascontiguousarray(raw.get_data().T, dtype=float)
-    doc = _core.demodulate_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
+    doc, notes = _core.demodulate_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
                                   _document(schedule, "schedule"), str(trigger or ""),
-                                  float("nan") if t0 is None else float(t0), float(raw.info.get("line_freq") or 0.0))
+                                  float("nan") if t0 is None else float(t0), float(raw.info.get("line_freq") or 0.0),
+                                  bool(allow_short_spans))
+    _warn_all(notes)
     return _couplings_arrays(json.loads(doc))
 
 

@@ -103,8 +103,9 @@ std::string crb_(const std::string& layout, double rho, double window, double ma
 py::tuple simulate_(const std::string& layout, const std::string& protocol,
                     const std::string& ambient, double duration_per_source, std::uint64_t seed,
                     double noise_density, double sample_rate, double zone, const std::string& motion,
-                    double duration, const py::object& progress) {
+                    double duration, const py::object& progress, bool allow_short_spans) {
   RecordingSimOptions o;
+  o.allow_short_spans = allow_short_spans;
   o.protocol = protocol;
   o.ambient = ambient;
   o.duration_per_source = duration_per_source;
@@ -134,8 +135,9 @@ py::tuple simulate_(const std::string& layout, const std::string& protocol,
   return py::make_tuple(a, recording_to_json(r.info).dump());
 }
 
-std::string demodulate_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
-                        const std::string& info_json, const py::object& progress) {
+// (couplings document, the demodulator's warnings).
+py::tuple demodulate_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
+                      const std::string& info_json, const py::object& progress, bool allow_short_spans) {
   const RecordingInfo info = recording_from_json(parse(info_json, "info"), "info");
   if (samples.ndim() != 2 || samples.shape(0) != info.samples ||
       samples.shape(1) != static_cast<long>(info.channels.size()))
@@ -144,12 +146,14 @@ std::string demodulate_(py::array_t<double, py::array::c_style | py::array::forc
   std::vector<double> y(samples.data(), samples.data() + samples.size());
   DemodOptions d;
   d.progress = progress_of(progress);
+  d.allow_short_spans = allow_short_spans;
   CouplingSet C;
+  DemodReport rep;
   {
     py::gil_scoped_release release;
-    C = demodulate(info, y, d);
+    C = demodulate(info, y, d, &rep);
   }
-  return couplings_to_json(C).dump();
+  return py::make_tuple(couplings_to_json(C).dump(), rep.warnings);
 }
 
 py::array_t<double> samples_array(const std::vector<double>& d, long rows, long cols) {
@@ -207,13 +211,19 @@ struct VendorInput {
 };
 
 // Any vendor's samples (e.g. an mne.io.Raw's get_data().T) with their channel names.
-std::string demodulate_vendor_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
-                               const std::vector<std::string>& names, double sample_rate, const std::string& layout,
-                               const std::string& schedule, const std::string& trigger, double t0, double line_frequency) {
+// (couplings document, the demodulator's warnings).
+py::tuple demodulate_vendor_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
+                             const std::vector<std::string>& names, double sample_rate, const std::string& layout,
+                             const std::string& schedule, const std::string& trigger, double t0, double line_frequency,
+                             bool allow_short_spans) {
   const VendorInput in(samples, names, sample_rate, layout, schedule, trigger, t0, line_frequency);
   std::vector<double> picked;
   const RecordingInfo info = vendor_recording(in.v, in.L, in.S, in.o, "raw", "schedule", &picked);
-  return couplings_to_json(demodulate(info, picked, DemodOptions{}, nullptr, &in.L)).dump();
+  DemodOptions d;
+  d.allow_short_spans = allow_short_spans;
+  DemodReport rep;
+  const CouplingSet C = demodulate(info, picked, d, &rep, &in.L);
+  return py::make_tuple(couplings_to_json(C).dump(), rep.warnings);
 }
 
 // A built-in helmet (as `opmloc layout`): (nominal document, true document).
