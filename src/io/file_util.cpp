@@ -3,6 +3,7 @@
 
 #include <fcntl.h>
 #include <pthread.h>
+#include <semaphore.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -19,6 +20,7 @@
 #include <mutex>
 #include <random>
 #include <set>
+#include <thread>
 
 #include "io/json_util.h"
 
@@ -87,11 +89,35 @@ void release_temporary(int slot) {
   if (slot >= 0) g_tmp_used[slot].store(0);
 }
 
-extern "C" void remove_temporaries_and_die(int sig) {
+// Creating a temporary and registering it happen under this mutex, and the cleanup takes
+// it: no temporary exists that the cleanup does not know. The signal handler itself only
+// wakes the cleanup thread (sem_post is async-signal-safe; a mutex is not), because the
+// signal may land on any thread (OpenBLAS's are created before main and do not block it),
+// and blocking the signal on the writing thread alone left a window in which another
+// thread ran the cleanup between the temporary's creation and its registration.
+std::mutex g_tmp_mutex;
+sem_t g_signal_sem;
+std::atomic<int> g_signal{0};
+
+extern "C" void wake_cleanup(int sig) {
+  int none = 0;
+  if (g_signal.compare_exchange_strong(none, sig)) ::sem_post(&g_signal_sem);
+}
+
+void cleanup_thread() {
+  while (::sem_wait(&g_signal_sem) != 0) {
+  }
+  std::lock_guard<std::mutex> lock(g_tmp_mutex);  // held until the process ends
   for (int k = 0; k < kTmpSlots; ++k)
     if (g_tmp_used[k].load() == 1) ::unlink(g_tmp_path[k]);
+  const int sig = g_signal.load();
   std::signal(sig, SIG_DFL);
+  sigset_t one;
+  sigemptyset(&one);
+  sigaddset(&one, sig);
+  ::pthread_sigmask(SIG_UNBLOCK, &one, nullptr);
   std::raise(sig);
+  std::_Exit(128 + sig);  // not reached: the default action ends the process
 }
 
 // The file a path finally names: symbolic links followed (relative ones from their own
@@ -170,13 +196,18 @@ void release_input(const std::string& path) {
 }
 
 void remove_temporaries_on_signals() {
-  for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
-    struct sigaction sa;
-    std::memset(&sa, 0, sizeof sa);
-    sa.sa_handler = remove_temporaries_and_die;
-    sigemptyset(&sa.sa_mask);
-    ::sigaction(sig, &sa, nullptr);
-  }
+  static std::once_flag once;
+  std::call_once(once, [] {
+    ::sem_init(&g_signal_sem, 0, 0);
+    std::thread(cleanup_thread).detach();
+    for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
+      struct sigaction sa;
+      std::memset(&sa, 0, sizeof sa);
+      sa.sa_handler = wake_cleanup;
+      sigemptyset(&sa.sa_mask);
+      ::sigaction(sig, &sa, nullptr);
+    }
+  });
 }
 
 void write_text_file(const std::string& path, const std::string& content) { write_file_parts(path, {content}); }
@@ -193,17 +224,16 @@ void write_file_parts(const std::string& path, const std::vector<std::string_vie
   const std::filesystem::path t(target);
   const std::filesystem::path dir = t.has_parent_path() ? t.parent_path() : std::filesystem::path(".");
   std::string tmp;
-  // Created and registered with the cleanup signals held: a signal in between would leave
-  // a temporary the handler does not know.
-  sigset_t block, old;
-  sigemptyset(&block);
-  for (int sig : {SIGINT, SIGTERM, SIGHUP}) sigaddset(&block, sig);
-  ::pthread_sigmask(SIG_BLOCK, &block, &old);
-  const int fd = create_temporary(dir, &tmp);
-  const int create_errno = errno;
-  const int slot = fd >= 0 ? register_temporary(tmp) : -1;
-  ::pthread_sigmask(SIG_SETMASK, &old, nullptr);
-  errno = create_errno;
+  // Created and registered under the cleanup's mutex: a signal in between would otherwise
+  // leave a temporary the cleanup does not know.
+  int fd = -1, slot = -1;
+  {
+    std::lock_guard<std::mutex> lock(g_tmp_mutex);
+    fd = create_temporary(dir, &tmp);
+    const int create_errno = errno;
+    slot = fd >= 0 ? register_temporary(tmp) : -1;
+    errno = create_errno;
+  }
   if (fd < 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
   if (exists) ::fchmod(fd, st.st_mode & 07777);  // a replaced file keeps its mode
   const bool ok = write_parts(fd, parts);
