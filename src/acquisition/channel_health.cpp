@@ -27,45 +27,41 @@ namespace {
 
 constexpr double kFloorT = 1e-18;  // T: identical below this whatever the channel's scale
 
-// Calls f(n) for every sample of [0, samples) outside the sorted, disjoint `blind`.
-template <class F>
-void for_seen(long samples, const std::vector<std::pair<long, long>>& blind, F f) {
-  size_t b = 0;
-  for (long n = 0; n < samples; ++n) {
-    while (b < blind.size() && blind[b].second <= n) ++b;
-    if (b < blind.size() && n >= blind[b].first) {
-      n = blind[b].second - 1;
-      continue;
-    }
-    f(n);
-  }
-}
-
-}  // namespace
-
-ChannelRuns channel_runs(const std::vector<double>& y, long samples, int channels, int c,
-                         const std::vector<std::pair<long, long>>& blind, const ChannelHealthOptions& o) {
+// One channel's scan, fed sample by sample in time order (pass 1: extremes and mean;
+// pass 2, once `tol` is known: runs of identical samples). Every channel's scanner is fed
+// row by row, so that the row-major samples are read in their own order: two strided
+// passes per channel (a stride of the whole row) were 18 % of `demodulate` on 384 channels.
+struct RunScanner {
+  const std::vector<std::pair<long, long>>& blind;
+  const ChannelHealthOptions& o;
   ChannelRuns r;
-  auto at = [&](long n) { return y[static_cast<size_t>(n) * channels + c]; };
-  double amax = 0;
-  r.hi = -HUGE_VAL;
-  r.lo = HUGE_VAL;
-  for_seen(samples, blind, [&](long n) {
-    const double x = at(n);
+  size_t b = 0;  // the next blind interval
+  double amax = 0, tol = 0, v = 0;
+  long start = -1, last = -2;
+
+  RunScanner(const std::vector<std::pair<long, long>>& bl, const ChannelHealthOptions& op) : blind(bl), o(op) {
+    r.hi = -HUGE_VAL;
+    r.lo = HUGE_VAL;
+  }
+  bool seen(long n) {
+    while (b < blind.size() && blind[b].second <= n) ++b;
+    return !(b < blind.size() && n >= blind[b].first);
+  }
+  void first(long n, double x) {
+    if (!seen(n)) return;
     if (!std::isfinite(x)) return void(++r.unreadable);
     ++r.readable;
     r.hi = std::max(r.hi, x);
     r.lo = std::min(r.lo, x);
     r.mean += x;
     amax = std::max(amax, std::abs(x));
-  });
-  if (r.readable == 0) return r;
-  r.mean /= static_cast<double>(r.readable);
-  const double tol = std::max(kFloorT, o.identical * amax);
-  // Runs of identical consecutive readable samples (consecutive: no blind or NaN between).
-  long start = -1, last = -2;
-  double v = 0;
-  auto close_run = [&] {
+  }
+  void between() {
+    if (r.readable > 0) r.mean /= static_cast<double>(r.readable);
+    tol = std::max(kFloorT, o.identical * amax);
+    b = 0;
+  }
+  void close_run() {
     const long len = last - start + 1;
     if (start < 0 || len < 2) return;
     const bool top = v >= r.hi - tol || v <= r.lo + tol;
@@ -76,10 +72,10 @@ ChannelRuns channel_runs(const std::vector<double>& y, long samples, int channel
       r.flat_runs.push_back({start, last + 1, v});
       r.flat += len;
     }
-  };
-  for_seen(samples, blind, [&](long n) {
-    const double x = at(n);
-    if (!std::isfinite(x)) return;
+  }
+  // Runs of identical consecutive readable samples (consecutive: no blind or NaN between).
+  void second(long n, double x) {
+    if (r.readable == 0 || !seen(n) || !std::isfinite(x)) return;
     if (n == last + 1 && std::abs(x - v) <= tol) {
       last = n;
       return;
@@ -87,9 +83,45 @@ ChannelRuns channel_runs(const std::vector<double>& y, long samples, int channel
     close_run();
     start = last = n;
     v = x;
-  });
-  close_run();
-  return r;
+  }
+  ChannelRuns finish() {
+    if (r.readable > 0) close_run();
+    return std::move(r);
+  }
+};
+
+// Every channel of a [samples, channels] row-major array at once.
+std::vector<ChannelRuns> all_channel_runs(const std::vector<double>& y, long samples, int channels,
+                                          const std::vector<std::vector<std::pair<long, long>>>& blind,
+                                          const ChannelHealthOptions& o) {
+  std::vector<RunScanner> sc;
+  sc.reserve(channels);
+  for (int c = 0; c < channels; ++c) sc.emplace_back(blind[c], o);
+  for (long n = 0; n < samples; ++n) {
+    const double* row = y.data() + static_cast<size_t>(n) * channels;
+    for (int c = 0; c < channels; ++c) sc[c].first(n, row[c]);
+  }
+  for (auto& s : sc) s.between();
+  for (long n = 0; n < samples; ++n) {
+    const double* row = y.data() + static_cast<size_t>(n) * channels;
+    for (int c = 0; c < channels; ++c) sc[c].second(n, row[c]);
+  }
+  std::vector<ChannelRuns> out;
+  out.reserve(channels);
+  for (auto& s : sc) out.push_back(s.finish());
+  return out;
+}
+
+}  // namespace
+
+ChannelRuns channel_runs(const std::vector<double>& y, long samples, int channels, int c,
+                         const std::vector<std::pair<long, long>>& blind, const ChannelHealthOptions& o) {
+  RunScanner s(blind, o);
+  const auto at = [&](long n) { return y[static_cast<size_t>(n) * channels + c]; };
+  for (long n = 0; n < samples; ++n) s.first(n, at(n));
+  s.between();
+  for (long n = 0; n < samples; ++n) s.second(n, at(n));
+  return s.finish();
 }
 
 namespace {
@@ -195,10 +227,9 @@ ChannelHealth check_channel_health(const RecordingInfo& info, const std::vector<
   for (const SampleFlag& f : info.flags)
     if (f.kind == SampleFlagKind::kBlind && f.channel >= 0 && f.channel < C) blind[f.channel].push_back({f.start, f.stop});
   long dropouts = 0;
-  for (int c = 0; c < C; ++c) {
-    blind[c] = merged_intervals(std::move(blind[c]));
-    judge_channel(info, L, c, channel_runs(y, info.samples, C, c, blind[c], o), o, &h, &dropouts);
-  }
+  for (int c = 0; c < C; ++c) blind[c] = merged_intervals(std::move(blind[c]));
+  std::vector<ChannelRuns> runs = all_channel_runs(y, info.samples, C, blind, o);
+  for (int c = 0; c < C; ++c) judge_channel(info, L, c, std::move(runs[c]), o, &h, &dropouts);
   if (dropouts > 0)
     h.warnings.push_back(strformat("%ld samples in runs of identical samples (dropouts) left out", dropouts));
   return h;

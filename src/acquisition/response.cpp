@@ -190,8 +190,11 @@ double chi2_without_lowpass(const std::vector<Obs>& obs, int r, double tau, doub
 // kLowestBound: nothing excluded). Not detecting a low-pass is not the same as excluding
 // one: near the top of the band its phase is almost a delay, yet its gain at the highest
 // carrier is 1 - |H| off (10-13 % at 90 Hz for 170-200 Hz cut-offs on 16 sensors, tdm).
-double undetected_nu_bound(const std::vector<Obs>& obs, int r, double tau, double delay_prior) {
+double undetected_nu_bound(const std::vector<Obs>& all, int r, double tau, double delay_prior) {
   constexpr double kLowestBound = 10.0, kStep = 0.97;
+  std::vector<Obs> obs;  // this receiver's alone: the profile visits ~180 cut-offs
+  for (const Obs& o : all)
+    if (o.receiver == r) obs.push_back(o);
   std::vector<std::pair<double, double>> profile{{0.0, chi2_at_nu(obs, r, tau, 0.0, delay_prior)}};
   for (double fc = 5000; fc >= kLowestBound; fc *= kStep)
     profile.emplace_back(1.0 / fc, chi2_at_nu(obs, r, tau, 1.0 / fc, delay_prior));
