@@ -87,6 +87,26 @@ TEST(ChannelHealth, FlatZeroAxisIsDeadAndTheSensorsOtherAxesAreKept) {
   EXPECT_TRUE(P.sensors[4].ok());
 }
 
+// An axis that reads noise only (an open loop, a sensor off its resonance): not flat, so
+// the channel-health check passes it; its couplings carry no field, which the dead-channel
+// test finds after demodulation. The sensor keeps its other two axes and stays ok, and
+// nothing else is named.
+TEST(ChannelHealth, NoiseOnlyAxisIsDeadFromItsCouplingsAndTheOtherAxesAreKept) {
+  const Helmet h = helmet("adult16", 5);
+  const SimulatedRecording rec = record(h, 13, {"dead-axis:S006/1"});
+  const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
+  EXPECT_TRUE(C.diagnostics.empty()) << C.diagnostics.dump();  // nothing wrong with its samples
+  const PosesFile P = localize(h.nominal, C);
+  EXPECT_EQ(named(P), (std::set<std::string>{"dead_axis S006"}));
+  for (const auto& e : P.sensors) EXPECT_TRUE(e.ok()) << e.id;
+  const SimulatedRecording twin = record(h, 13, {});
+  const PosesFile clean = localize(h.nominal, demodulate(twin.info, twin.samples, DemodOptions{}, nullptr, &h.nominal));
+  EXPECT_TRUE(named(clean).empty());
+  const double others = rms_others(P, h.truth, "S006"), base = rms_others(clean, h.truth, "S006");
+  std::printf("[ raw faults ] noise-only axis: others %.1f um vs %.1f um without the fault\n", others * 1e6, base * 1e6);
+  EXPECT_LE(others, 1.3 * base);
+}
+
 TEST(ChannelHealth, ClipBelowTheRangeIsSaturatedAndOnlyThatChannelNamed) {
   const Helmet h = helmet("adult16", 4);
   const SimulatedRecording rec = record(h, 12, {"clip:S007/1/0.6nT"});
