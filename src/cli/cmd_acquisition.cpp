@@ -16,11 +16,11 @@ namespace opmloc::cli {
 namespace {
 
 void add_protocol_options(CLI::App* c, RecordingSimOptions* s, std::string* protocol, std::string* ambient,
-                          std::string* band) {
+                          std::string* band, const char* ambient_help) {
   c->add_option("--band", *band, "LO,HI Hz: keep every carrier outside this band (the brain band stays free of drives, "
                 "e.g. for continuous head tracking during a recording)");
   c->add_option("--protocol", *protocol, "tdm (one coil per slot + off slot), fdm (carriers), cdm (amplitude codes)")->capture_default_str();
-  c->add_option("--ambient", *ambient, "unshielded, shielded or none")->capture_default_str();
+  c->add_option("--ambient", *ambient, ambient_help)->capture_default_str();
   c->add_option("--duration-per-source", s->duration_per_source, "s of emission per source")->capture_default_str();
   c->add_option("--zone", s->zone_radius, "m, emission zone: receivers demodulated for each source")->capture_default_str();
   c->add_option("--sample-rate", s->sample_rate, "Hz")->capture_default_str();
@@ -60,7 +60,9 @@ Command register_simulate(CLI::App& app) {
   auto* c = app.add_subcommand("simulate", "simulate a recording (time series) of the emission protocol on a layout taken as truth");
   c->add_option("--layout", o->layout, "true layout (opmloc.layout/1)")->required();
   c->add_option("--output", o->output, "recording directory to write (samples.npy, recording.json, schedule.json)")->required();
-  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band);
+  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band,
+                       "unshielded, shielded or none: the ambient field rendered (drift, gradients, line and "
+                       "harmonics), the same for every protocol");
   c->add_option("--schedule", o->schedule, "play this drive program (opmloc.schedule/1, e.g. from `opmloc plan`: "
                                            "sources may emit at once) instead of the protocol; time 0 is the first sample");
   c->add_option("--seed", o->sim.seed, "random seed")->capture_default_str();
@@ -201,7 +203,10 @@ Command register_schedule(CLI::App& app) {
                                            "optionally, every coil's drive as samples for a DAQ");
   c->add_option("--layout", o->layout, "layout (opmloc.layout/1)")->required();
   c->add_option("--output", o->output, "schedule file to write")->required();
-  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band);
+  add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band,
+                       "unshielded, shielded or none: checked, and the same drive program for every value and "
+                       "protocol (the demodulator fits each span's line harmonics and drift, tdm keeps its off slot; "
+                       "`plan --ambient` keeps a guard at the line harmonics)");
   c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
   c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
   c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
