@@ -99,7 +99,20 @@ std::mutex g_tmp_mutex;
 sem_t g_signal_sem;
 std::atomic<int> g_signal{0};
 
+std::atomic<pid_t> g_cleanup_pid{0};  // the process whose cleanup thread runs
+
+void unlink_temporaries() {
+  for (int k = 0; k < kTmpSlots; ++k)
+    if (g_tmp_used[k].load() == 1) ::unlink(g_tmp_path[k]);
+}
+
 extern "C" void wake_cleanup(int sig) {
+  if (::getpid() != g_cleanup_pid.load()) {  // a forked child: no cleanup thread here
+    unlink_temporaries();
+    std::signal(sig, SIG_DFL);
+    std::raise(sig);
+    return;
+  }
   int none = 0;
   if (g_signal.compare_exchange_strong(none, sig)) ::sem_post(&g_signal_sem);
 }
@@ -108,8 +121,7 @@ void cleanup_thread() {
   while (::sem_wait(&g_signal_sem) != 0) {
   }
   std::lock_guard<std::mutex> lock(g_tmp_mutex);  // held until the process ends
-  for (int k = 0; k < kTmpSlots; ++k)
-    if (g_tmp_used[k].load() == 1) ::unlink(g_tmp_path[k]);
+  unlink_temporaries();
   const int sig = g_signal.load();
   std::signal(sig, SIG_DFL);
   sigset_t one;
@@ -199,6 +211,7 @@ void remove_temporaries_on_signals() {
   static std::once_flag once;
   std::call_once(once, [] {
     ::sem_init(&g_signal_sem, 0, 0);
+    g_cleanup_pid.store(::getpid());
     std::thread(cleanup_thread).detach();
     for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
       struct sigaction sa;
