@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "estimation/edge_model.h"
+#include "math/levenberg_marquardt.h"
 #include "io/parallel.h"
 #include "math/statistics.h"
 
@@ -39,42 +40,36 @@ std::vector<SensorEdge> sensor_edges(const Layout& L, const MeasurementGraph& G,
 
 double reduction(const Mat6d& A, const Vec6d& b) { return b.dot(A.ldlt().solve(b)); }
 
-// Gauss–Newton (Levenberg-damped) on the pose of s alone over `edges`; chi2 at the optimum.
+// Levenberg–Marquardt on the pose of s alone over `edges`; chi2 at the optimum.
 double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vector<const Edge*>& edges, Pose* out) {
+  struct Normal {
+    Mat6d JtJ = Mat6d::Zero();
+    Vec6d Jtr = Vec6d::Zero();
+    double cost = 0;
+  };
   EdgeLinearization lin;
-  auto eval = [&](bool jac, Mat6d* A, Vec6d* b) {
-    double chi2 = 0;
-    if (A) A->setZero();
-    if (b) b->setZero();
+  const auto normal = [&](bool jac) {
+    Normal n;
     for (const Edge* e : edges) {
       linearize_edge(L, x, *e, FieldModel::kExact, jac ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
-      chi2 += lin.residual.squaredNorm();
+      n.cost += lin.residual.squaredNorm();
       if (!jac) continue;
       const auto& J = e->receiver == s ? lin.J_rcv_pose : lin.J_src_geom;
-      *A += J.transpose().lazyProduct(J);
-      *b += J.transpose() * lin.residual;
+      n.JtJ += J.transpose().lazyProduct(J);
+      n.Jtr += J.transpose() * lin.residual;
     }
-    return chi2;
+    return n;
   };
-  Mat6d A;
-  Vec6d b;
-  double chi2 = eval(true, &A, &b), lambda = 1e-6;
-  for (int it = 0; it < 30 && !edges.empty(); ++it) {
-    Mat6d D = A;
-    D.diagonal() *= 1.0 + lambda;
-    const Vec6d d = -D.ldlt().solve(b);
-    const Pose old = x.pose[s.value];
-    x.pose[s.value] = pose_plus(old, d);
-    const double trial = eval(false, nullptr, nullptr);
-    if (trial < chi2) {
-      chi2 = eval(true, &A, &b);
-      lambda = std::max(1e-9, lambda / 10);
-      if (d.cwiseAbs().maxCoeff() < 1e-10) break;
-    } else {
-      x.pose[s.value] = old;
-      if ((lambda *= 10) > 1e8) break;
-    }
-  }
+  Pose old;
+  const double chi2 = edges.empty() ? 0.0
+                                    : levenberg_marquardt<Normal>(
+                                          normal,
+                                          [&](const Vec6d& d) {
+                                            old = x.pose[s.value];
+                                            x.pose[s.value] = pose_plus(old, d);
+                                          },
+                                          [&] { x.pose[s.value] = old; }, LmOptions{30, 1e-10})
+                                          .cost;
   *out = x.pose[s.value];
   return chi2;
 }

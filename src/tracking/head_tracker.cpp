@@ -5,14 +5,14 @@
 
 #include "estimation/edge_model.h"
 #include "estimation/head_coils.h"
+#include "math/levenberg_marquardt.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
 
 namespace {
 
-constexpr int kMaxIterations = 20;
-constexpr double kStepTolerance = 1e-9;  // m (and rad)
+constexpr LmOptions kLm{20, 1e-9};  // iterations; step tolerance in m (and rad)
 /// Windows whose couplings are kept for refine(): past it, the constellation is refined
 /// there and then, and the later windows use it (memory stays bounded).
 constexpr size_t kRefineWindows = 600;
@@ -30,32 +30,6 @@ struct Normal {
   }
   double goodness() const { return signal_energy > 0 ? 1.0 - residual_energy / signal_energy : 0.0; }
 };
-
-// Levenberg–Marquardt on K unknowns: `normal(jac)` at the current state, `step(d)` applies
-// d, `undo()` restores the state before it. Returns the normal equations at the end.
-template <int K, class NormalFn, class StepFn, class UndoFn>
-Normal<K> levenberg_marquardt(NormalFn normal, StepFn step, UndoFn undo) {
-  Normal<K> n = normal(true);
-  double lambda = 1e-6;
-  for (int it = 0; it < kMaxIterations; ++it) {
-    Eigen::Matrix<double, K, K> A = n.JtJ;
-    A.diagonal() *= 1.0 + lambda;
-    const Eigen::Matrix<double, K, 1> d = -A.ldlt().solve(n.Jtr);
-    if (!d.allFinite()) break;
-    step(d);
-    const Normal<K> trial = normal(false);
-    if (trial.cost < n.cost) {
-      n = normal(true);
-      lambda = std::max(1e-9, lambda / 10);
-      if (d.cwiseAbs().maxCoeff() < kStepTolerance) break;
-    } else {
-      undo();
-      lambda *= 10;
-      if (lambda > 1e8) break;
-    }
-  }
-  return n;
-}
 
 Normal<5> coil_normal(const Layout& L, const NetworkState& x, const std::vector<const Edge*>& edges, bool jac) {
   Normal<5> n;
@@ -108,9 +82,9 @@ HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex
   NetworkState x = x0;
   HeadCoilState& s = x.head[h.value];
   HeadCoilState old = s;
-  const Normal<5> n = levenberg_marquardt<5>(
+  const Normal<5> n = levenberg_marquardt<Normal<5>>(
       [&](bool jac) { return coil_normal(L, x, edges, jac); },
-      [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); }, [&] { s = old; });
+      [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); }, [&] { s = old; }, kLm);
   HeadCoilFit fit;
   fit.state = s;
   const Eigen::Matrix<double, 5, 5> C = n.JtJ.ldlt().solve(Eigen::Matrix<double, 5, 5>::Identity());
@@ -151,7 +125,7 @@ HeadMotionFit fit_head_motion(const Layout& L, const NetworkState& x0, const std
     M.R = dR * M.R;
     M.t = dR * (M.t - c) + c + d.head<3>();
   };
-  const Normal<6> n = levenberg_marquardt<6>(normal, step, [&] { M = old; });
+  const Normal<6> n = levenberg_marquardt<Normal<6>>(normal, step, [&] { M = old; }, kLm);
   HeadMotionFit fit;
   fit.motion = M;
   fit.covariance = n.JtJ.ldlt().solve(Mat6d::Identity());
@@ -278,8 +252,8 @@ void HeadTracker::refine_coil(int h) {
     }
     return n;
   };
-  levenberg_marquardt<5>(normal, [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); },
-                         [&] { s = old; });
+  levenberg_marquardt<Normal<5>>(
+      normal, [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); }, [&] { s = old; }, kLm);
   coils_[h] = s;
 }
 
