@@ -53,7 +53,7 @@ RoundTrip round_trip_once(const std::string& protocol, std::uint64_t seed) {
   const Layout nominal = helmet_preset("adult32");
   const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 21);
   RecordingSimOptions o;
-  o.protocol = protocol;
+  o.protocol = protocol_from_string(protocol);
   o.seed = seed;
   const SimulatedRecording rec = simulate_recording(truth, o);
   DemodReport rep;
@@ -185,7 +185,7 @@ TEST(Acquisition, FixedSourcesEmitToo) {
 TEST(Recording, WritesAndReadsBackTheSameRecording) {
   const Layout truth = helmet_preset("adult4");
   RecordingSimOptions o;
-  o.protocol = "cdm";
+  o.protocol = Protocol::kCdm;
   o.duration_per_source = 0.1;
   const SimulatedRecording rec = simulate_recording(truth, o);
   const std::string dir = testing::TempDir() + "/rec_roundtrip";

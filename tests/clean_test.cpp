@@ -32,7 +32,7 @@ Twins render(std::uint64_t seed, const std::string& ambient, const std::string& 
   tol.coil_axis = 2.0 * kPi / 180;
   const Layout truth = miscalibrate(perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 40 + seed), tol, 50 + seed);
   RecordingSimOptions o;
-  o.protocol = protocol;
+  o.protocol = protocol_from_string(protocol);
   o.seed = seed;
   o.ambient = ambient;
   o.bandwidth_lo = 100;

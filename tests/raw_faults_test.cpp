@@ -205,7 +205,7 @@ TEST(SpanCheck, ScheduleRefusesSpansTooShortForTheirCarriers) {
   EXPECT_NO_THROW(plan_acquisition(L, o));
   for (const std::string protocol : {"tdm", "fdm", "cdm"}) {  // the default spans: nearly orthogonal
     RecordingSimOptions d;
-    d.protocol = protocol;
+    d.protocol = protocol_from_string(protocol);
     const RecordingInfo info = plan_acquisition(L, d);
     double worst = 1;
     for (const Span& s : info.schedule)

@@ -30,7 +30,7 @@ Outcome run(std::uint64_t seed, double lo, double hi, double delay, const std::s
   const Layout nominal = helmet_preset("adult32");
   const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 21 + seed);
   RecordingSimOptions o;
-  o.protocol = protocol;
+  o.protocol = protocol_from_string(protocol);
   o.seed = seed;
   o.bandwidth_lo = lo;
   o.bandwidth_hi = hi;
@@ -266,7 +266,7 @@ TEST(Response, UndetectedLowPassesNearTheTopOfTheBandDoNotSpoilThePositions) {
     double rms[2];
     for (int lp = 0; lp < 2; ++lp) {
       RecordingSimOptions o;
-      o.protocol = "tdm";
+      o.protocol = Protocol::kTdm;
       o.ambient = "shielded";
       o.seed = 10 + seed;
       o.delay = 1.2e-3;

@@ -26,6 +26,16 @@ constexpr NameEntry<SampleFlagKind> kFlagNames[] = {{SampleFlagKind::kBlind, "bl
 
 const char* to_string(SampleFlagKind kind) { return name_in(kFlagNames, kind, "other"); }
 
+constexpr NameEntry<Protocol> kProtocolNames[] = {{Protocol::kTdm, "tdm"}, {Protocol::kFdm, "fdm"}, {Protocol::kCdm, "cdm"}};
+
+const char* to_string(Protocol p) { return name_in(kProtocolNames, p, "fdm"); }
+
+Protocol protocol_from_string(const std::string& name, const std::string& key) {
+  for (const auto& [p, n] : kProtocolNames)
+    if (name == n) return p;
+  throw InputError(key + ": expected tdm, fdm or cdm, got \"" + name + "\"");
+}
+
 SampleFlagKind sample_flag_kind_from_string(const std::string& name) {
   return value_in(kFlagNames, name, SampleFlagKind::kOther);
 }

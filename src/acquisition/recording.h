@@ -46,6 +46,13 @@ struct Span {
 /// Samples to exclude: the emitter measuring its own coil ("blind"), beyond the linear
 /// range ("nonlinear"), clipped ("saturated"), or a dead channel ("dead"); kOther: a
 /// kind another tool wrote (read, ignored by the chain, as before).
+/// The patent's emission protocols (recording_simulator.h): one coil per time slot,
+/// carriers, or amplitude codes.
+enum class Protocol { kTdm, kFdm, kCdm };
+const char* to_string(Protocol p);
+/// "tdm", "fdm" or "cdm"; InputError naming `key` otherwise.
+Protocol protocol_from_string(const std::string& name, const std::string& key = "protocol");
+
 enum class SampleFlagKind { kBlind, kNonlinear, kSaturated, kDead, kOther };
 /// "blind", "nonlinear", "saturated", "dead" (the recording's `flags[].kind`).
 const char* to_string(SampleFlagKind kind);

@@ -51,8 +51,6 @@ constexpr size_t kMaxSimultaneousSources = 1024;
 }  // namespace
 
 void RecordingSimOptions::validate() const {
-  if (protocol != "tdm" && protocol != "fdm" && protocol != "cdm")
-    throw InputError("protocol: expected tdm, fdm or cdm, got \"" + protocol + "\"");
   auto positive = [](double v, const char* name, double hi) {
     if (!(v > 0) || !(v <= hi)) throw InputError(std::string(name) + ": must be positive and at most " + format_number(hi, "%g"));
   };
@@ -133,12 +131,12 @@ std::vector<double> carriers_for(const RecordingSimOptions& o, int m, size_t k) 
   const bool band = o.has_band();
   const std::vector<double> six = band ? spread_outside_band(o) : std::vector<double>{};
   for (int j = 0; j < m; ++j) {
-    if (o.protocol == "cdm") {
+    if (o.protocol == Protocol::kCdm) {
       c[j] = o.carrier > 0 ? o.carrier : band ? six[k % 6] : kCdmCarriers[k % 6];
-    } else if (o.protocol == "fdm" && !o.fdm_frequencies.empty()) {
+    } else if (o.protocol == Protocol::kFdm && !o.fdm_frequencies.empty()) {
       if (static_cast<int>(o.fdm_frequencies.size()) < m) throw InputError("fdm_frequencies: need one carrier per coil");
       c[j] = o.fdm_frequencies[j];
-    } else if (o.protocol == "tdm" && o.carrier > 0) {
+    } else if (o.protocol == Protocol::kTdm && o.carrier > 0) {
       c[j] = o.carrier;
     } else if (band) {
       c[j] = six[(k % 2) + 2 * (j % 3)];
@@ -153,7 +151,7 @@ Span make_span(const Layout& L, const RecordingSimOptions& o, const std::string&
                const std::vector<double>& carriers, bool continuous) {
   const Element& src = L.element(L.ref(id));
   const int m = src.model.m();
-  if (o.protocol == "cdm" && m > 3) throw InputError("protocol: cdm takes at most 3 coils per source");
+  if (o.protocol == Protocol::kCdm && m > 3) throw InputError("protocol: cdm takes at most 3 coils per source");
   const long Ls = stop - start;
   Span sp;
   sp.source = id;
@@ -173,17 +171,17 @@ Span make_span(const Layout& L, const RecordingSimOptions& o, const std::string&
     d.start = start;
     d.stop = stop;
     d.frequency = carriers[j];
-    if (!continuous && o.protocol == "cdm") {
+    if (!continuous && o.protocol == Protocol::kCdm) {
       d.code.assign(kWalsh[j], kWalsh[j] + 4);
       d.chip = Ls / 4;
-    } else if (!continuous && o.protocol == "tdm") {  // slot 0 off, slot j + 1 coil j
+    } else if (!continuous && o.protocol == Protocol::kTdm) {  // slot 0 off, slot j + 1 coil j
       const long slot = Ls / (m + 1);
       d.start = start + (j + 1) * slot;
       d.stop = j == m - 1 ? stop : start + (j + 2) * slot;
     }
     sp.drives.push_back(d);
   }
-  if (!continuous && o.protocol == "tdm") sp.off_slots.emplace_back(start, start + Ls / (m + 1));
+  if (!continuous && o.protocol == Protocol::kTdm) sp.off_slots.emplace_back(start, start + Ls / (m + 1));
   return sp;
 }
 
@@ -647,7 +645,7 @@ RecordingInfo plan_acquisition(const Layout& truth, const RecordingSimOptions& o
   o.validate();
   RecordingInfo info;
   info.sample_rate = o.sample_rate;
-  info.protocol = o.protocol;
+  info.protocol = to_string(o.protocol);
   info.frame = truth.frame;
   Channels ch = make_channels(truth, &info);
   SchedulePlan plan = build_schedule(truth, o);

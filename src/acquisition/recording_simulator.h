@@ -54,7 +54,7 @@ AmbientModel ambient_preset(const std::string& name);
 
 
 struct RecordingSimOptions {
-  std::string protocol = "fdm";
+  Protocol protocol = Protocol::kFdm;
   double sample_rate = 2000;             ///< Hz
   double duration_per_source = 0.5;      ///< s
   double noise_density = 200e-15;        ///< T/sqrt(Hz), white

@@ -39,7 +39,7 @@ std::vector<std::string> split_commas(const std::string& s) {
 /// The protocol flags shared by `simulate` and `schedule`, folded into the options.
 RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protocol, const std::string& ambient,
                                 const std::string& order, const std::string& band) {
-  s.protocol = protocol;
+  s.protocol = protocol_from_string(protocol, "--protocol");
   s.ambient = ambient;
   if (!order.empty()) s.source_order = split_commas(order);
   parse_range(band, "--band", &s.band_lo, &s.band_hi);
@@ -115,7 +115,7 @@ Command register_simulate(CLI::App& app) {
               if (!head.empty()) write_head_pos(o->output + "/truth_head.pos", head);
             }
             info("%s: %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
-                 s.protocol.c_str(), R.info.schedule.size(), R.info.channels.size(), R.info.samples,
+                 to_string(s.protocol), R.info.schedule.size(), R.info.channels.size(), R.info.samples,
                  R.info.sample_rate, R.acquisition_time, o->output.c_str());
             return 0;
           }};

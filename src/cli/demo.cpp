@@ -128,7 +128,7 @@ void simulate_and_demodulate(DemoRun* d) {
   RecordingSimOptions so;
   if (d->o.protocol == "plan") make_plan(d, &so);
   t0 = Clock::now();
-  so.protocol = d->o.protocol == "plan" ? "fdm" : d->o.protocol;
+  so.protocol = d->o.protocol == "plan" ? Protocol::kFdm : protocol_from_string(d->o.protocol, "--protocol");
   so.ambient = d->o.ambient;
   so.duration_per_source = d->o.duration_per_source;
   so.seed = d->o.seed + 1;

@@ -106,7 +106,7 @@ py::tuple simulate_(const std::string& layout, const std::string& protocol,
                     double duration, const py::object& progress, bool allow_short_spans) {
   RecordingSimOptions o;
   o.allow_short_spans = allow_short_spans;
-  o.protocol = protocol;
+  o.protocol = protocol_from_string(protocol);
   o.ambient = ambient;
   o.duration_per_source = duration_per_source;
   o.seed = seed;
@@ -274,7 +274,7 @@ std::string schedule_(const std::string& layout, const std::string& protocol, co
                       const std::string& waveforms, double waveform_rate) {
   const Layout L = layout_of(layout);
   RecordingSimOptions o;
-  o.protocol = protocol;
+  o.protocol = protocol_from_string(protocol);
   o.ambient = ambient;
   o.duration_per_source = duration_per_source;
   o.zone_radius = zone;
