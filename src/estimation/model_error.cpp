@@ -1,7 +1,9 @@
 #include "estimation/model_error.h"
 
 #include <algorithm>
+#include <cmath>
 
+#include "math/dense.h"
 #include "math/statistics.h"
 
 namespace opmloc {
@@ -77,9 +79,11 @@ Eigen::MatrixXd calibration_error_covariance(const NetworkProblem& P, const Netw
   if (c_idx.empty() || std::find(x_idx.begin(), x_idx.end(), -1) != x_idx.end())
     return Eigen::MatrixXd::Zero(D, D);
   const Eigen::MatrixXd F = Pc.information(x);
-  const Eigen::MatrixXd Fxc = F(x_idx, c_idx);  // the prior adds nothing off-diagonal
-  const Eigen::MatrixXd B = S_xx * Fxc;          // D x C: the sensitivity of x to c
-  return B * Eigen::Map<const Eigen::VectorXd>(c_var.data(), c_var.size()).asDiagonal() * B.transpose();
+  Eigen::MatrixXd Fxc = F(x_idx, c_idx);  // the prior adds nothing off-diagonal
+  // B = S_xx Fxc (D x C, the sensitivity of x to c); B diag(c_var) B^T as G G^T with
+  // G = B diag(c_std): two BLAS calls (0.9 s of `localize` on 128 sensors as Eigen products).
+  for (size_t k = 0; k < c_var.size(); ++k) Fxc.col(static_cast<Eigen::Index>(k)) *= std::sqrt(c_var[k]);
+  return blas_gram(blas_product(S_xx, Fxc));
 }
 
 }  // namespace opmloc

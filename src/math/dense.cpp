@@ -60,6 +60,19 @@ Eigen::MatrixXd gemm(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
   return C;
 }
 
+}  // namespace
+
+Eigen::MatrixXd blas_product(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) { return gemm(A, B); }
+
+Eigen::MatrixXd blas_gram(const Eigen::MatrixXd& G) {
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(G.rows(), G.rows());
+  syrk_lower(1.0, G, 0.0, &C);
+  C.triangularView<Eigen::StrictlyUpper>() = C.transpose();
+  return C;
+}
+
+namespace {
+
 std::vector<int> kept_rows(int n, const std::vector<std::vector<int>>& groups) {
   std::vector<bool> grouped(n, false);
   for (const auto& g : groups)

@@ -14,6 +14,11 @@ namespace opmloc {
 /// condition number estimate in the 1-norm.
 bool spd_inverse(Eigen::MatrixXd* A, double* rcond);
 
+/// A B by BLAS dgemm (threaded when the BLAS is OpenBLAS's pthread build).
+Eigen::MatrixXd blas_product(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B);
+/// G G^T (symmetric, both triangles) by BLAS dsyrk: half the flops of a product.
+Eigen::MatrixXd blas_gram(const Eigen::MatrixXd& G);
+
 /// The blocks of F^-1 that a covariance reads, for F symmetric positive definite whose
 /// rows split into `kept` ones and disjoint `groups` with F(g, g') = 0 between distinct
 /// groups (F = [A B; B^T C] with C block diagonal): by the Schur complement
