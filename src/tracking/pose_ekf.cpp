@@ -30,6 +30,7 @@ PoseEkf::PoseEkf(const Layout& layout, std::vector<SensorIndex> sensors, const s
                  const EkfOptions& options)
     : L_(layout), sensors_(std::move(sensors)), block_of_(layout.num_sensors(), -1), opt_(options) {
   opt_.validate();
+  gate_.fill(std::numeric_limits<double>::quiet_NaN());
   const int B = block_size();
   const int n = static_cast<int>(sensors_.size());
   P_ = Eigen::MatrixXd::Zero(B * n, B * n);
@@ -134,8 +135,36 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   return o;
 }
 
+double PoseEkf::gate(int dof) {
+  if (dof < 0 || dof >= static_cast<int>(gate_.size())) return chi2_quantile(opt_.gate_probability, dof);
+  if (std::isnan(gate_[dof])) gate_[dof] = chi2_quantile(opt_.gate_probability, dof);
+  return gate_[dof];
+}
+
+EdgeEnds PoseEkf::edge_ends(const Edge& edge, const std::vector<Pose>& poses) const {
+  const Element& src = L_.element(edge.source);
+  const Element& rcv = L_.sensor(edge.receiver);
+  EdgeEnds ends;
+  ends.coils = EmitterCoils::of(src.model);
+  ends.axes = ReceiverAxes::of(rcv.model, rcv.gains);
+  if (edge.source.is_sensor())
+    ends.src = poses[edge.source.index];
+  else
+    ends.src = edge.source.is_head_coil() ? Pose{src.pose.position, Mat3d::Identity()} : src.pose;
+  ends.rcv = poses[edge.receiver.value];
+  return ends;
+}
+
 UpdateLog PoseEkf::update(const Edge& e, const std::vector<Pose>& poses) {
-  // Fixed-size matrices for the common one-sensor filters (no heap in the algebra).
+  // One sensor tracked at one end (the other fixed or another filter's): H's only
+  // non-zero block is that sensor's pose.
+  const bool rcv = block_of_[e.receiver.value] >= 0, src = e.source.is_sensor() && block_of_[e.source.index] >= 0;
+  if (sensors_.size() == 1 && rcv != src) {
+    const bool nine = e.residuals() == 9;
+    if (dimension() == 12) return nine ? update_one<12, 9>(e, poses) : update_one<12, Eigen::Dynamic>(e, poses);
+    return nine ? update_one<6, 9>(e, poses) : update_one<6, Eigen::Dynamic>(e, poses);
+  }
+  // Fixed-size matrices for the other one-sensor filters (no heap in the algebra).
   if (dimension() == 12) return update_sized<12>(e, poses);
   if (dimension() == 6) return update_sized<6>(e, poses);
   return update_sized<Eigen::Dynamic>(e, poses);
@@ -189,7 +218,7 @@ UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses
     if (it == 0) {
       log.nis = nu.dot(ldlt.solve(nu));
       log.log_likelihood = -0.5 * (log.nis + ldlt.vectorD().array().abs().log().sum() + q * std::log(2 * kPi));
-      if (!(log.nis <= chi2_quantile(opt_.gate_probability, q))) return log;  // gated out
+      if (!(log.nis <= gate(q))) return log;  // gated out
     } else {
       nu += H * VecD(difference(*xi, x_));
     }
@@ -208,6 +237,66 @@ UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses
   const MatD Pn = P - K * PHt.transpose() - PHt * K.transpose() + K * S * K.transpose();
   P_ = 0.5 * (Pn + Pn.transpose());
   x_ = plus(x_, Eigen::VectorXd(dx));
+  log.accepted = true;
+  return log;
+}
+
+template <int kD, int kQ>
+UpdateLog PoseEkf::update_one(const Edge& edge, const std::vector<Pose>& poses) {
+  constexpr int kMaxQ = kQ == Eigen::Dynamic ? 9 : kQ;
+  using MatD = Eigen::Matrix<double, kD, kD>;
+  using MatQ6 = Eigen::Matrix<double, kQ, 6, 0, kMaxQ, 6>;
+  using MatDQ = Eigen::Matrix<double, kD, kQ, 0, kD, kMaxQ>;
+  using MatQ = Eigen::Matrix<double, kQ, kQ, 0, kMaxQ, kMaxQ>;
+  using VecQ = Eigen::Matrix<double, kQ, 1, 0, kMaxQ, 1>;
+  using VecD = Eigen::Matrix<double, kD, 1>;
+  UpdateLog log;
+  log.source = edge.source;
+  log.receiver = edge.receiver;
+  const int q = edge.residuals();
+  log.dof = q;
+  const bool at_rcv = block_of_[edge.receiver.value] == 0;
+  EdgeEnds ends = edge_ends(edge, poses);
+  Pose& end = at_rcv ? ends.rcv : ends.src;  // the tracked end
+  end = x_.pose[0];
+  const MatD P = P_;
+  EdgeLinearization lin;
+  // Iterated EKF as in update_sized; H = [J 0], so P H^T = P.leftCols(6) J^T, H P H^T = J (P H^T).top(6).
+  VecD dx = VecD::Zero();
+  MatQ6 J(q, 6);
+  MatDQ PHt(kD, q), K(kD, q);
+  MatQ S(q, q);
+  for (int it = 0; it < std::max(1, opt_.max_iterations); ++it) {
+    linearize_edge(L_, edge, ends, opt_.model, EdgeJacobians::kPoses, &lin);
+    J = at_rcv ? lin.J_rcv_pose : lin.J_src_geom;
+    VecQ nu = -lin.residual;
+    PHt.noalias() = P.template leftCols<6>().lazyProduct(J.transpose());
+    S.noalias() = J.lazyProduct(PHt.template topRows<6>());
+    S.diagonal().array() += 1.0;
+    const Eigen::LDLT<MatQ> ldlt(S);
+    if (it == 0) {
+      log.nis = nu.dot(ldlt.solve(nu));
+      log.log_likelihood = -0.5 * (log.nis + ldlt.vectorD().array().abs().log().sum() + q * std::log(2 * kPi));
+      if (!(log.nis <= gate(q))) return log;  // gated out
+    } else {
+      nu.noalias() += J.lazyProduct(pose_minus(end, x_.pose[0]));
+    }
+    K = ldlt.solve(PHt.transpose()).transpose();
+    const VecD dx_new = K.lazyProduct(nu);
+    const double change = it == 0 ? dx_new.cwiseAbs().maxCoeff() : (dx_new - dx).cwiseAbs().maxCoeff();
+    dx = dx_new;
+    if (change < opt_.relinearize_above) break;
+    end = pose_plus(x_.pose[0], dx.template head<6>());
+  }
+  // Joseph form with the last gain: P = (I - K H) P (I - K H)^T + K K^T.
+  const MatDQ KS = K.lazyProduct(S);
+  const MatD Pn = P - K.lazyProduct(PHt.transpose()) - PHt.lazyProduct(K.transpose()) + KS.lazyProduct(K.transpose());
+  P_ = 0.5 * (Pn + Pn.transpose());
+  x_.pose[0] = pose_plus(x_.pose[0], dx.template head<6>());
+  if constexpr (kD == 12) {
+    x_.v[0] += dx.template segment<3>(kV);
+    x_.w[0] += dx.template segment<3>(kW);
+  }
   log.accepted = true;
   return log;
 }

@@ -19,11 +19,14 @@
 // their given pose (fixed sources, or sensors of another filter).
 #pragma once
 
+#include <array>
+#include <limits>
 #include <string>
 #include <vector>
 
 #include <Eigen/Core>
 
+#include "estimation/edge_model.h"
 #include "estimation/measurement_graph.h"
 #include "math/statistics.h"
 #include "io/layout.h"
@@ -108,6 +111,14 @@ class PoseEkf {
  private:
   template <int kD>
   UpdateLog update_sized(const Edge& edge, const std::vector<Pose>& poses);
+  /// The common one-sensor filter: H = [J 0] (the pose block only), every product on the
+  /// non-zero block, fixed sizes (kQ: residuals, or Dynamic up to 9), no heap.
+  template <int kD, int kQ>
+  UpdateLog update_one(const Edge& edge, const std::vector<Pose>& poses);
+  /// The edge's coils and axes, and the pose of an end this filter does not track.
+  EdgeEnds edge_ends(const Edge& edge, const std::vector<Pose>& poses) const;
+  /// chi2_quantile(gate_probability, dof), computed once per dof.
+  double gate(int dof);
 
   const Layout& L_;
   std::vector<SensorIndex> sensors_;
@@ -115,6 +126,7 @@ class PoseEkf {
   EkfOptions opt_;
   State x_;
   Eigen::MatrixXd P_;
+  std::array<double, 10> gate_;  // per dof: the gate's quantile (NaN: not yet computed)
 };
 
 /// Rauch–Tung–Striebel smoother over a filter's history (offline use): given the
