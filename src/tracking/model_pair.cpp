@@ -27,10 +27,10 @@ EkfOptions scaled(EkfOptions o, double k) {
 
 // The still model is at rest: no velocity, known to be none.
 void at_rest(PoseEkf* f) {
-  PoseEkf::State x = f->state();
-  Eigen::MatrixXd P = f->P();
   const int B = f->block_size();
   if (B < 12) return;
+  PoseEkf::State x = f->state();
+  Eigen::MatrixXd P = f->P();
   for (size_t k = 0; k < x.pose.size(); ++k) {
     x.v[k].setZero();
     x.w[k].setZero();
@@ -39,24 +39,20 @@ void at_rest(PoseEkf* f) {
     P.middleCols(b, 6).setZero();
     P.block(b, b, 6, 6).diagonal().setConstant(kRestVariance);
   }
-  f->set(x, P);
+  f->set(std::move(x), std::move(P));
 }
 
-// `f` (a copy of the moving model) with the poses and pose covariance of `from`.
-void with_poses_of(const PoseEkf& from, PoseEkf* f) {
-  PoseEkf::State x = f->state();
-  Eigen::MatrixXd P = f->P();
-  const int B = f->block_size();
-  for (size_t k = 0; k < x.pose.size(); ++k) {
-    x.pose[k] = from.state().pose[k];
+// (x, P) (the moving model's) with the poses and pose covariance of `from`.
+void with_poses_of(const PoseEkf& from, int B, PoseEkf::State* x, Eigen::MatrixXd* P) {
+  for (size_t k = 0; k < x->pose.size(); ++k) {
+    x->pose[k] = from.state().pose[k];
     const int b = B * static_cast<int>(k);
     // Poses and velocities then independent: the cross terms of the moving model do not
     // belong with the other model's pose covariance (keeping them breaks definiteness).
-    P.middleRows(b, 6).setZero();
-    P.middleCols(b, 6).setZero();
-    P.block(b, b, 6, 6) = from.P().block(b, b, 6, 6);
+    P->middleRows(b, 6).setZero();
+    P->middleCols(b, 6).setZero();
+    P->block(b, b, 6, 6) = from.P().block(b, b, 6, 6);
   }
-  f->set(x, P);
 }
 
 }  // namespace
@@ -74,14 +70,13 @@ void ModelPair::set_prior(SensorIndex sensor, const Mat6d& covariance) {
   still_.set_prior(sensor, covariance);
 }
 
-// `base` restarted from the mixture (1 - w) base + w other, the spread in its covariance.
-void ModelPair::mixed(const PoseEkf& base, const PoseEkf& other, double w, PoseEkf* out) const {
-  const Eigen::VectorXd d = base.difference(other.state(), base.state());
-  const PoseEkf::State x = base.plus(base.state(), w * d);
+// `f` restarted from the mixture (1 - w) f + w (x, P), the spread in its covariance.
+void ModelPair::mixed(const PoseEkf::State& x_other, const Eigen::MatrixXd& P_other, double w, PoseEkf* f) const {
+  const Eigen::VectorXd d = f->difference(x_other, f->state());
+  PoseEkf::State x = f->plus(f->state(), w * d);
   const Eigen::VectorXd a = w * d, b = (1 - w) * d;  // each model's offset from the mixture
-  const Eigen::MatrixXd P =
-      (1 - w) * (base.P() + a * a.transpose()) + w * (other.P() + b * b.transpose());
-  out->set(x, P);
+  Eigen::MatrixXd P = (1 - w) * (f->P() + a * a.transpose()) + w * (P_other + b * b.transpose());
+  f->set(std::move(x), std::move(P));
 }
 
 void ModelPair::predict(double dt) {
@@ -95,13 +90,12 @@ void ModelPair::predict(double dt) {
     const Eigen::MatrixXd Pm = moving_.P();
     // Into the moving model, the still one brings its poses only: its velocity (zero,
     // known by construction) says nothing about the moving model's.
-    PoseEkf still_poses = moving_;
-    with_poses_of(still_, &still_poses);
-    mixed(moving_, still_poses, w_still_in_moving, &moving_);
+    PoseEkf::State xs = xm;
+    Eigen::MatrixXd Ps = Pm;
+    with_poses_of(still_, moving_.block_size(), &xs, &Ps);
+    mixed(xs, Ps, w_still_in_moving, &moving_);
     // still_ from the models as they were before moving_ was restarted.
-    PoseEkf old_moving = moving_;
-    old_moving.set(xm, Pm);
-    mixed(still_, old_moving, w_moving_in_still, &still_);
+    mixed(xm, Pm, w_moving_in_still, &still_);
     at_rest(&still_);
     prior_still_ = c_still;
   }

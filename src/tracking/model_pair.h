@@ -48,7 +48,7 @@ class ModelPair {
   double still_probability() const { return p_still_; }
 
  private:
-  void mixed(const PoseEkf& base, const PoseEkf& other, double w_other, PoseEkf* out) const;
+  void mixed(const PoseEkf::State& x_other, const Eigen::MatrixXd& P_other, double w_other, PoseEkf* f) const;
 
   PoseEkf moving_, still_;
   ModelPairOptions opt_;

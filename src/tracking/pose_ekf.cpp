@@ -85,9 +85,17 @@ void PoseEkf::predict(double dt) {
       x_.pose[k].position += x_.v[k] * dt;
       x_.pose[k].R = project_to_so3(exp_so3(Vec3d(x_.w[k] * dt)) * x_.pose[k].R);
     }
-    // P = F P F^T, F = I + dt * (position <- velocity, angle <- angular velocity).
-    const Eigen::MatrixXd F = transition(dt);
-    P_ = F * P_ * F.transpose();
+    // P = F P F^T, F = I + dt * (position <- velocity, angle <- angular velocity): F acts
+    // on rows (F P: each position row gains dt times its velocity row), then on columns
+    // (. F^T), O(D^2) instead of a D^3 product with an identity.
+    for (int k = 0; k < n; ++k) {
+      P_.middleRows<3>(B * k + kP) += dt * P_.middleRows<3>(B * k + kV);
+      P_.middleRows<3>(B * k + kTh) += dt * P_.middleRows<3>(B * k + kW);
+    }
+    for (int k = 0; k < n; ++k) {
+      P_.middleCols<3>(B * k + kP) += dt * P_.middleCols<3>(B * k + kV);
+      P_.middleCols<3>(B * k + kTh) += dt * P_.middleCols<3>(B * k + kW);
+    }
     for (int k = 0; k < n; ++k)
       for (int i = 0; i < 3; ++i) {
         const int p = B * k + kP + i, v = B * k + kV + i, t = B * k + kTh + i, w = B * k + kW + i;

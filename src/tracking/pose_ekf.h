@@ -22,6 +22,7 @@
 #include <array>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -100,7 +101,10 @@ class PoseEkf {
     std::vector<Vec3d> v, w;
   };
   const State& state() const { return x_; }
-  void set(const State& s, const Eigen::MatrixXd& P) { x_ = s; P_ = P; }
+  void set(State s, Eigen::MatrixXd P) {
+    x_ = std::move(s);
+    P_ = std::move(P);
+  }
   /// dx = a (-) b in error-state coordinates (position and velocity differences,
   /// log(R_a R_b^T) for rotations).
   Eigen::VectorXd difference(const State& a, const State& b) const;
