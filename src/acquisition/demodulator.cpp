@@ -300,11 +300,11 @@ std::vector<int> Demodulator::target_channels(const std::vector<size_t>& targets
 
 // The samples of the channels on the design's rows; excluded ones (non-finite, flagged,
 // settling after a flagged run) zeroed and listed per channel.
-Eigen::MatrixXd Demodulator::channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
-                                             std::vector<std::vector<long>>* excluded) const {
+Demodulator::SampleMatrix Demodulator::channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
+                                                       std::vector<std::vector<long>>* excluded) const {
   const int C = static_cast<int>(info_.channels.size()), K = static_cast<int>(span_ch.size());
   const long N = static_cast<long>(d.rows.size());
-  Eigen::MatrixXd Y(N, K);
+  SampleMatrix Y(N, K);  // row-major like the recording: the gather writes contiguously
   for (long i = 0; i < N; ++i) {
     const double* row = &y_[static_cast<size_t>(d.rows[i]) * C];
     for (int k = 0; k < K; ++k) Y(i, k) = row[span_ch[k]];
@@ -333,7 +333,7 @@ std::vector<Demodulator::ChannelFit> Demodulator::fit_channels(const Design& d, 
   const long N = static_cast<long>(d.rows.size());
   const int K = static_cast<int>(span_ch.size());
   std::vector<std::vector<long>> excluded;
-  const Eigen::MatrixXd Y = channel_samples(d, span_ch, settle, &excluded);
+  const SampleMatrix Y = channel_samples(d, span_ch, settle, &excluded);
   const Eigen::MatrixXd XtY = d.X.transpose() * Y;
   const Eigen::RowVectorXd yy = Y.colwise().squaredNorm();
   Eigen::MatrixXd XsY;

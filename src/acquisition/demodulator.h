@@ -130,6 +130,8 @@ class Demodulator {
 
  private:
   struct Design;
+  /// Samples x channels of one fit, row-major as the recording is stored.
+  using SampleMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   struct NoiseShape;
   struct ChannelFit;
   Design design(long a, long b, const std::vector<size_t>& targets, long settle, bool sidebands) const;
@@ -140,7 +142,7 @@ class Demodulator {
   std::vector<RawCoupling> fit(const Design& d, const std::vector<size_t>& targets, long settle,
                                DemodReport* report, NoiseShape* accumulate) const;
   std::vector<int> target_channels(const std::vector<size_t>& targets, std::map<int, int>* col_of) const;
-  Eigen::MatrixXd channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
+  SampleMatrix channel_samples(const Design& d, const std::vector<int>& span_ch, long settle,
                                   std::vector<std::vector<long>>* excluded) const;
   std::vector<ChannelFit> fit_channels(const Design& d, const std::vector<int>& span_ch, long settle,
                                        DemodReport* report, NoiseShape* accumulate) const;
