@@ -2,6 +2,7 @@
 
 #include <random>
 
+#include "acquisition/coupling_simulator.h"
 #include "acquisition/motion.h"
 #include "acquisition/recording_simulator.h"
 #include "estimation/gauge.h"
@@ -259,5 +260,48 @@ TEST(Tracking, LayoutFitMovesEachCovarianceIntoTheLayoutFrame) {
   for (int i = 0; i < L.num_sensors(); ++i) {
     EXPECT_LT((res.rows[i].pose.position - L.sensors()[i].pose.position).norm(), 1e-9);
     EXPECT_LT((res.rows[i].covariance - C[i]).norm(), 1e-6 * C[i].norm()) << "sensor " << i;
+  }
+}
+
+// The one-sensor update (in the pose block's 6 dimensions) and the dense update of a
+// filter of two sensors give the same posterior for the shared sensor, from the nominal
+// prior (4 mm off: relinearisations) to convergence, with the sensor at either end.
+TEST(PoseEkf, OneSensorUpdateMatchesTheDenseUpdateOfTwoSensors) {
+  Layout nominal = helmet_preset("adult48");
+  add_external_sources(&nominal, 3);
+  const Layout truth = perturb_layout(nominal, 0.004, 8.0 * kPi / 180, 5);
+  CouplingSimOptions o;
+  o.noise_density = 200e-15;
+  o.window = 0.2;
+  o.max_distance = 1.0;
+  const MeasurementGraph g = MeasurementGraph::build(nominal, simulate_couplings(truth, o));
+  std::vector<Pose> start, poses;  // the filters' prior; the other ends (truth)
+  for (const auto& s : nominal.sensors()) start.push_back(s.pose);
+  for (const auto& s : truth.sensors()) poses.push_back(s.pose);
+  for (const bool cv : {true, false}) {
+    EkfOptions eo;
+    eo.constant_velocity = cv;
+    PoseEkf one(nominal, {SensorIndex(0)}, start, eo), two(nominal, {SensorIndex(0), SensorIndex(1)}, start, eo);
+    int at_receiver = 0, at_source = 0;
+    for (int pass = 0; pass < 2; ++pass)
+      for (const Edge& e : g.edges()) {
+        const bool rcv = e.receiver.value == 0, src = e.source.is_sensor() && e.source.index == 0;
+        const bool other = e.receiver.value == 1 || (e.source.is_sensor() && e.source.index == 1);
+        if ((!rcv && !src) || other || e.source.is_head_coil()) continue;
+        (rcv ? at_receiver : at_source) += 1;
+        const UpdateLog a = one.update(e, poses), b = two.update(e, poses);
+        ASSERT_EQ(a.accepted, b.accepted);
+        EXPECT_NEAR(a.nis, b.nis, 1e-8 * (1 + b.nis));
+        EXPECT_NEAR(a.log_likelihood, b.log_likelihood, 1e-8 * (1 + std::abs(b.log_likelihood)));
+        const Pose pa = one.pose(SensorIndex(0)), pb = two.pose(SensorIndex(0));
+        EXPECT_LT((pa.position - pb.position).norm(), 1e-10);
+        EXPECT_LT(log_so3(Mat3d(pa.R * pb.R.transpose())).norm(), 1e-9);  // (acos: only ~1e-8)
+        const Mat6d Ca = one.covariance(SensorIndex(0)), Cb = two.covariance(SensorIndex(0));
+        EXPECT_LT((Ca - Cb).norm(), 1e-8 * Cb.norm());
+        one.predict(0.01);
+        two.predict(0.01);
+      }
+    EXPECT_GT(at_receiver, 4);
+    EXPECT_GT(at_source, 4);
   }
 }

@@ -249,15 +249,37 @@ UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses
   return log;
 }
 
+namespace {
+
+// L^-1 B for a lower-triangular L (forward substitution; B: 6 x n).
+template <class MatB>
+MatB forward_substitute(const Mat6d& L, MatB B) {
+  for (int i = 0; i < 6; ++i) {
+    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
+    B.row(i) /= L(i, i);
+  }
+  return B;
+}
+
+}  // namespace
+
+// With H = [J 0] and the pose block P_pp = L L^T, in the 6-dimensional pose space only:
+// V = J L, N = I + V^T V (S = I + V V^T has the same determinant), Q = P[:, pose] L^-T:
+//   K nu = Q N^-1 V^T nu,   nu^T S^-1 nu = |r|^2 + |w|^2 (w = N^-1 V^T nu, r = nu - V w),
+//   Joseph form (I - K H) P (I - K H)^T + K K^T = P - Q (I - N^-1) Q^T   (exact algebra).
 template <int kD, int kQ>
 UpdateLog PoseEkf::update_one(const Edge& edge, const std::vector<Pose>& poses) {
   constexpr int kMaxQ = kQ == Eigen::Dynamic ? 9 : kQ;
   using MatD = Eigen::Matrix<double, kD, kD>;
+  using MatD6 = Eigen::Matrix<double, kD, 6>;
   using MatQ6 = Eigen::Matrix<double, kQ, 6, 0, kMaxQ, 6>;
-  using MatDQ = Eigen::Matrix<double, kD, kQ, 0, kD, kMaxQ>;
-  using MatQ = Eigen::Matrix<double, kQ, kQ, 0, kMaxQ, kMaxQ>;
   using VecQ = Eigen::Matrix<double, kQ, 1, 0, kMaxQ, 1>;
   using VecD = Eigen::Matrix<double, kD, 1>;
+  const MatD P = P_;
+  const Eigen::LLT<Mat6d> pose_chol(P.template topLeftCorner<6, 6>());
+  if (pose_chol.info() != Eigen::Success) return update_sized<kD>(edge, poses);
+  const Mat6d L = pose_chol.matrixL();
+  const MatD6 Q = forward_substitute(L, Eigen::Matrix<double, 6, kD>(P.template topRows<6>())).transpose();
   UpdateLog log;
   log.source = edge.source;
   log.receiver = edge.receiver;
@@ -265,40 +287,36 @@ UpdateLog PoseEkf::update_one(const Edge& edge, const std::vector<Pose>& poses) 
   log.dof = q;
   const bool at_rcv = block_of_[edge.receiver.value] == 0;
   EdgeEnds ends = edge_ends(edge, poses);
-  Pose& end = at_rcv ? ends.rcv : ends.src;  // the tracked end
+  Pose& end = at_rcv ? ends.rcv : ends.src;  // the tracked end, at the iterate
   end = x_.pose[0];
-  const MatD P = P_;
   EdgeLinearization lin;
-  // Iterated EKF as in update_sized; H = [J 0], so P H^T = P.leftCols(6) J^T, H P H^T = J (P H^T).top(6).
   VecD dx = VecD::Zero();
-  MatQ6 J(q, 6);
-  MatDQ PHt(kD, q), K(kD, q);
-  MatQ S(q, q);
-  for (int it = 0; it < std::max(1, opt_.max_iterations); ++it) {
+  MatQ6 J(q, 6), V(q, 6);
+  Eigen::LLT<Mat6d> info;
+  for (int it = 0; it < std::max(1, opt_.max_iterations); ++it) {  // iterated as update_sized
     linearize_edge(L_, edge, ends, opt_.model, EdgeJacobians::kPoses, &lin);
     J = at_rcv ? lin.J_rcv_pose : lin.J_src_geom;
+    V.noalias() = J.lazyProduct(L);
+    Mat6d N = V.transpose().lazyProduct(V);
+    N.diagonal().array() += 1.0;
+    info.compute(N);
     VecQ nu = -lin.residual;
-    PHt.noalias() = P.template leftCols<6>().lazyProduct(J.transpose());
-    S.noalias() = J.lazyProduct(PHt.template topRows<6>());
-    S.diagonal().array() += 1.0;
-    const Eigen::LDLT<MatQ> ldlt(S);
+    if (it > 0) nu.noalias() += J.lazyProduct(pose_minus(end, x_.pose[0]));
+    const Vec6d w = info.solve(Vec6d(V.transpose().lazyProduct(nu)));
     if (it == 0) {
-      log.nis = nu.dot(ldlt.solve(nu));
-      log.log_likelihood = -0.5 * (log.nis + ldlt.vectorD().array().abs().log().sum() + q * std::log(2 * kPi));
+      log.nis = (nu - V.lazyProduct(w)).squaredNorm() + w.squaredNorm();
+      const double log_det = 2.0 * info.matrixLLT().diagonal().array().log().sum();
+      log.log_likelihood = -0.5 * (log.nis + log_det + q * std::log(2 * kPi));
       if (!(log.nis <= gate(q))) return log;  // gated out
-    } else {
-      nu.noalias() += J.lazyProduct(pose_minus(end, x_.pose[0]));
     }
-    K = ldlt.solve(PHt.transpose()).transpose();
-    const VecD dx_new = K.lazyProduct(nu);
+    const VecD dx_new = Q.lazyProduct(w);
     const double change = it == 0 ? dx_new.cwiseAbs().maxCoeff() : (dx_new - dx).cwiseAbs().maxCoeff();
     dx = dx_new;
     if (change < opt_.relinearize_above) break;
     end = pose_plus(x_.pose[0], dx.template head<6>());
   }
-  // Joseph form with the last gain: P = (I - K H) P (I - K H)^T + K K^T.
-  const MatDQ KS = K.lazyProduct(S);
-  const MatD Pn = P - K.lazyProduct(PHt.transpose()) - PHt.lazyProduct(K.transpose()) + KS.lazyProduct(K.transpose());
+  const MatD6 QC = Q.lazyProduct(Mat6d(Mat6d::Identity() - info.solve(Mat6d::Identity())));
+  const MatD Pn = P - QC.lazyProduct(Q.transpose());
   P_ = 0.5 * (Pn + Pn.transpose());
   x_.pose[0] = pose_plus(x_.pose[0], dx.template head<6>());
   if constexpr (kD == 12) {
