@@ -305,12 +305,18 @@ Demodulator::SampleMatrix Demodulator::channel_samples(const Design& d, const st
   const int C = static_cast<int>(info_.channels.size()), K = static_cast<int>(span_ch.size());
   const long N = static_cast<long>(d.rows.size());
   SampleMatrix Y(N, K);  // row-major like the recording: the gather writes contiguously
+  std::vector<char> nonfinite(K, 0);
   for (long i = 0; i < N; ++i) {
     const double* row = &y_[static_cast<size_t>(d.rows[i]) * C];
-    for (int k = 0; k < K; ++k) Y(i, k) = row[span_ch[k]];
+    for (int k = 0; k < K; ++k) {
+      const double v = row[span_ch[k]];
+      Y(i, k) = v;
+      if (!std::isfinite(v)) nonfinite[k] = 1;
+    }
   }
   excluded->assign(K, {});
   for (int k = 0; k < K; ++k) {
+    if (!nonfinite[k] && bad_[span_ch[k]].empty()) continue;  // nothing to exclude
     std::vector<char> bad_here;
     for (const auto& [b0, b1] : bad_[span_ch[k]]) {
       const long lo = std::max(b0, d.a), hi = std::min(b1 + settle, d.b);
