@@ -400,3 +400,24 @@ TEST(Coupling, ConventionsAxesAsColumnsAndPositiveMoment) {
   EXPECT_NEAR(C2(0, 0), 0, 1e-20);
 }
 
+
+// The filters' re-projection (one polar Newton step) equals the SVD projection to
+// round-off on products of rotations, and hands anything else to the SVD.
+TEST(Rotation, NearRotationProjectionMatchesTheSvdProjection) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> g(0.0, 1.0);
+  Mat3d R = Mat3d::Identity();
+  for (int k = 0; k < 2000; ++k) {
+    const Mat3d M = exp_so3(Vec3d(0.3 * g(rng), 0.3 * g(rng), 0.3 * g(rng))) * R;
+    const Mat3d fast = project_near_rotation(M), svd = project_to_so3(M);
+    ASSERT_LT((fast - svd).cwiseAbs().maxCoeff(), 1e-15) << k;
+    ASSERT_LT((fast.transpose() * fast - Mat3d::Identity()).cwiseAbs().maxCoeff(), 1e-15) << k;
+    R = fast;  // as the filter chains them
+  }
+  Mat3d skewed = R;
+  skewed(0, 1) += 1e-3;  // far from a rotation: the SVD's answer
+  EXPECT_LT((project_near_rotation(skewed) - project_to_so3(skewed)).cwiseAbs().maxCoeff(), 1e-15);
+  Mat3d reflection = R;
+  reflection.col(2) *= -1.0;
+  EXPECT_LT((project_near_rotation(reflection) - project_to_so3(reflection)).cwiseAbs().maxCoeff(), 1e-15);
+}

@@ -78,4 +78,19 @@ inline Mat3d project_to_so3(const Mat3d& M) {
   if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0) D(2, 2) = -1.0;
   return svd.matrixU() * D * svd.matrixV().transpose();
 }
+
+/// project_to_so3 for a matrix within round-off of a rotation (a product of rotations,
+/// as in the filters' every step): one Newton step of the polar decomposition,
+/// (M + M^-T) / 2, which squares the departure from orthonormality (1e-15 -> below
+/// round-off) for ~60 flops instead of an SVD; any other matrix goes to the SVD.
+inline Mat3d project_near_rotation(const Mat3d& M) {
+  if (!((M.transpose() * M - Mat3d::Identity()).cwiseAbs().maxCoeff() < 1e-10)) return project_to_so3(M);
+  Mat3d cof;  // cofactors: M^-T = cof / det M
+  cof.col(0) = M.col(1).cross(M.col(2));
+  cof.col(1) = M.col(2).cross(M.col(0));
+  cof.col(2) = M.col(0).cross(M.col(1));
+  const double det = M.col(0).dot(cof.col(0));
+  if (!(det > 0)) return project_to_so3(M);
+  return 0.5 * (M + cof / det);
+}
 }  // namespace opmloc

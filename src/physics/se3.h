@@ -59,6 +59,12 @@ inline Pose pose_plus(const Pose& x, const Vec6d& d) {
   return Pose{x.position + d.head<3>(), project_to_so3(exp_so3(Vec3d(d.tail<3>())) * x.R)};
 }
 
+/// pose_plus for small steps from a rotation (the filters'): the rotation re-projected by
+/// project_near_rotation (the same to round-off, without an SVD).
+inline Pose pose_plus_near(const Pose& x, const Vec6d& d) {
+  return Pose{x.position + d.head<3>(), project_near_rotation(exp_so3(Vec3d(d.tail<3>())) * x.R)};
+}
+
 /// Its inverse: the perturbation taking b to a (a (-) b).
 inline Vec6d pose_minus(const Pose& a, const Pose& b) {
   Vec6d d;

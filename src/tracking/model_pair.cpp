@@ -122,7 +122,7 @@ void ModelPair::end_window() {
 
 Pose ModelPair::pose(SensorIndex s) const {
   const Vec6d d = pose_minus(still_.pose(s), moving_.pose(s));
-  return pose_plus(moving_.pose(s), p_still_ * d);
+  return pose_plus_near(moving_.pose(s), p_still_ * d);
 }
 
 Mat6d ModelPair::covariance(SensorIndex s) const {

@@ -83,7 +83,7 @@ void PoseEkf::predict(double dt) {
   if (opt_.constant_velocity) {
     for (int k = 0; k < n; ++k) {
       x_.pose[k].position += x_.v[k] * dt;
-      x_.pose[k].R = project_to_so3(exp_so3(Vec3d(x_.w[k] * dt)) * x_.pose[k].R);
+      x_.pose[k].R = project_near_rotation(exp_so3(Vec3d(x_.w[k] * dt)) * x_.pose[k].R);
     }
     // P = F P F^T, F = I + dt * (position <- velocity, angle <- angular velocity): F acts
     // on rows (F P: each position row gains dt times its velocity row), then on columns
@@ -134,7 +134,7 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   const int B = block_size();
   State o = s;
   for (size_t k = 0; k < sensors_.size(); ++k) {
-    o.pose[k] = pose_plus(s.pose[k], dx.segment<6>(B * k + kP));
+    o.pose[k] = pose_plus_near(s.pose[k], dx.segment<6>(B * k + kP));
     if (opt_.constant_velocity) {
       o.v[k] += dx.segment<3>(B * k + kV);
       o.w[k] += dx.segment<3>(B * k + kW);
@@ -313,12 +313,12 @@ UpdateLog PoseEkf::update_one(const Edge& edge, const std::vector<Pose>& poses) 
     const double change = it == 0 ? dx_new.cwiseAbs().maxCoeff() : (dx_new - dx).cwiseAbs().maxCoeff();
     dx = dx_new;
     if (change < opt_.relinearize_above) break;
-    end = pose_plus(x_.pose[0], dx.template head<6>());
+    end = pose_plus_near(x_.pose[0], dx.template head<6>());
   }
   const MatD6 QC = Q.lazyProduct(Mat6d(Mat6d::Identity() - info.solve(Mat6d::Identity())));
   const MatD Pn = P - QC.lazyProduct(Q.transpose());
   P_ = 0.5 * (Pn + Pn.transpose());
-  x_.pose[0] = pose_plus(x_.pose[0], dx.template head<6>());
+  x_.pose[0] = pose_plus_near(x_.pose[0], dx.template head<6>());
   if constexpr (kD == 12) {
     x_.v[0] += dx.template segment<3>(kV);
     x_.w[0] += dx.template segment<3>(kW);
