@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include "acquisition/coupling_simulator.h"
 #include "estimation/crb.h"
+#include "estimation/edge_model.h"
 #include "estimation/metrics.h"
 #include "estimation/pair_estimator.h"
 #include "io/helmet_presets.h"
@@ -319,4 +322,28 @@ TEST(Localize, Mini8ExampleFromTheIndependentImplementationIsWithinItsBound) {
   // One draw of 8 sensors: allow the spread of a chi distribution, not a Monte-Carlo mean.
   EXPECT_LE(e.rms_position, 2.0 * crb.rms_position);
   EXPECT_LE(e.rms_orientation, 2.0 * crb.rms_orientation);
+}
+
+// The whitened Jacobian skips the whitener's zeros and is bitwise the full product:
+// full lower-triangular, per-axis block-diagonal and masked (fewer rows) whiteners.
+TEST(EdgeModel, WhitenedJacobianIsBitwiseTheFullProduct) {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g(0.0, 1.0);
+  SmallMatrix D(9, 9);
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j < 9; ++j) D(i, j) = g(rng) * std::pow(10.0, 3 * g(rng));
+  for (int kind = 0; kind < 3; ++kind) {
+    const int r = kind == 2 ? 7 : 9;
+    SmallMatrix W = SmallMatrix::Zero(r, 9);
+    for (int i = 0; i < r; ++i) {
+      const int row = kind == 2 ? i + (i >= 4 ? 2 : 0) : i;  // masked: entries 4, 5 left out
+      for (int k = kind == 1 ? row / 3 * 3 : 0; k <= row; ++k) W(i, k) = g(rng);
+    }
+    BlockJacobian J;
+    whitened_product(W, D, &J);
+    const SmallMatrix full = W.lazyProduct(D);
+    ASSERT_EQ(J.rows(), full.rows());
+    for (int i = 0; i < r; ++i)
+      for (int j = 0; j < 9; ++j) EXPECT_EQ(J(i, j), full(i, j)) << kind << " " << i << " " << j;
+  }
 }

@@ -56,13 +56,34 @@ void source_calibration(const Element& src, const Edge& e, const EdgeEnds& ends,
   out->J_src_calib.noalias() = e.noise.whitener().lazyProduct(J);
 }
 
+}  // namespace
+
+template <class Rhs>
+void whitened_product(const SmallMatrix& W, const Rhs& D, BlockJacobian* out) {
+  const int r = static_cast<int>(W.rows()), q = static_cast<int>(W.cols()), c = static_cast<int>(D.cols());
+  out->resize(r, c);
+  for (int i = 0; i < r; ++i) {
+    int lo = 0, hi = q;
+    while (lo < q && W(i, lo) == 0.0) ++lo;
+    while (hi > lo && W(i, hi - 1) == 0.0) --hi;
+    for (int j = 0; j < c; ++j) {
+      double acc = 0.0;
+      for (int k = lo; k < hi; ++k) acc += W(i, k) * D(k, j);
+      (*out)(i, j) = acc;
+    }
+  }
+}
+template void whitened_product(const SmallMatrix&, const SmallMatrix&, BlockJacobian*);
+
+namespace {
+
 void geometry_columns(const Edge& e, const EdgeEnds& ends, const CouplingDerivatives& D,
                       EdgeLinearization* out) {
   const SmallMatrix& W = e.noise.whitener();
-  out->J_rcv_pose.noalias() = W.lazyProduct(D.rcv_pose);  // (small: no GEMM kernel)
+  whitened_product(W, D.rcv_pose, &out->J_rcv_pose);
   if (e.source.is_sensor()) {
     out->src_geom_size = 6;
-    out->J_src_geom.noalias() = W.lazyProduct(D.src_pose);
+    whitened_product(W, D.src_pose, &out->J_src_geom);
   } else if (e.source.is_head_coil()) {
     out->src_geom_size = 5;
     Eigen::Matrix<double, Eigen::Dynamic, 5, 0, 9, 5> G(e.entries(), 5);

@@ -27,6 +27,13 @@ struct EdgeLinearization {
   int src_geom_size = 0;  ///< 6 (sensor), 5 (head coil) or 0 (fixed source)
 };
 
+/// out = W D for a whitener W (residuals x entries), each row of W summed over its
+/// non-zero span only: W is lower triangular (block diagonal for independent axes), the
+/// terms left out exact zeros, so every sum is the full product's, term by term in the
+/// same order (the Jacobians are bitwise those of W.lazyProduct(D)) for ~1/3 of the work.
+template <class Rhs>
+void whitened_product(const SmallMatrix& W, const Rhs& D, BlockJacobian* out);
+
 /// kPoses: geometry only; kAll: also calibration (and the chain gains).
 enum class EdgeJacobians { kNone, kPoses, kAll };
 
