@@ -30,6 +30,7 @@ PoseEkf::PoseEkf(const Layout& layout, std::vector<SensorIndex> sensors, const s
                  const EkfOptions& options)
     : L_(layout), sensors_(std::move(sensors)), block_of_(layout.num_sensors(), -1), opt_(options) {
   opt_.validate();
+  gate_.fill(std::numeric_limits<double>::quiet_NaN());
   const int B = block_size();
   const int n = static_cast<int>(sensors_.size());
   P_ = Eigen::MatrixXd::Zero(B * n, B * n);
@@ -82,11 +83,19 @@ void PoseEkf::predict(double dt) {
   if (opt_.constant_velocity) {
     for (int k = 0; k < n; ++k) {
       x_.pose[k].position += x_.v[k] * dt;
-      x_.pose[k].R = project_to_so3(exp_so3(Vec3d(x_.w[k] * dt)) * x_.pose[k].R);
+      x_.pose[k].R = project_near_rotation(exp_so3(Vec3d(x_.w[k] * dt)) * x_.pose[k].R);
     }
-    // P = F P F^T, F = I + dt * (position <- velocity, angle <- angular velocity).
-    const Eigen::MatrixXd F = transition(dt);
-    P_ = F * P_ * F.transpose();
+    // P = F P F^T, F = I + dt * (position <- velocity, angle <- angular velocity): F acts
+    // on rows (F P: each position row gains dt times its velocity row), then on columns
+    // (. F^T), O(D^2) instead of a D^3 product with an identity.
+    for (int k = 0; k < n; ++k) {
+      P_.middleRows<3>(B * k + kP) += dt * P_.middleRows<3>(B * k + kV);
+      P_.middleRows<3>(B * k + kTh) += dt * P_.middleRows<3>(B * k + kW);
+    }
+    for (int k = 0; k < n; ++k) {
+      P_.middleCols<3>(B * k + kP) += dt * P_.middleCols<3>(B * k + kV);
+      P_.middleCols<3>(B * k + kTh) += dt * P_.middleCols<3>(B * k + kW);
+    }
     for (int k = 0; k < n; ++k)
       for (int i = 0; i < 3; ++i) {
         const int p = B * k + kP + i, v = B * k + kV + i, t = B * k + kTh + i, w = B * k + kW + i;
@@ -125,7 +134,7 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   const int B = block_size();
   State o = s;
   for (size_t k = 0; k < sensors_.size(); ++k) {
-    o.pose[k] = pose_plus(s.pose[k], dx.segment<6>(B * k + kP));
+    o.pose[k] = pose_plus_near(s.pose[k], dx.segment<6>(B * k + kP));
     if (opt_.constant_velocity) {
       o.v[k] += dx.segment<3>(B * k + kV);
       o.w[k] += dx.segment<3>(B * k + kW);
@@ -134,8 +143,36 @@ PoseEkf::State PoseEkf::plus(const State& s, const Eigen::VectorXd& dx) const {
   return o;
 }
 
+double PoseEkf::gate(int dof) {
+  if (dof < 0 || dof >= static_cast<int>(gate_.size())) return chi2_quantile(opt_.gate_probability, dof);
+  if (std::isnan(gate_[dof])) gate_[dof] = chi2_quantile(opt_.gate_probability, dof);
+  return gate_[dof];
+}
+
+EdgeEnds PoseEkf::edge_ends(const Edge& edge, const std::vector<Pose>& poses) const {
+  const Element& src = L_.element(edge.source);
+  const Element& rcv = L_.sensor(edge.receiver);
+  EdgeEnds ends;
+  ends.coils = EmitterCoils::of(src.model);
+  ends.axes = ReceiverAxes::of(rcv.model, rcv.gains);
+  if (edge.source.is_sensor())
+    ends.src = poses[edge.source.index];
+  else
+    ends.src = edge.source.is_head_coil() ? Pose{src.pose.position, Mat3d::Identity()} : src.pose;
+  ends.rcv = poses[edge.receiver.value];
+  return ends;
+}
+
 UpdateLog PoseEkf::update(const Edge& e, const std::vector<Pose>& poses) {
-  // Fixed-size matrices for the common one-sensor filters (no heap in the algebra).
+  // One sensor tracked at one end (the other fixed or another filter's): H's only
+  // non-zero block is that sensor's pose.
+  const bool rcv = block_of_[e.receiver.value] >= 0, src = e.source.is_sensor() && block_of_[e.source.index] >= 0;
+  if (sensors_.size() == 1 && rcv != src) {
+    const bool nine = e.residuals() == 9;
+    if (dimension() == 12) return nine ? update_one<12, 9>(e, poses) : update_one<12, Eigen::Dynamic>(e, poses);
+    return nine ? update_one<6, 9>(e, poses) : update_one<6, Eigen::Dynamic>(e, poses);
+  }
+  // Fixed-size matrices for the other one-sensor filters (no heap in the algebra).
   if (dimension() == 12) return update_sized<12>(e, poses);
   if (dimension() == 6) return update_sized<6>(e, poses);
   return update_sized<Eigen::Dynamic>(e, poses);
@@ -189,7 +226,7 @@ UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses
     if (it == 0) {
       log.nis = nu.dot(ldlt.solve(nu));
       log.log_likelihood = -0.5 * (log.nis + ldlt.vectorD().array().abs().log().sum() + q * std::log(2 * kPi));
-      if (!(log.nis <= chi2_quantile(opt_.gate_probability, q))) return log;  // gated out
+      if (!(log.nis <= gate(q))) return log;  // gated out
     } else {
       nu += H * VecD(difference(*xi, x_));
     }
@@ -208,6 +245,84 @@ UpdateLog PoseEkf::update_sized(const Edge& edge, const std::vector<Pose>& poses
   const MatD Pn = P - K * PHt.transpose() - PHt * K.transpose() + K * S * K.transpose();
   P_ = 0.5 * (Pn + Pn.transpose());
   x_ = plus(x_, Eigen::VectorXd(dx));
+  log.accepted = true;
+  return log;
+}
+
+namespace {
+
+// L^-1 B for a lower-triangular L (forward substitution; B: 6 x n).
+template <class MatB>
+MatB forward_substitute(const Mat6d& L, MatB B) {
+  for (int i = 0; i < 6; ++i) {
+    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
+    B.row(i) /= L(i, i);
+  }
+  return B;
+}
+
+}  // namespace
+
+// With H = [J 0] and the pose block P_pp = L L^T, in the 6-dimensional pose space only:
+// V = J L, N = I + V^T V (S = I + V V^T has the same determinant), Q = P[:, pose] L^-T:
+//   K nu = Q N^-1 V^T nu,   nu^T S^-1 nu = |r|^2 + |w|^2 (w = N^-1 V^T nu, r = nu - V w),
+//   Joseph form (I - K H) P (I - K H)^T + K K^T = P - Q (I - N^-1) Q^T   (exact algebra).
+template <int kD, int kQ>
+UpdateLog PoseEkf::update_one(const Edge& edge, const std::vector<Pose>& poses) {
+  constexpr int kMaxQ = kQ == Eigen::Dynamic ? 9 : kQ;
+  using MatD = Eigen::Matrix<double, kD, kD>;
+  using MatD6 = Eigen::Matrix<double, kD, 6>;
+  using MatQ6 = Eigen::Matrix<double, kQ, 6, 0, kMaxQ, 6>;
+  using VecQ = Eigen::Matrix<double, kQ, 1, 0, kMaxQ, 1>;
+  using VecD = Eigen::Matrix<double, kD, 1>;
+  const MatD P = P_;
+  const Eigen::LLT<Mat6d> pose_chol(P.template topLeftCorner<6, 6>());
+  if (pose_chol.info() != Eigen::Success) return update_sized<kD>(edge, poses);
+  const Mat6d L = pose_chol.matrixL();
+  const MatD6 Q = forward_substitute(L, Eigen::Matrix<double, 6, kD>(P.template topRows<6>())).transpose();
+  UpdateLog log;
+  log.source = edge.source;
+  log.receiver = edge.receiver;
+  const int q = edge.residuals();
+  log.dof = q;
+  const bool at_rcv = block_of_[edge.receiver.value] == 0;
+  EdgeEnds ends = edge_ends(edge, poses);
+  Pose& end = at_rcv ? ends.rcv : ends.src;  // the tracked end, at the iterate
+  end = x_.pose[0];
+  EdgeLinearization lin;
+  VecD dx = VecD::Zero();
+  MatQ6 J(q, 6), V(q, 6);
+  Eigen::LLT<Mat6d> info;
+  for (int it = 0; it < std::max(1, opt_.max_iterations); ++it) {  // iterated as update_sized
+    linearize_edge(L_, edge, ends, opt_.model, EdgeJacobians::kPoses, &lin);
+    J = at_rcv ? lin.J_rcv_pose : lin.J_src_geom;
+    V.noalias() = J.lazyProduct(L);
+    Mat6d N = V.transpose().lazyProduct(V);
+    N.diagonal().array() += 1.0;
+    info.compute(N);
+    VecQ nu = -lin.residual;
+    if (it > 0) nu.noalias() += J.lazyProduct(pose_minus(end, x_.pose[0]));
+    const Vec6d w = info.solve(Vec6d(V.transpose().lazyProduct(nu)));
+    if (it == 0) {
+      log.nis = (nu - V.lazyProduct(w)).squaredNorm() + w.squaredNorm();
+      const double log_det = 2.0 * info.matrixLLT().diagonal().array().log().sum();
+      log.log_likelihood = -0.5 * (log.nis + log_det + q * std::log(2 * kPi));
+      if (!(log.nis <= gate(q))) return log;  // gated out
+    }
+    const VecD dx_new = Q.lazyProduct(w);
+    const double change = it == 0 ? dx_new.cwiseAbs().maxCoeff() : (dx_new - dx).cwiseAbs().maxCoeff();
+    dx = dx_new;
+    if (change < opt_.relinearize_above) break;
+    end = pose_plus_near(x_.pose[0], dx.template head<6>());
+  }
+  const MatD6 QC = Q.lazyProduct(Mat6d(Mat6d::Identity() - info.solve(Mat6d::Identity())));
+  const MatD Pn = P - QC.lazyProduct(Q.transpose());
+  P_ = 0.5 * (Pn + Pn.transpose());
+  x_.pose[0] = pose_plus_near(x_.pose[0], dx.template head<6>());
+  if constexpr (kD == 12) {
+    x_.v[0] += dx.template segment<3>(kV);
+    x_.w[0] += dx.template segment<3>(kW);
+  }
   log.accepted = true;
   return log;
 }

@@ -19,11 +19,15 @@
 // their given pose (fixed sources, or sensors of another filter).
 #pragma once
 
+#include <array>
+#include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
 
+#include "estimation/edge_model.h"
 #include "estimation/measurement_graph.h"
 #include "math/statistics.h"
 #include "io/layout.h"
@@ -97,7 +101,10 @@ class PoseEkf {
     std::vector<Vec3d> v, w;
   };
   const State& state() const { return x_; }
-  void set(const State& s, const Eigen::MatrixXd& P) { x_ = s; P_ = P; }
+  void set(State s, Eigen::MatrixXd P) {
+    x_ = std::move(s);
+    P_ = std::move(P);
+  }
   /// dx = a (-) b in error-state coordinates (position and velocity differences,
   /// log(R_a R_b^T) for rotations).
   Eigen::VectorXd difference(const State& a, const State& b) const;
@@ -108,6 +115,14 @@ class PoseEkf {
  private:
   template <int kD>
   UpdateLog update_sized(const Edge& edge, const std::vector<Pose>& poses);
+  /// The common one-sensor filter: H = [J 0] (the pose block only), every product on the
+  /// non-zero block, fixed sizes (kQ: residuals, or Dynamic up to 9), no heap.
+  template <int kD, int kQ>
+  UpdateLog update_one(const Edge& edge, const std::vector<Pose>& poses);
+  /// The edge's coils and axes, and the pose of an end this filter does not track.
+  EdgeEnds edge_ends(const Edge& edge, const std::vector<Pose>& poses) const;
+  /// chi2_quantile(gate_probability, dof), computed once per dof.
+  double gate(int dof);
 
   const Layout& L_;
   std::vector<SensorIndex> sensors_;
@@ -115,6 +130,7 @@ class PoseEkf {
   EkfOptions opt_;
   State x_;
   Eigen::MatrixXd P_;
+  std::array<double, 10> gate_;  // per dof: the gate's quantile (NaN: not yet computed)
 };
 
 /// Rauch–Tung–Striebel smoother over a filter's history (offline use): given the
