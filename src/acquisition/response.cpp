@@ -332,11 +332,16 @@ ReceiverResponse receiver_response(const PhaseData& d, int r, double tau, const 
 void warn_undetected(const PhaseData& d, ResponseEstimate* out) {
   constexpr double kUndetectedWarning = 0.02;
   const double fmax = d.all_f.empty() ? 0.0 : *d.all_f.rbegin();
+  const auto loss_at_bound = [fmax](const ReceiverResponse& rr) {  // 1 - |H(fmax)| of the bounding low-pass
+    ReceiverResponse bounding;
+    bounding.nu = rr.nu_bound;
+    return 1.0 - bounding.gain(fmax);
+  };
   int count = 0;
   const ReceiverResponse* worst = nullptr;
   std::string worst_id;
   for (const auto& [id, rr] : out->receivers) {
-    if (rr.nu_bound <= 0 || 1.0 - 1.0 / std::sqrt(1.0 + std::pow(fmax * rr.nu_bound, 2)) < kUndetectedWarning) continue;
+    if (rr.nu_bound <= 0 || loss_at_bound(rr) < kUndetectedWarning) continue;
     ++count;
     if (!worst || rr.nu_bound > worst->nu_bound) {
       worst = &rr;
@@ -344,7 +349,7 @@ void warn_undetected(const PhaseData& d, ResponseEstimate* out) {
     }
   }
   if (count == 0) return;
-  const double loss = 1.0 - 1.0 / std::sqrt(1.0 + std::pow(fmax * worst->nu_bound, 2));
+  const double loss = loss_at_bound(*worst);
   out->warnings.push_back(strformat(
       "%d receiver(s) with no low-pass detected whose phases do not exclude one (%s: cut-offs down to %.0f Hz, up to "
       "%.0f %% of gain at %.0f Hz); each one's gain curvature is left to the joint solve "
