@@ -58,6 +58,7 @@ add_library(opmloc_io STATIC
   src/io/json_util.cpp
   src/io/fault_kind.cpp
   src/io/layout.cpp
+  src/io/layout_json.cpp
   src/io/couplings_io.cpp
   src/io/couplings_fast.cpp
   src/io/couplings_bin.cpp

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "estimation/crb.h"
 #include "estimation/edge_model.h"
 #include "estimation/metrics.h"
@@ -231,8 +232,8 @@ TEST(Calibration, EdgeJacobiansMatchCentralDifferences) {
   const Layout truth = miscalibrate(perturb_layout(L, 0.004, 0.1, 3), datasheet(), 3);
   CouplingSet C = noisy(truth, 4);
   for (auto& m : C.measurements) m.frequency = {18.0, 42.0, 78.0};
-  C.receivers = Json::object();
-  C.receivers["S002"] = Json{{"gain_curvature_std", 1e-7}};
+  C.receivers.clear();
+  C.receivers["S002"].gain_curvature_std = 1e-7;
   const MeasurementGraph g = MeasurementGraph::build(L, C);
   NetworkState x = NetworkState::nominal(L);
   std::mt19937_64 rng(5);

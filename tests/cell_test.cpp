@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "estimation/crb.h"
 #include "estimation/metrics.h"
 #include "io/helmet_presets.h"

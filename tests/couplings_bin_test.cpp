@@ -43,8 +43,14 @@ CouplingSet varied_set(const Layout& L) {
     }
     if (i % 7 == 4) m.covariance.resize(0, 0);  // no noise model at all
   }
-  C.receivers = Json{{"S001", {{"delay_s", 1.25e-4}, {"fits", true}, {"bandwidth_hz", 0.1 + 0.2}}}};
-  C.diagnostics = Json::array({Json{{"kind", "saturated"}, {"sensors", {"S002"}}, {"axis", 1}}});
+  C.receivers["S001"].delay = 1.25e-4;
+  C.receivers["S001"].bandwidth = 0.1 + 0.2;
+  C.receivers["S001"].extra = R"({"vendor_note":"kept as written"})";
+  Diagnostic d;
+  d.kind = FaultKind::kSaturated;
+  d.sensors = {"S002"};
+  d.axis = 1;
+  C.diagnostics = {d};
   return C;
 }
 
@@ -70,8 +76,8 @@ void expect_identical(const CouplingSet& a, const CouplingSet& b) {
                 std::memcmp(x.frequency.data(), y.frequency.data(), sizeof(double) * x.frequency.size()) == 0) << i;
     EXPECT_EQ(x.diagonal, y.diagonal) << i;
   }
-  EXPECT_EQ(a.receivers.dump(), b.receivers.dump());
-  EXPECT_EQ(a.diagnostics.dump(), b.diagnostics.dump());
+  EXPECT_EQ(receivers_to_json(a.receivers).dump(), receivers_to_json(b.receivers).dump());
+  EXPECT_EQ(diagnostics_to_json(a.diagnostics).dump(), diagnostics_to_json(b.diagnostics).dump());
 }
 
 // What the JSON alone says (the truth the companion must agree with).
@@ -266,4 +272,27 @@ TEST(CouplingsCompanionCli, NoneBesideADescriptorEvenWhenItIsAFile) {
                     " --output /dev/fd/3 -q 3>" + d + "/C.json", &err), 0) << err;
   EXPECT_EQ(err, "");
   EXPECT_GT(std::filesystem::file_size(d + "/C.json"), 1000u);
+}
+
+// The receivers' estimates are typed in the model (io/coupling_set.h): a key opmloc knows
+// is read into its field or refused naming it; a key it does not know is kept as written.
+TEST(CouplingsReceivers, KnownKeysAreTypedUnknownKeysKeptAndWrongTypesRefused) {
+  const Layout L = helmet_preset("adult16");
+  Json j = couplings_to_json(varied_set(L));
+  j["receivers"]["S003"] = Json{{"delay_s", 2e-4}, {"gain_curvature_bound", 3e-6}, {"site", {{"room", 2}}}};
+  const CouplingSet C = parse_couplings(j, "C.json", L);
+  const ReceiverEstimate& r = C.receivers.at("S003");
+  EXPECT_EQ(r.delay, 2e-4);
+  EXPECT_EQ(r.gain_curvature_bound, 3e-6);
+  EXPECT_EQ(receivers_to_json(C.receivers)["S003"]["site"], (Json{{"room", 2}}));
+  EXPECT_EQ(C.receivers.at("S001").extra, R"({"vendor_note":"kept as written"})");
+  j["receivers"]["S003"]["gain_curvature_std"] = "large";
+  try {
+    parse_couplings(j, "C.json", L);
+    ADD_FAILURE() << "a string curvature was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("receivers.S003.gain_curvature_std"), std::string::npos) << e.what();
+  }
+  j["receivers"]["S003"] = 5;
+  EXPECT_THROW(parse_couplings(j, "C.json", L), InputError);
 }

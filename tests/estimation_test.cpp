@@ -3,6 +3,7 @@
 #include <random>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "estimation/crb.h"
 #include "estimation/edge_model.h"
 #include "estimation/metrics.h"

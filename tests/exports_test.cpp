@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "estimation/gauge.h"
 #include "io/exports.h"
 #include "io/fil_reader.h"

@@ -20,6 +20,7 @@
 #include <thread>
 
 #include "acquisition/recording.h"
+#include "io/layout_json.h"
 #include "io/couplings_io.h"
 #include "io/fif_reader.h"
 #include "io/fil_reader.h"

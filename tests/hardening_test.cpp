@@ -11,6 +11,7 @@
 #include <regex>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "io/helmet_presets.h"
 #include "io/json_util.h"
 #include "network/localize.h"

@@ -66,11 +66,11 @@ TEST(FlagDiagnostics, BeyondRangeWhileAnotherSourceDrivesIsAnExclusionNotAFault)
 TEST(FlagDiagnostics, BeyondRangeWithNoDriveOnIsAFault) {
   RecordingInfo info = two_channel_recording();
   info.flags.push_back({1, 1990, 2500, SampleFlagKind::kNonlinear});  // 10 samples in its blind span, 500 after
-  const Json d = flag_diagnostics(info);
+  const std::vector<Diagnostic> d = flag_diagnostics(info);
   ASSERT_EQ(d.size(), 1u);
-  EXPECT_EQ(d[0]["kind"], "nonlinear");
-  EXPECT_EQ(d[0]["sensors"][0], "S002");
-  EXPECT_EQ(d[0]["statistic"].get<double>(), 500.0);
+  EXPECT_EQ(d[0].kind, FaultKind::kNonlinear);
+  EXPECT_EQ(d[0].sensors.at(0), "S002");
+  EXPECT_EQ(d[0].statistic, 500.0);
 }
 
 TEST(FlagDiagnostics, CleanSimulatedRecordingWithEmittersAtTheRailHasNoDiagnostic) {
@@ -85,7 +85,7 @@ TEST(FlagDiagnostics, CleanSimulatedRecordingWithEmittersAtTheRailHasNoDiagnosti
       if (rec.info.channels[c].sensor == s.source)
         rec.info.flags.push_back({static_cast<int>(c), s.start, s.stop, SampleFlagKind::kNonlinear});
   const CouplingSet C = demodulate(rec.info, rec.samples);
-  EXPECT_TRUE(C.diagnostics.empty()) << C.diagnostics.dump();
+  EXPECT_TRUE(C.diagnostics.empty()) << diagnostics_to_json(C.diagnostics).dump();
   const PosesFile P = localize(L, C);
   EXPECT_TRUE(P.diagnostics.empty());
 }

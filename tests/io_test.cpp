@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include "acquisition/coupling_simulator.h"
+#include "io/layout_json.h"
 #include "io/fif_writer.h"
 #include "io/helmet_presets.h"
 #include "io/layout.h"

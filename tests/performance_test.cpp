@@ -43,8 +43,14 @@ CouplingSet varied_set(const Layout& L) {
       m.diagonal = false;
     }
   }
-  C.receivers = Json{{"S001", {{"delay_s", 1.25e-4}, {"fits", true}}}};
-  C.diagnostics = Json::array({Json{{"kind", "saturated"}, {"sensors", {"S002"}}, {"axis", 1}}});
+  C.receivers["S001"].delay = 1.25e-4;
+  C.receivers["S001"].bandwidth = 0.1 + 0.2;
+  C.receivers["S001"].extra = R"({"vendor_note":"kept as written"})";
+  Diagnostic d;
+  d.kind = FaultKind::kSaturated;
+  d.sensors = {"S002"};
+  d.axis = 1;
+  C.diagnostics = {d};
   return C;
 }
 
@@ -60,8 +66,8 @@ void expect_same_set(const CouplingSet& a, const CouplingSet& b) {
     EXPECT_EQ(x.frequency, y.frequency) << i;
     EXPECT_EQ(x.diagonal, y.diagonal) << i;
   }
-  EXPECT_EQ(a.receivers, b.receivers);
-  EXPECT_EQ(a.diagnostics, b.diagnostics);
+  EXPECT_EQ(receivers_to_json(a.receivers), receivers_to_json(b.receivers));
+  EXPECT_EQ(diagnostics_to_json(a.diagnostics), diagnostics_to_json(b.diagnostics));
 }
 
 }  // namespace

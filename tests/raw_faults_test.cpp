@@ -40,9 +40,9 @@ SimulatedRecording record(const Helmet& h, std::uint64_t seed, const std::vector
   return simulate_recording(h.truth, rs);
 }
 
-std::set<std::string> named(const Json& diagnostics) {
+std::set<std::string> named(const std::vector<Diagnostic>& diagnostics) {
   std::set<std::string> out;
-  for (const Json& d : diagnostics) out.insert(d["kind"].get<std::string>() + " " + d["sensors"][0].get<std::string>());
+  for (const Diagnostic& d : diagnostics) out.insert(d.kind_name() + " " + d.sensors.at(0));
   return out;
 }
 
@@ -72,7 +72,7 @@ TEST(ChannelHealth, FlatZeroAxisIsDeadAndTheSensorsOtherAxesAreKept) {
   DemodReport rep;
   const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, &rep, &h.nominal);
   EXPECT_EQ(named(C.diagnostics), (std::set<std::string>{"dead_axis S005"}));
-  EXPECT_EQ(C.diagnostics[0]["axis"], 2);
+  EXPECT_EQ(C.diagnostics[0].axis, 2);
   int into = 0;
   for (const Measurement& m : C.measurements) {
     if (m.receiver != "S005") continue;
@@ -95,7 +95,7 @@ TEST(ChannelHealth, NoiseOnlyAxisIsDeadFromItsCouplingsAndTheOtherAxesAreKept) {
   const Helmet h = helmet("adult16", 5);
   const SimulatedRecording rec = record(h, 13, {"dead-axis:S006/1"});
   const CouplingSet C = demodulate(rec.info, rec.samples, DemodOptions{}, nullptr, &h.nominal);
-  EXPECT_TRUE(C.diagnostics.empty()) << C.diagnostics.dump();  // nothing wrong with its samples
+  EXPECT_TRUE(C.diagnostics.empty()) << diagnostics_to_json(C.diagnostics).dump();  // nothing wrong with its samples
   const PosesFile P = localize(h.nominal, C);
   EXPECT_EQ(named(P), (std::set<std::string>{"dead_axis S006"}));
   for (const auto& e : P.sensors) EXPECT_TRUE(e.ok()) << e.id;
@@ -140,7 +140,7 @@ TEST(ChannelHealth, CleanRecordingsNameNothing) {
     const ChannelHealth H = check_channel_health(rec.info, rec.samples, &h.nominal);
     alarms += static_cast<int>(H.diagnostics.size());
     channels += static_cast<int>(rec.info.channels.size());
-    EXPECT_TRUE(H.diagnostics.empty()) << H.diagnostics.dump();
+    EXPECT_TRUE(H.diagnostics.empty()) << diagnostics_to_json(H.diagnostics).dump();
   }
   std::printf("channel health on clean recordings: %d alarms over %d channels\n", alarms, channels);
 }

@@ -52,9 +52,9 @@ Outcome run(std::uint64_t seed, double lo, double hi, double delay, const std::s
     }
   }
   out.z_rms = std::sqrt(s2 / n);
-  for (auto it = C.receivers.begin(); it != C.receivers.end(); ++it) {
+  for (const auto& [id, r] : C.receivers) {
     ++out.receivers;
-    out.delays_within += std::abs(it.value()["delay_s"].get<double>() - delay) <= 3 * it.value()["delay_std_s"].get<double>();
+    out.delays_within += std::abs(r.delay - delay) <= 3 * r.delay_std;
   }
   const PosesFile P = localize(nominal, C);
   const ShapeError e = shape_error(P.sensors, truth);
@@ -237,7 +237,7 @@ TEST(Response, AnUndetectedLowPassIsBoundedNotExcluded) {
     EXPECT_EQ(rr.gain_curvature_std(), 0.0);  // nothing added to the couplings' variances
     covered += rr.nu_bound >= 1 / fc;
     EXPECT_DOUBLE_EQ(rr.gain_curvature_bound(), 0.5 * rr.nu_bound * rr.nu_bound);
-    EXPECT_GT(e.to_json()["R0"].value("bandwidth_bound_hz", 0.0), 0.0);
+    EXPECT_GT(e.estimates().at("R0").bandwidth_bound, 0.0);
     // The flat, precise receivers: a bound far above the band, or a detected low-pass.
     for (int r = 1; r < 4; ++r) {
       const ReceiverResponse& flat = e.receivers.at(kIds[r]);

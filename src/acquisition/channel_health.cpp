@@ -171,10 +171,17 @@ long unexplained_top_samples(const RecordingInfo& info, const Layout* L, int c, 
   return n;
 }
 
-Json channel_diagnostic(const RecChannel& ch, const char* kind, double statistic, double threshold,
-                        const std::string& evidence) {
-  return Json{{"kind", kind},         {"sensors", {ch.sensor}}, {"axis", ch.axis},  {"statistic", statistic},
-              {"threshold", threshold}, {"repaired", true},     {"evidence", evidence}};
+Diagnostic channel_diagnostic(const RecChannel& ch, FaultKind kind, double statistic, double threshold,
+                              const std::string& evidence) {
+  Diagnostic d;
+  d.kind = kind;
+  d.sensors = {ch.sensor};
+  d.axis = ch.axis;
+  d.statistic = statistic;
+  d.threshold = threshold;
+  d.repaired = true;
+  d.evidence = evidence;
+  return d;
 }
 
 // The decisions for one channel: dead, dropouts, flat tops.
@@ -191,7 +198,7 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
     const std::string what = r.readable == 0 ? "no finite sample"
                              : constant      ? "every sample " + format_number(r.hi, "%.4g") + " T (a flat channel)"
                                              : format_number(100 * bad, "%.3g") + " % of the samples flat or missing";
-    h->diagnostics.push_back(channel_diagnostic(ch, to_string(FaultKind::kDeadAxis), constant ? 1.0 : bad, o.dead_fraction,
+    h->diagnostics.push_back(channel_diagnostic(ch, FaultKind::kDeadAxis, constant ? 1.0 : bad, o.dead_fraction,
                                                 what + " outside its own emission: no reading, left out; the sensor's "
                                                        "other axes kept"));
     return;
@@ -205,7 +212,7 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
   const std::string levels = format_number(r.hi * 1e9, "%.4g") + " / " + format_number(r.lo * 1e9, "%.4g") + " nT";
   if (unexplained >= o.min_clipped) {
     h->diagnostics.push_back(channel_diagnostic(
-        ch, to_string(FaultKind::kSaturated), static_cast<double>(unexplained), static_cast<double>(o.min_clipped),
+        ch, FaultKind::kSaturated, static_cast<double>(unexplained), static_cast<double>(o.min_clipped),
         strformat("%ld samples in %zu flat tops at the channel's extremes (%s), %ld of them where the schedule's drives "
                   "do not reach the rail: clipped, left out",
                   r.topped, r.tops.size(), levels.c_str(), unexplained)));

@@ -19,7 +19,7 @@
 #include <vector>
 
 #include "acquisition/recording.h"
-#include "io/json_util.h"
+#include "io/diagnostic.h"
 #include "io/layout.h"
 
 namespace opmloc {
@@ -68,7 +68,7 @@ ChannelRuns channel_runs(const std::vector<double>& y, long samples, int channel
 
 struct ChannelHealth {
   std::vector<SampleFlag> exclude;  ///< samples to leave out ("dead", "saturated")
-  Json diagnostics = Json::array(); ///< the poses file's form (INTERFACES.md)
+  std::vector<Diagnostic> diagnostics;  ///< dead axes, clipped channels (repaired: left out)
   std::vector<int> dead;            ///< channels with no reading
   std::vector<std::string> warnings;
 };

@@ -4,6 +4,7 @@
 #include <map>
 
 #include "acquisition/clean.h"
+#include "io/layout_json.h"
 #include "io/fif_reader.h"
 #include "io/fif_writer.h"
 #include "io/fil_reader.h"

@@ -721,21 +721,23 @@ FlagSummary summarize_flags(const RecordingInfo& info) {
   return out;
 }
 
-Json flag_diagnostics(const RecordingInfo& info) {
+std::vector<Diagnostic> flag_diagnostics(const RecordingInfo& info) {
   const FlagSummary sum = summarize_flags(info);
-  Json out = Json::array();
+  std::vector<Diagnostic> out;
   for (const auto& [key, n] : sum.undriven) {
     const RecChannel& ch = info.channels[key.first];
     const double fraction = static_cast<double>(n) / std::max<long>(1, info.samples);
-    out.push_back(Json{{"kind", key.second},
-                       {"sensors", {ch.sensor}},
-                       {"axis", ch.axis},
-                       {"statistic", static_cast<double>(n)},
-                       {"threshold", 0.0},
-                       {"repaired", true},
-                       {"evidence", std::to_string(n) + " samples (" + format_number(100 * fraction, "%.2g") + " %) " +
-                                        (key.second == "saturated" ? "clipped" : "beyond the linear range") +
-                                        " while no drive was on, left out of the demodulation"}});
+    Diagnostic d;
+    d.kind = fault_kind_from_string(key.second);
+    if (d.kind == FaultKind::kOther) d.other_kind = key.second;
+    d.sensors = {ch.sensor};
+    d.axis = ch.axis;
+    d.statistic = static_cast<double>(n);
+    d.repaired = true;
+    d.evidence = std::to_string(n) + " samples (" + format_number(100 * fraction, "%.2g") + " %) " +
+                 (d.kind == FaultKind::kSaturated ? "clipped" : "beyond the linear range") +
+                 " while no drive was on, left out of the demodulation";
+    out.push_back(std::move(d));
   }
   return out;
 }
@@ -756,14 +758,14 @@ ChannelHealthOptions health_options(const RecordingInfo& info, const Layout* L) 
 }
 
 // The health check's diagnostics, then the flags' for the channels it did not name.
-Json health_diagnostics(const ChannelHealth& h, const Json& flags) {
-  Json out = h.diagnostics;
-  auto named = [&](const Json& d) {
-    for (const Json& e : h.diagnostics)
-      if (e["sensors"] == d["sensors"] && e.value("axis", -1) == d.value("axis", -2)) return true;
+std::vector<Diagnostic> health_diagnostics(const ChannelHealth& h, const std::vector<Diagnostic>& flags) {
+  std::vector<Diagnostic> out = h.diagnostics;
+  auto named = [&](const Diagnostic& d) {
+    for (const Diagnostic& e : h.diagnostics)
+      if (e.sensors == d.sensors && e.axis == d.axis) return true;
     return false;
   };
-  for (const Json& d : flags)
+  for (const Diagnostic& d : flags)
     if (!named(d)) out.push_back(d);
   return out;
 }
@@ -846,7 +848,7 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
   parallel_for(raws.size(), opt.jobs, [&](size_t i) { out.measurements[i] = demod.correct(raws[i]); });
   rep.pairs = static_cast<int>(out.measurements.size());
   rep.settle_s = settle / info.sample_rate;
-  if (demod.response().estimated) out.receivers = demod.response().to_json();
+  if (demod.response().estimated) out.receivers = demod.response().estimates();
   out.diagnostics = health_diagnostics(health, flag_diagnostics(recorded));
   rep.warnings.insert(rep.warnings.end(), health.warnings.begin(), health.warnings.end());
   note_driven_exclusions(recorded, &rep);

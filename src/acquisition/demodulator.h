@@ -178,7 +178,7 @@ FlagSummary summarize_flags(const RecordingInfo& info);
 
 /// The faults among the flags (FlagSummary::undriven) as diagnostics (JSON, the poses
 /// file's form): one per channel and kind, the flagged samples as the statistic.
-Json flag_diagnostics(const RecordingInfo& info);
+std::vector<Diagnostic> flag_diagnostics(const RecordingInfo& info);
 
 /// Adds one warning to the report counting the expected exclusions (FlagSummary::driven).
 void note_driven_exclusions(const RecordingInfo& info, DemodReport* report);

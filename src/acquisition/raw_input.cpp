@@ -1,4 +1,5 @@
 #include "acquisition/raw_input.h"
+#include "io/layout_json.h"
 
 #include <algorithm>
 #include <cmath>
@@ -207,11 +208,15 @@ int conform_couplings(CouplingSet* set, const RecordingInfo& info, const Layout*
     if (dropped++ == 0) first = m.source + " -> " + m.receiver + ": " + why;
   }
   set->measurements = std::move(kept);
-  if (!no_reading.empty() && !set->diagnostics.is_array()) set->diagnostics = Json::array();
-  for (const auto& [id, axis] : no_reading)  // reported by localize with the poses
-    set->diagnostics.push_back(Json{{"kind", "dead_axis"}, {"sensors", {id}}, {"axis", axis}, {"statistic", 0.0},
-                                    {"threshold", 0.0}, {"repaired", true},
-                                    {"evidence", "the channel is not in the recording: no reading, left out"}});
+  for (const auto& [id, axis] : no_reading) {  // reported by localize with the poses
+    Diagnostic d;
+    d.kind = FaultKind::kDeadAxis;
+    d.sensors = {id};
+    d.axis = axis;
+    d.repaired = true;
+    d.evidence = "the channel is not in the recording: no reading, left out";
+    set->diagnostics.push_back(std::move(d));
+  }
   if (dropped > 0 && warnings)
     warnings->push_back(std::to_string(dropped) + " pairs left out: their values are no magnetometer's (first: " + first +
                         "); check the sample rate, the calibration factors and time 0 (the trigger, t0)");

@@ -254,24 +254,26 @@ double ResponseEstimate::settle_time(double time_constants) const {
   return d + time_constants * nu / kPi2;  // time constant 1 / (2 pi fc)
 }
 
-Json ResponseEstimate::to_json() const {
-  Json j = Json::object();
+std::map<std::string, ReceiverEstimate> ResponseEstimate::estimates() const {
+  std::map<std::string, ReceiverEstimate> out;
   for (const auto& [id, r] : receivers) {
-    Json e{{"delay_s", r.delay}, {"delay_std_s", r.delay_std}, {"frequencies", r.frequencies},
-           {"identified", r.identified}, {"phase_chi2", r.chi2}, {"fits", r.fits}};
-    // bandwidth_hz: the low-pass cut-off; 0 means none detected.
-    e["bandwidth_hz"] = r.nu > 0 ? 1.0 / r.nu : 0.0;
-    e["bandwidth_std_hz"] = r.nu > 0 ? r.nu_std / (r.nu * r.nu) : 0.0;
-    e["common_delay_s"] = common_delay;
-    e["gain_curvature_std"] = r.gain_curvature_std();
-    // bandwidth_bound_hz: no low-pass detected, yet none with a higher cut-off excluded.
-    if (r.nu_bound > 0) {
-      e["bandwidth_bound_hz"] = 1.0 / r.nu_bound;
-      e["gain_curvature_bound"] = r.gain_curvature_bound();
+    ReceiverEstimate& e = out[id];
+    e.delay = r.delay;
+    e.delay_std = r.delay_std;
+    e.frequencies = r.frequencies;
+    e.identified = r.identified;
+    e.phase_chi2 = r.chi2;
+    e.fits = r.fits;
+    e.bandwidth = r.nu > 0 ? 1.0 / r.nu : 0.0;  // 0: no low-pass detected
+    e.bandwidth_std = r.nu > 0 ? r.nu_std / (r.nu * r.nu) : 0.0;
+    e.common_delay = common_delay;
+    e.gain_curvature_std = r.gain_curvature_std();
+    if (r.nu_bound > 0) {  // no low-pass detected, yet none with a higher cut-off excluded
+      e.bandwidth_bound = 1.0 / r.nu_bound;
+      e.gain_curvature_bound = r.gain_curvature_bound();
     }
-    j[id] = e;
   }
-  return j;
+  return out;
 }
 
 namespace {

@@ -27,7 +27,7 @@
 
 #include <Eigen/Core>
 
-#include "io/json_util.h"
+#include "io/coupling_set.h"
 
 namespace opmloc {
 
@@ -75,8 +75,8 @@ struct ResponseEstimate {
   std::map<std::string, ReceiverResponse> receivers;  ///< by receiver (sensor) id
   std::string summary = "not estimated";
   std::vector<std::string> warnings;
-  /// The JSON of the couplings file's "receivers" key.
-  Json to_json() const;
+  /// What the couplings hold of each receiver (their "receivers" key).
+  std::map<std::string, ReceiverEstimate> estimates() const;
   /// The longest settling after a switch of the drives: the largest delay plus
   /// `time_constants` time constants of the slowest low-pass (s).
   double settle_time(double time_constants) const;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "acquisition/schedule.h"
+#include "io/layout_json.h"
 #include "estimation/loss.h"
 #include "io/layout.h"
 #include "physics/coupling.h"

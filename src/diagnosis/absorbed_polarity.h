@@ -15,7 +15,7 @@
 #include "diagnosis/options.h"
 #include "estimation/network_state.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 
 namespace opmloc {
 

@@ -30,7 +30,7 @@
 #include "estimation/measurement_graph.h"
 #include "estimation/network_state.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 
 namespace opmloc {
 

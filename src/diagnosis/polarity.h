@@ -15,9 +15,9 @@
 
 #include "diagnosis/options.h"
 #include "estimation/measurement_graph.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 
 namespace opmloc {
 

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "estimation/measurement_graph.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
 
 namespace opmloc {

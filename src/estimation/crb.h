@@ -21,7 +21,7 @@
 #include "estimation/measurement_graph.h"
 #include "estimation/network_problem.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 #include "physics/coupling.h"
 
 namespace opmloc {

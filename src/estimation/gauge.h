@@ -20,7 +20,7 @@
 
 #include "estimation/measurement_graph.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 #include "physics/se3.h"
 
 namespace opmloc {

@@ -24,7 +24,7 @@
 #include "estimation/model_error.h"
 #include "estimation/network_problem.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 
 namespace opmloc {
 

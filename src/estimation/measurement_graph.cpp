@@ -73,16 +73,12 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
   // of each receiver's curvature: that std, or the bound of a low-pass not detected.
   std::vector<double> included(layout.num_sensors(), 0.0);
   g.curvature_prior_.assign(layout.num_sensors(), 0.0);
-  const auto positive = [](const Json& o, const char* key) {
-    const auto c = o.find(key);
-    return c != o.end() && c->is_number() && std::isfinite(c->get<double>()) && c->get<double>() > 0 ? c->get<double>()
-                                                                                                    : 0.0;
-  };
-  for (auto it = set.receivers.begin(); it != set.receivers.end(); ++it) {
-    const auto r = layout.find(it.key());
-    if (!r || !r->is_sensor() || !it.value().is_object()) continue;
-    included[r->index] = positive(it.value(), "gain_curvature_std");
-    g.curvature_prior_[r->index] = std::max(included[r->index], positive(it.value(), "gain_curvature_bound"));
+  const auto positive = [](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; };
+  for (const auto& [id, est] : set.receivers) {
+    const auto r = layout.find(id);
+    if (!r || !r->is_sensor()) continue;
+    included[r->index] = positive(est.gain_curvature_std);
+    g.curvature_prior_[r->index] = std::max(included[r->index], positive(est.gain_curvature_bound));
   }
   for (size_t k = 0; k < set.measurements.size(); ++k) {
     if (!keep.empty() && !keep[k]) continue;

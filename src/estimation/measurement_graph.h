@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "estimation/noise_model.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
 
 namespace opmloc {

@@ -7,7 +7,7 @@
 
 #include "estimation/gauge.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 
 namespace opmloc {
 

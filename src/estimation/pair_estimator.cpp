@@ -6,7 +6,7 @@
 #include <ceres/tiny_solver.h>
 
 #include "estimation/noise_model.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "physics/coupling_jacobian.h"
 #include "physics/se3.h"
 

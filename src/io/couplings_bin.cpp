@@ -90,8 +90,8 @@ std::string payload_of(const CouplingSet& set) {
   for (size_t i = 0; i < set.measurements.size(); ++i)
     put_measurement(&o, set.measurements[i], ends[i].first, ends[i].second);
   // As the JSON holds them (written only when not empty): the reader parses this text.
-  o.text(set.receivers.empty() ? "" : set.receivers.dump());
-  o.text(set.diagnostics.empty() ? "" : set.diagnostics.dump());
+  o.text(set.receivers.empty() ? "" : receivers_to_json(set.receivers).dump());
+  o.text(set.diagnostics.empty() ? "" : diagnostics_to_json(set.diagnostics).dump());
   return s;
 }
 
@@ -233,8 +233,14 @@ CouplingSet decode(std::string_view bin, std::string_view json_text, const Layou
   set.measurements.reserve(k);
   for (uint64_t i = 0; i < k; ++i) set.measurements.push_back(read_measurement(&in, ids, layout));
   // The same text the JSON holds, parsed by the same parser: the same values.
-  if (const std::string_view t = in.text(); !t.empty()) take_receivers(parse_json_text(std::string(t), "companion"), &set);
-  if (const std::string_view t = in.text(); !t.empty()) take_diagnostics(parse_json_text(std::string(t), "companion"), &set);
+  if (const std::string_view t = in.text(); !t.empty()) {
+    const Json j = parse_json_text(std::string(t), "companion");
+    take_receivers(JsonCursor(j, "companion", "receivers"), &set);
+  }
+  if (const std::string_view t = in.text(); !t.empty()) {
+    const Json j = parse_json_text(std::string(t), "companion");
+    take_diagnostics(JsonCursor(j, "companion", "diagnostics"), &set);
+  }
   require(in.left() == 0);
   return set;
 }

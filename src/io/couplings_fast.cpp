@@ -90,7 +90,7 @@ Eigen::MatrixXd sigma_of(const Measurement& m) {
 std::string couplings_text(const CouplingSet& set, const std::string& what) {
   std::string out;
   out.append("{");
-  if (!set.diagnostics.empty()) out.append("\"diagnostics\":").append(set.diagnostics.dump()).append(",\n");
+  if (!set.diagnostics.empty()) out.append("\"diagnostics\":").append(diagnostics_to_json(set.diagnostics).dump()).append(",\n");
   out.append("\"format\":\"opmloc.couplings/1\",\n\"measurements\":[");
   // The measurements in a few chunks formatted on every core (io/parallel.h), joined in
   // order: the text does not depend on the threads.
@@ -114,7 +114,7 @@ std::string couplings_text(const CouplingSet& set, const std::string& what) {
     std::string().swap(p);
   }
   out.append("\n],\n\"opmloc_version\":").append(Json(kVersion).dump());
-  if (!set.receivers.empty()) out.append(",\n\"receivers\":").append(set.receivers.dump());
+  if (!set.receivers.empty()) out.append(",\n\"receivers\":").append(receivers_to_json(set.receivers).dump());
   out.append("}\n");
   return out;
 }

@@ -8,6 +8,7 @@
 #include "io/couplings_rules.h"
 #include "io/couplings_fast.h"
 #include "io/file_guard.h"
+#include "io/poses_io.h"
 #include "io/file_util.h"
 #include "math/stage_timer.h"
 
@@ -44,12 +45,13 @@ Eigen::MatrixXd covariance_of_sigma(const Eigen::MatrixXd& sigma) {
   return C;
 }
 
-void take_receivers(const Json& j, CouplingSet* set) {
-  if (j.is_object()) set->receivers = j;
-}
+void take_receivers(const JsonCursor& c, CouplingSet* set) { set->receivers = receivers_from_cursor(c); }
 
-void take_diagnostics(const Json& j, CouplingSet* set) {
-  if (j.is_array()) set->diagnostics = j;
+void take_diagnostics(const JsonCursor& c, CouplingSet* set) {
+  const size_t n = c.array_size();
+  set->diagnostics.clear();
+  for (size_t k = 0; k < n; ++k)
+    set->diagnostics.push_back(diagnostic_from_json(c.at(k).json(), c.file() + ": diagnostics[" + std::to_string(k) + "]"));
 }
 
 // Resolves one measurement's ends; returns the reason it is invalid ("" when fine).
@@ -165,8 +167,8 @@ CouplingSet parse_couplings(const Json& j, const std::string& file, const Layout
     parse_noise(mc, &m, n, mm);
     set.measurements.push_back(std::move(m));
   }
-  if (root.has("receivers")) take_receivers(root.at("receivers").json(), &set);
-  if (root.has("diagnostics")) take_diagnostics(root.at("diagnostics").json(), &set);
+  if (root.has("receivers")) take_receivers(root.at("receivers"), &set);
+  if (root.has("diagnostics")) take_diagnostics(root.at("diagnostics"), &set);
   return set;
 }
 
@@ -203,8 +205,8 @@ Json couplings_to_json(const CouplingSet& set) {
     }
     j["measurements"].push_back(e);
   }
-  if (!set.receivers.empty()) j["receivers"] = set.receivers;
-  if (!set.diagnostics.empty()) j["diagnostics"] = set.diagnostics;
+  if (!set.receivers.empty()) j["receivers"] = receivers_to_json(set.receivers);
+  if (!set.diagnostics.empty()) j["diagnostics"] = diagnostics_to_json(set.diagnostics);
   j["opmloc_version"] = kVersion;  // provenance
   return j;
 }
@@ -292,5 +294,82 @@ void write_couplings(const std::string& path, const CouplingSet& set, const Layo
 }
 
 void write_couplings(const std::string& path, const CouplingSet& set) { write_couplings(path, set, nullptr); }
+
+namespace {
+
+// A receiver entry's keys: each known one read into its field (an InputError when it is
+// not of its type), the others kept as text.
+ReceiverEstimate receiver_from_json(const JsonCursor& c) {
+  if (!c.json().is_object()) c.fail("expected an object");
+  ReceiverEstimate r;
+  Json extra = Json::object();
+  for (auto it = c.json().begin(); it != c.json().end(); ++it) {
+    const std::string& k = it.key();
+    const JsonCursor v = c.at(k);
+    const auto flag = [&] {
+      if (!v.json().is_boolean()) v.fail("expected true or false");
+      return v.json().get<bool>();
+    };
+    if (k == "delay_s") r.delay = v.number();
+    else if (k == "delay_std_s") r.delay_std = v.number();
+    else if (k == "common_delay_s") r.common_delay = v.number();
+    else if (k == "bandwidth_hz") r.bandwidth = v.number();
+    else if (k == "bandwidth_std_hz") r.bandwidth_std = v.number();
+    else if (k == "bandwidth_bound_hz") r.bandwidth_bound = v.number();
+    else if (k == "gain_curvature_std") r.gain_curvature_std = v.number();
+    else if (k == "gain_curvature_bound") r.gain_curvature_bound = v.number();
+    else if (k == "phase_chi2") r.phase_chi2 = v.number();
+    else if (k == "frequencies") r.frequencies = static_cast<int>(v.number_in(0, 1e9, "drive frequencies"));
+    else if (k == "identified") r.identified = v.string();
+    else if (k == "fits") r.fits = flag();
+    else extra[k] = it.value();
+  }
+  if (!extra.empty()) r.extra = extra.dump();
+  return r;
+}
+
+}  // namespace
+
+namespace couplings_rules {
+
+std::map<std::string, ReceiverEstimate> receivers_from_cursor(const JsonCursor& c) {
+  if (!c.json().is_object()) c.fail("expected an object of receiver ids");
+  std::map<std::string, ReceiverEstimate> out;
+  for (auto it = c.json().begin(); it != c.json().end(); ++it) out[it.key()] = receiver_from_json(c.at(it.key()));
+  return out;
+}
+
+}  // namespace couplings_rules
+
+std::map<std::string, ReceiverEstimate> receivers_from_json(const Json& j, const std::string& what) {
+  return receivers_from_cursor(JsonCursor(j, what, "receivers"));
+}
+
+Json receivers_to_json(const std::map<std::string, ReceiverEstimate>& receivers) {
+  Json j = Json::object();
+  for (const auto& [id, r] : receivers) {
+    Json e = r.extra.empty() ? Json::object() : Json::parse(r.extra);
+    e["delay_s"] = r.delay;
+    e["delay_std_s"] = r.delay_std;
+    e["common_delay_s"] = r.common_delay;
+    e["bandwidth_hz"] = r.bandwidth;
+    e["bandwidth_std_hz"] = r.bandwidth_std;
+    e["gain_curvature_std"] = r.gain_curvature_std;
+    if (r.bandwidth_bound > 0) e["bandwidth_bound_hz"] = r.bandwidth_bound;
+    if (r.gain_curvature_bound > 0) e["gain_curvature_bound"] = r.gain_curvature_bound;
+    e["phase_chi2"] = r.phase_chi2;
+    e["frequencies"] = r.frequencies;
+    e["identified"] = r.identified;
+    e["fits"] = r.fits;
+    j[id] = std::move(e);
+  }
+  return j;
+}
+
+Json diagnostics_to_json(const std::vector<Diagnostic>& diagnostics) {
+  Json j = Json::array();
+  for (const Diagnostic& d : diagnostics) j.push_back(diagnostic_to_json(d));
+  return j;
+}
 
 }  // namespace opmloc

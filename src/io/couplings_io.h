@@ -6,42 +6,17 @@
 #include <string>
 #include <vector>
 
-#include <Eigen/Core>
-
-#include "io/layout.h"
+#include "io/coupling_set.h"
+#include "io/json_util.h"
 
 namespace opmloc {
 
-struct Measurement {
-  std::string source;
-  std::string receiver;
-  /// Resolved against a layout (parse_couplings, the simulators, a layout-aware
-  /// demodulator); invalid until then. Estimators use these, not the strings.
-  EmitterRef source_ref;
-  SensorIndex receiver_ref;
-  Eigen::MatrixXd coupling;  ///< n x m (T): rows receiver axes, columns source coils
-  /// (n m) x (n m) covariance (T^2) over the row-major entries; empty when the file
-  /// gave none (the estimators then use equal weights and scale by the residual).
-  Eigen::MatrixXd covariance;
-  bool diagonal = true;  ///< covariance is diagonal (written as sigma only; else sigma + covariance)
-  Eigen::MatrixXd quadrature;  ///< n x m (T), 90 degrees behind the drive; may be empty
-  std::vector<double> frequency;  ///< Hz, the drive frequency of each coil (column); may be empty
-  bool resolved() const { return source_ref.index >= 0 && receiver_ref.valid(); }
-};
-
-struct CouplingSet {
-  std::vector<Measurement> measurements;
-  Json receivers = Json::object();  ///< per receiver id: demodulator estimates (delay_s, ...)
-  /// Faults the acquisition saw (the demodulator's saturated / nonlinear channels), as
-  /// the poses file's diagnostics; localize passes them on.
-  Json diagnostics = Json::array();
-};
-
-/// Row-major flattening of an n x m matrix (the order of `covariance`).
-Eigen::VectorXd flatten_row_major(const Eigen::MatrixXd& M);
-
-/// Resolves every measurement's ids against the layout (throws InputError naming `what`).
-void resolve(CouplingSet* set, const Layout& layout, const std::string& what);
+/// The couplings file's "receivers" object and back; unknown keys of an entry are kept
+/// (ReceiverEstimate::extra). Throws InputError "what.<id>.key: reason".
+std::map<std::string, ReceiverEstimate> receivers_from_json(const Json& j, const std::string& what);
+Json receivers_to_json(const std::map<std::string, ReceiverEstimate>& receivers);
+/// The diagnostics as the couplings and poses files hold them (diagnostic_to_json each).
+Json diagnostics_to_json(const std::vector<Diagnostic>& diagnostics);
 
 /// Parses and validates against the layout: known ids, receiver a sensor, source !=
 /// receiver, matrix shapes n x m of the models, finite values, sigma > 0, covariance

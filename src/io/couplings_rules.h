@@ -36,7 +36,9 @@ const char* covariance_problem(const Eigen::MatrixXd& C);
 Eigen::MatrixXd covariance_of_sigma(const Eigen::MatrixXd& sigma);
 /// The document-level values a file gives: receivers when an object, diagnostics when an
 /// array (else the defaults stay).
-void take_receivers(const Json& j, CouplingSet* set);
-void take_diagnostics(const Json& j, CouplingSet* set);
+/// The "receivers" object at c, typed (InputError naming c's path and the entry's key).
+std::map<std::string, ReceiverEstimate> receivers_from_cursor(const JsonCursor& c);
+void take_receivers(const JsonCursor& c, CouplingSet* set);
+void take_diagnostics(const JsonCursor& c, CouplingSet* set);
 
 }  // namespace opmloc::couplings_rules

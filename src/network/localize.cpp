@@ -313,8 +313,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   const DiagnosisOptions dopt = opt.diagnosis;
   const ChannelRepair repair = [&] { StageTimer t("localize: repair_channels"); return repair_channels(layout, couplings, dopt); }();
   const PatentResult patent = [&] { StageTimer t("localize: patent start"); return patent_start(repair, po); }();
-  for (size_t k = 0; k < couplings.diagnostics.size(); ++k)  // what the acquisition saw
-    out.diagnostics.push_back(diagnostic_from_json(couplings.diagnostics[k], "couplings: diagnostics[" + std::to_string(k) + "]"));
+  out.diagnostics.insert(out.diagnostics.end(), couplings.diagnostics.begin(), couplings.diagnostics.end());  // what the acquisition saw
   out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
   if (opt.method == "patent") {
     out.sensors = patent.sensors;

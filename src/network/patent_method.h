@@ -21,9 +21,9 @@
 #include <vector>
 
 #include "estimation/loss.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 #include "physics/coupling.h"
 
 namespace opmloc {

@@ -6,6 +6,7 @@
 #include <pybind11/stl.h>
 
 #include "acquisition/clean.h"
+#include "io/layout_json.h"
 #include "acquisition/coupling_simulator.h"
 #include "acquisition/demodulator.h"
 #include "acquisition/motion.h"

@@ -31,7 +31,7 @@
 #include "estimation/measurement_graph.h"
 #include "math/statistics.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 #include "physics/coupling.h"
 
 namespace opmloc {

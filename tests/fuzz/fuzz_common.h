@@ -14,6 +14,7 @@
 #include <string>
 
 #include "io/json_util.h"
+#include "io/layout_json.h"
 #include "io/layout.h"
 
 namespace opmloc::fuzz {

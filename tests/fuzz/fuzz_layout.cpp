@@ -1,6 +1,7 @@
 // Layout parser (opmloc.layout/1): any bytes -> a Layout or InputError; an accepted
 // layout survives its own writer (layout_to_json) and parser unchanged in size.
 #include "fuzz_common.h"
+#include "io/layout_json.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace opmloc;
