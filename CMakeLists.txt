@@ -108,6 +108,8 @@ add_library(opmloc_estimation STATIC
   src/estimation/joint_solver.cpp
   src/estimation/metrics.cpp)
 target_link_libraries(opmloc_estimation PUBLIC opmloc_io Ceres::ceres)
+# No JSON in the estimators and the diagnosis: io/json_util.h refuses to compile there.
+target_compile_definitions(opmloc_estimation PRIVATE OPMLOC_NO_JSON)
 
 # diagnosis: the fault tests (dead channels, polarities, swaps, moved sensors, outliers).
 add_library(opmloc_diagnosis STATIC
@@ -118,6 +120,7 @@ add_library(opmloc_diagnosis STATIC
   src/diagnosis/assignment.cpp
   src/diagnosis/consistency.cpp)
 target_link_libraries(opmloc_diagnosis PUBLIC opmloc_estimation)
+target_compile_definitions(opmloc_diagnosis PRIVATE OPMLOC_NO_JSON)
 
 # network: the patent's source rotation, averaging and chaining; the localization with
 # its faults repaired.
