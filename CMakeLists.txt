@@ -218,7 +218,7 @@ if(OPMLOC_BUILD_TESTS)
   set(OPMLOC_FAST_SUITES MotionKind SampleFlagKind ContentHash FaultKind Loss Assignment Layout Coupling
       HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
-      Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion)
+      Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)

@@ -48,8 +48,10 @@ Gauge choose_gauge(const Layout& layout, const MeasurementGraph& graph,
 std::vector<bool> reachable_sensors(const Layout& layout, const MeasurementGraph& graph,
                                     const Gauge& gauge);
 
-/// argmin_{R,t} sum_k w_k |R from_k + t - to_k|^2 (Kabsch with a det = +1 guard). Needs
-/// >= 3 non-collinear points with positive weight; identity otherwise.
+/// argmin_{R,t} sum_k w_k |R from_k + t - to_k|^2 (Kabsch with a det = +1 guard).
+/// Identity when no weight is positive. With collinear points (two, say) the roll about
+/// their line is not determined: the SVD's choice, which still maps the line onto its
+/// image; callers that need a determined frame check for >= 3 non-collinear points.
 SE3 fit_rigid(const std::vector<Vec3d>& from, const std::vector<Vec3d>& to,
               const std::vector<double>& weights = {});
 
