@@ -14,6 +14,7 @@
 #include <string>
 
 #include "estimation/crb.h"
+#include "io/helmet_presets.h"
 #include "io/json_util.h"
 #include "physics/rotation.h"
 #include "physics/scalar.h"
@@ -22,14 +23,7 @@
 namespace opmloc::test {
 
 /// A typical OPM datasheet's tolerances: gains and moments 3 %, axes and coils 2 deg.
-inline Tolerances datasheet() {
-  Tolerances t;
-  t.gain = 0.03;
-  t.moment = 0.03;
-  t.axis = 2.0 * kPi / 180;
-  t.coil_axis = 2.0 * kPi / 180;
-  return t;
-}
+inline Tolerances datasheet() { return datasheet_tolerances(); }
 
 inline Vec3d random_unit(std::mt19937_64& rng) {
   std::normal_distribution<double> g;

@@ -35,14 +35,7 @@ struct DemoOptions {
 };
 
 /// The miscalibration of `--miscalibrated`: ordinary data-sheet tolerances.
-Tolerances demo_tolerances() {
-  Tolerances t;
-  t.gain = 0.03;
-  t.moment = 0.03;
-  t.axis = 2.0 * kPi / 180;
-  t.coil_axis = 2.0 * kPi / 180;
-  return t;
-}
+Tolerances demo_tolerances() { return datasheet_tolerances(); }
 
 struct Row {
   std::string name;

@@ -107,6 +107,15 @@ void add_external_sources(Layout* L, int k) {
   }
 }
 
+Tolerances datasheet_tolerances() {
+  Tolerances t;
+  t.gain = 0.03;
+  t.moment = 0.03;
+  t.axis = 2.0 * kPi / 180;
+  t.coil_axis = 2.0 * kPi / 180;
+  return t;
+}
+
 Tolerances parse_tolerances_spec(const std::string& spec, const std::string& what) {
   Tolerances t;
   std::stringstream ss(spec);

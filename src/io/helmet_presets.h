@@ -26,6 +26,10 @@ void add_external_sources(Layout* layout, int k);
 
 /// Parses "gain=0.03,moment=0.03,axis_deg=2,coil_axis_deg=2" (any subset; fractions and
 /// degrees); throws InputError naming `what` otherwise.
+/// A typical OPM datasheet's tolerances: gains and moments 3 %, sensing and coil axes
+/// 2 deg (the demo's miscalibration and priors).
+Tolerances datasheet_tolerances();
+
 Tolerances parse_tolerances_spec(const std::string& spec, const std::string& what);
 
 /// Sets the tolerances of every sensor model (the default one and the sensors' own).
