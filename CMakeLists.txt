@@ -99,6 +99,8 @@ add_library(opmloc_estimation STATIC
   src/estimation/edge_model.cpp
   src/estimation/gauge.cpp
   src/estimation/network_problem.cpp
+  src/estimation/network_information.cpp
+  src/estimation/network_ceres.cpp
   src/estimation/covariance.cpp
   src/estimation/model_error.cpp
   src/estimation/closed_loop_terms.cpp
@@ -136,7 +138,7 @@ target_link_libraries(opmloc_layouts PUBLIC opmloc_io)
 
 # tracking: the extended Kalman filter and the streaming tracker.
 add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/model_pair.cpp src/tracking/head_tracker.cpp
-  src/tracking/tracker.cpp)
+  src/tracking/tracker.cpp src/tracking/track_tsv.cpp)
 target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
 
 # planning: `opmloc plan`, the drive program that meets a target bound in the least time.

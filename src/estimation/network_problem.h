@@ -64,6 +64,9 @@ struct ProblemOptions {
 /// identifiable from the network's geometry when the moments are known.
 inline constexpr double kChainCurvaturePrior = 1e-6;
 
+/// Tangent size of a head coil's block: position (3) and the axis on the sphere (2).
+constexpr int kHeadTangent = 5;
+
 /// The kinds of parameter block (network_state.h holds their values).
 enum class BlockKind {
   kPose,               ///< a sensor's pose: SE(3), 6 tangent components; no prior (the gauge holds one)
