@@ -21,6 +21,7 @@
 #include "test_util.h"
 
 using namespace opmloc;
+using opmloc::test::add_receiver_and_diagnostic;
 using opmloc::test::load;
 using opmloc::test::save;
 using opmloc::test::workdir;
@@ -43,14 +44,7 @@ CouplingSet varied_set(const Layout& L) {
       m.diagonal = false;
     }
   }
-  C.receivers["S001"].delay = 1.25e-4;
-  C.receivers["S001"].bandwidth = 0.1 + 0.2;
-  C.receivers["S001"].extra = R"({"vendor_note":"kept as written"})";
-  Diagnostic d;
-  d.kind = FaultKind::kSaturated;
-  d.sensors = {"S002"};
-  d.axis = 1;
-  C.diagnostics = {d};
+  add_receiver_and_diagnostic(&C);
   return C;
 }
 

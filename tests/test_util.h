@@ -25,6 +25,19 @@ namespace opmloc::test {
 /// A typical OPM datasheet's tolerances: gains and moments 3 %, axes and coils 2 deg.
 inline Tolerances datasheet() { return datasheet_tolerances(); }
 
+/// A receiver estimate (with a key opmloc does not know) and a diagnostic, as the
+/// demodulator adds them: what the couplings writers and readers must carry.
+inline void add_receiver_and_diagnostic(CouplingSet* C) {
+  C->receivers["S001"].delay = 1.25e-4;
+  C->receivers["S001"].bandwidth = 0.1 + 0.2;
+  C->receivers["S001"].extra = R"({"vendor_note":"kept as written"})";
+  Diagnostic d;
+  d.kind = FaultKind::kSaturated;
+  d.sensors = {"S002"};
+  d.axis = 1;
+  C->diagnostics = {d};
+}
+
 inline Vec3d random_unit(std::mt19937_64& rng) {
   std::normal_distribution<double> g;
   return Vec3d(g(rng), g(rng), g(rng)).normalized();
