@@ -8,6 +8,9 @@
 #include <string>
 
 #include "acquisition/channel_health.h"
+#include "acquisition/coupling_simulator.h"
+#include "acquisition/raw_input.h"
+#include "io/exports.h"
 #include "diagnosis/options.h"
 #include "estimation/joint_solver.h"
 #include "estimation/pair_estimator.h"
@@ -62,4 +65,12 @@ TEST(Options, EveryValidateRefusesValuesOutsideTheirMeaningNamingTheField) {
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->diagnosis.systematic_fraction = 0; }, "systematic_fraction");
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->patent.refine_passes = -2; }, "refine_passes");
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->init_zone_radius = 0; }, "init_zone_radius");
+  expect_refused<CouplingSimOptions>({}, [](auto* o) { o->window = 0; }, "window");
+  expect_refused<CouplingSimOptions>({}, [](auto* o) { o->noise_density = kNaN; }, "noise_density");
+  expect_refused<RawInputOptions>({}, [](auto* o) { o->t0 = -1; }, "t0");
+  expect_refused<RawInputOptions>({}, [](auto* o) { o->linear_range = 2; }, "linear_range");
+  ExportOptions fil;
+  fil.format = "fil";
+  expect_refused<ExportOptions>(fil, [](auto* o) { o->format = "bids"; }, "format");
+  expect_refused<ExportOptions>(fil, [](auto* o) { o->head_frame = true; }, "frame");
 }

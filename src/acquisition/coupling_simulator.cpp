@@ -68,12 +68,15 @@ void add_source_couplings(const Layout& P, EmitterRef sr, const CouplingSimOptio
 
 }  // namespace
 
+void CouplingSimOptions::validate() const {
+  if (!(max_distance > 0)) throw InputError("max_distance: must be positive");
+  if (!(noise_density >= 0) || !(noise_density <= 1e-9)) throw InputError("noise_density: expected 0 to 1e-9 T/sqrt(Hz)");
+  if (!(window > 0) || !(window <= 1e5)) throw InputError("window: expected (0, 1e5] s");
+  if (!(max_distance <= 10)) throw InputError("max_distance: expected at most 10 m");
+}
+
 CouplingSet simulate_couplings(const Layout& truth, const CouplingSimOptions& o) {
-  if (!(o.max_distance > 0)) throw InputError("max_distance: must be positive");
-  if (!(o.noise_density >= 0) || !(o.noise_density <= 1e-9))
-    throw InputError("noise_density: expected 0 to 1e-9 T/sqrt(Hz)");
-  if (!(o.window > 0) || !(o.window <= 1e5)) throw InputError("window: expected (0, 1e5] s");
-  if (!(o.max_distance <= 10)) throw InputError("max_distance: expected at most 10 m");
+  o.validate();
   std::mt19937_64 rng(o.seed);
   const double sigma = o.noise_density > 0 ? o.noise_density / std::sqrt(o.window) : 0.0;
 

@@ -25,6 +25,8 @@ struct CouplingSimOptions {
   /// each, so a move (half-way by default) splits a sensor's emission from part of its
   /// receptions.
   FaultSpec faults;
+  /// InputError "field: reason" for a value out of its range.
+  void validate() const;
 };
 
 /// Sources: every sensor with coils and every fixed source; receivers: every sensor

@@ -243,9 +243,13 @@ VendorSamples fil_vendor_samples(const FilRaw& B, const std::string& path, std::
   return v;
 }
 
+void RawInputOptions::validate() const {
+  if (!(linear_range >= 0 && linear_range <= 1)) throw InputError("linear_range: expected 0 (the layout's) to 1 T");
+  if (!std::isnan(t0) && !(t0 >= 0 && t0 <= 1e6)) throw InputError("t0: expected 0 to 1e6 s");
+}
+
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& o, std::vector<double>* samples) {
-  if (!(o.linear_range >= 0 && o.linear_range <= 1)) throw InputError("linear_range: expected 0 (the layout's) to 1 T");
-  if (!std::isnan(o.t0) && !(o.t0 >= 0 && o.t0 <= 1e6)) throw InputError("t0: expected 0 to 1e6 s");
+  o.validate();
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
     if (!o.schedule.empty() || !o.trigger.empty() || std::isfinite(o.t0))

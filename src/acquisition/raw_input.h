@@ -34,6 +34,8 @@ struct RawInputOptions {
   double t0 = std::nan("");  ///< s from the first sample to time 0 (instead of the trigger)
   double linear_range = 0;   ///< T (0: the layout's sensor_model.linear_range, else the default)
   std::vector<std::string>* warnings = nullptr;  ///< missing channels etc. (optional)
+  /// InputError "field: reason" for a linear range or t0 out of its range.
+  void validate() const;
 };
 
 /// Reads a recording directory, a .fif or a _meg.bin. Throws InputError "file: key: reason".

@@ -366,15 +366,19 @@ void check_extension(const std::string& output, const std::string& ext, const st
 
 }  // namespace
 
-ExportResult export_poses(const PosesFile& poses, const Layout* layout, const ExportOptions& o) {
-  if (o.format != "fil" && o.format != "spm" && o.format != "fieldtrip")
-    throw InputError("format: expected fil, fieldtrip or spm, got \"" + o.format + "\"");
-  if (o.head_frame && o.format != "fieldtrip")
+void ExportOptions::validate() const {
+  if (format != "fil" && format != "spm" && format != "fieldtrip")
+    throw InputError("format: expected fil, fieldtrip or spm, got \"" + format + "\"");
+  if (head_frame && format != "fieldtrip")
     throw InputError("frame: head coordinates are for fieldtrip only (FIL and SPM readers compute the head frame "
                      "from the _coordsystem.json head coils; their tables stay in the device frame)");
+  if (update_channels && format != "fil") throw InputError("update_channels: only with the fil format");
+}
+
+ExportResult export_poses(const PosesFile& poses, const Layout* layout, const ExportOptions& o) {
+  o.validate();
   if (o.head_frame && !poses.device_to_head)
     throw InputError("frame: the poses file has no device_to_head (it needs nasion, LPA and RPA head coils)");
-  if (o.update_channels && o.format != "fil") throw InputError("update_channels: only with the fil format");
   const std::vector<ExportChannel> ch = export_channels(poses, layout);
   ExportResult res;
   for (const auto& c : ch)

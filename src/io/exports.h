@@ -58,6 +58,8 @@ struct ExportOptions {
   std::string output;            ///< fil: <root>_positions.tsv (or <root>); spm: .tsv; fieldtrip: .mat
   bool head_frame = false;       ///< fieldtrip: positions in the Neuromag head frame (device_to_head)
   bool update_channels = false;  ///< fil: opmloc's columns into <root>_channels.tsv
+  /// InputError "field: reason": an unknown format, or an option of another format.
+  void validate() const;
 };
 
 struct ExportResult {
