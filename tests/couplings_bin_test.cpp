@@ -280,6 +280,14 @@ TEST(CouplingsReceivers, KnownKeysAreTypedUnknownKeysKeptAndWrongTypesRefused) {
   EXPECT_EQ(r.gain_curvature_bound, 3e-6);
   EXPECT_EQ(receivers_to_json(C.receivers)["S003"]["site"], (Json{{"room", 2}}));
   EXPECT_EQ(C.receivers.at("S001").extra, R"({"vendor_note":"kept as written"})");
+  // What the entry did not give is not written back as if estimated (fits, a 0 s delay).
+  const Json back = receivers_to_json(C.receivers)["S003"];
+  EXPECT_FALSE(back.contains("fits"));
+  EXPECT_FALSE(back.contains("bandwidth_hz"));
+  EXPECT_EQ(back["delay_s"], 2e-4);
+  j["receivers"]["S003"]["frequencies"] = 3.5;
+  EXPECT_THROW(parse_couplings(j, "C.json", L), InputError);
+  j["receivers"]["S003"].erase("frequencies");
   j["receivers"]["S003"]["gain_curvature_std"] = "large";
   try {
     parse_couplings(j, "C.json", L);

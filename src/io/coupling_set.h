@@ -6,6 +6,7 @@
 #pragma once
 
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,9 @@ struct ReceiverEstimate {
   /// Keys opmloc does not know, as the file gave them (a JSON object's text; "" none):
   /// written back unchanged, never read by the estimators.
   std::string extra;
+  /// Known keys a file's entry did not give (its fields keep their defaults): not written
+  /// back, so that a default is never passed on as an estimate. Empty from the demodulator.
+  std::set<std::string> absent;
 };
 
 struct Measurement {

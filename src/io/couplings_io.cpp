@@ -297,11 +297,18 @@ void write_couplings(const std::string& path, const CouplingSet& set) { write_co
 
 namespace {
 
+// The keys of a receiver entry that ReceiverEstimate holds (the couplings file's names).
+const char* const kReceiverKeys[] = {"delay_s",         "delay_std_s",          "common_delay_s",     "bandwidth_hz",
+                                     "bandwidth_std_hz", "bandwidth_bound_hz",  "gain_curvature_std", "gain_curvature_bound",
+                                     "phase_chi2",       "frequencies",         "identified",         "fits"};
+
 // A receiver entry's keys: each known one read into its field (an InputError when it is
-// not of its type), the others kept as text.
+// not of its type), the others kept as text; the known ones it lacks noted as absent.
 ReceiverEstimate receiver_from_json(const JsonCursor& c) {
   if (!c.json().is_object()) c.fail("expected an object");
   ReceiverEstimate r;
+  for (const char* k : kReceiverKeys)
+    if (!c.json().contains(k)) r.absent.insert(k);
   Json extra = Json::object();
   for (auto it = c.json().begin(); it != c.json().end(); ++it) {
     const std::string& k = it.key();
@@ -319,7 +326,11 @@ ReceiverEstimate receiver_from_json(const JsonCursor& c) {
     else if (k == "gain_curvature_std") r.gain_curvature_std = v.number();
     else if (k == "gain_curvature_bound") r.gain_curvature_bound = v.number();
     else if (k == "phase_chi2") r.phase_chi2 = v.number();
-    else if (k == "frequencies") r.frequencies = static_cast<int>(v.number_in(0, 1e9, "drive frequencies"));
+    else if (k == "frequencies") {
+      const double f = v.number_in(0, 1e9, "drive frequencies");
+      if (f != std::floor(f)) v.fail("expected a whole number of drive frequencies");
+      r.frequencies = static_cast<int>(f);
+    }
     else if (k == "identified") r.identified = v.string();
     else if (k == "fits") r.fits = flag();
     else extra[k] = it.value();
@@ -361,6 +372,7 @@ Json receivers_to_json(const std::map<std::string, ReceiverEstimate>& receivers)
     e["frequencies"] = r.frequencies;
     e["identified"] = r.identified;
     e["fits"] = r.fits;
+    for (const std::string& k : r.absent) e.erase(k);  // what the file did not say stays unsaid
     j[id] = std::move(e);
   }
   return j;
