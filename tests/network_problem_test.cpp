@@ -6,6 +6,7 @@
 
 #include "acquisition/coupling_simulator.h"
 #include "estimation/covariance.h"
+#include "estimation/joint_solver.h"
 #include "estimation/network_problem.h"
 #include "io/helmet_presets.h"
 #include "test_util.h"
@@ -200,5 +201,92 @@ TEST(NetworkProblem, PartitionedCovarianceEqualsTheDenseOneWithCalibration) {
       EXPECT_LT((d.asDiagonal() * (a - b) * d.asDiagonal()).cwiseAbs().maxCoeff(), 1e-9)
           << "sensor " << i << " level " << static_cast<int>(level);
     }
+  }
+}
+
+// The covariance's F^-1 g (refine's Gauss-Newton step), partitioned by receivers and
+// dense, against a direct solve of the information at the same point.
+TEST(NetworkProblem, CovarianceSolveEqualsTheInformationsInversePartitionedOrDense) {
+  for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kFull}) {
+    const Case c = calibrated_case(41);
+    const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+    const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
+    ProblemOptions po;
+    po.calibration = level;
+    po.held = gauge.held;
+    const NetworkState x = perturbed_state(c.nominal, 42);
+    const NetworkProblem P(c.nominal, G, po);
+    const Eigen::MatrixXd F = P.information(x);
+    std::mt19937_64 rng(43);
+    std::normal_distribution<double> n01;
+    Eigen::VectorXd g(F.rows());
+    for (int k = 0; k < g.size(); ++k) g(k) = n01(rng) * std::sqrt(F(k, k));
+    const Eigen::VectorXd want = F.ldlt().solve(g);
+    for (const bool partition : {true, false}) {
+      const NetworkCovariance cov(c.nominal, G, po, x, gauge, partition);
+      ASSERT_TRUE(cov.inverted_whole());
+      EXPECT_EQ(cov.partitioned(), partition && level != CalibrationLevel::kNone);
+      const Eigen::VectorXd got = cov.solve(g);
+      // In the information's norm, relative to the step's own length.
+      const Eigen::VectorXd e = got - want;
+      EXPECT_LT(std::sqrt(e.dot(F * e) / want.dot(F * want)), 1e-8) << "level " << static_cast<int>(level) << " partition " << partition;
+    }
+  }
+}
+
+// A solve handed over to refine() (one factorization fewer) against the statistical stop
+// of Ceres alone, from the same start: the same optimum within 1e-2 sigma in the
+// information's norm and the same cost, with fewer Ceres iterations.
+TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
+  for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kFull}) {
+    for (std::uint64_t seed : {51u, 52u}) {
+      const Case c = calibrated_case(seed);
+      const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+      const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
+      ProblemOptions po;
+      po.calibration = level;
+      po.held = gauge.held;
+      const NetworkProblem P(c.nominal, G, po);
+      NetworkState handed = perturbed_state(c.nominal, seed + 5);
+      NetworkState alone = handed;
+      SolveOptions so;
+      const SolveReport b = P.solve(&alone, so);
+      so.hand_over_cost_change = 1e3;
+      const SolveReport a = P.solve(&handed, so);
+      ASSERT_TRUE(a.usable && b.usable);
+      ASSERT_TRUE(a.handed_over) << a.termination;
+      EXPECT_LT(a.iterations, b.iterations);
+      const NetworkCovariance cov(c.nominal, G, po, handed, gauge);
+      const RefineReport r = P.refine(&handed, [&](const Eigen::VectorXd& g) { return cov.solve(g); }, 3, 2);
+      ASSERT_TRUE(r.converged) << "predicted decrease " << r.predicted_decrease;
+      EXPECT_LE(r.cost_after, r.cost_before);
+      EXPECT_LT(r.predicted_decrease, 1e-4);
+      const Eigen::VectorXd d = tangent_difference(P.index(), handed, alone);
+      const double mahalanobis = std::sqrt(d.dot(P.information(alone) * d));
+      EXPECT_LT(mahalanobis, 1e-2) << "level " << static_cast<int>(level) << " seed " << seed << " after " << r.steps << " steps";
+      EXPECT_NEAR(r.cost_after, b.final_cost, 1e-4 + 1e-9 * b.final_cost);
+    }
+  }
+}
+
+// The whole joint solve with the hand-over (at any size) and without: the same poses
+// within a hundredth of their std, the same reported std and statuses.
+TEST(NetworkProblem, JointSolveWithHandOverGivesTheSameEstimatesAndStd) {
+  const Case c = calibrated_case(61);
+  const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
+  JointOptions with, without;
+  with.calibration = without.calibration = CalibrationLevel::kFull;
+  with.hand_over_dimension = 0;
+  without.hand_over_dimension = -1;
+  const JointResult a = solve_joint(c.nominal, G, with), b = solve_joint(c.nominal, G, without);
+  EXPECT_NE(a.summary.termination.find("next Gauss-Newton step"), std::string::npos) << a.summary.termination;
+  EXPECT_EQ(b.summary.termination.find("next Gauss-Newton step"), std::string::npos) << b.summary.termination;
+  ASSERT_EQ(a.sensors.size(), b.sensors.size());
+  for (size_t i = 0; i < a.sensors.size(); ++i) {
+    EXPECT_EQ(a.sensors[i].status, b.sensors[i].status);
+    const Eigen::Vector3d sd = b.sensors[i].covariance.topLeftCorner<3, 3>().diagonal().cwiseSqrt();
+    EXPECT_LT(((a.sensors[i].pose.position - b.sensors[i].pose.position).array() / sd.array()).abs().maxCoeff(), 1e-2) << i;
+    const Eigen::Vector3d sa = a.sensors[i].covariance.topLeftCorner<3, 3>().diagonal().cwiseSqrt();
+    EXPECT_LT(((sa - sd).array() / sd.array()).abs().maxCoeff(), 1e-3) << i;
   }
 }

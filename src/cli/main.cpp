@@ -1,6 +1,7 @@
 // opmloc — command-line interface. Thin layer over the library: each command registers
 // its options (commands.h) and calls one library function. Every failure is one line
 // "opmloc: file: key: reason" on stderr with exit status 2.
+#include <dirent.h>
 #include <dlfcn.h>
 #include <malloc.h>
 #include <unistd.h>
@@ -8,6 +9,7 @@
 #include <glog/logging.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdarg>
@@ -149,22 +151,58 @@ void silence_ceres_logging() {
 
 namespace {
 
+// This process's own running threads: the BLAS starts its workers when it is loaded,
+// and they spin for a while, so they are in the run queue too.
+int own_running_threads() {
+  DIR* d = opendir("/proc/self/task");
+  if (!d) return 1;
+  int running = 0;
+  while (const dirent* e = readdir(d)) {
+    if (e->d_name[0] == '.') continue;
+    std::FILE* f = std::fopen((std::string("/proc/self/task/") + e->d_name + "/stat").c_str(), "r");
+    if (!f) continue;
+    char buf[512] = {0};
+    const size_t got = std::fread(buf, 1, sizeof buf - 1, f);
+    std::fclose(f);
+    const char* close = std::strrchr(buf, ')');  // "tid (name) S ...": the name may hold spaces
+    running += got > 0 && close && close[1] == ' ' && close[2] == 'R';
+  }
+  closedir(d);
+  return std::max(1, running);
+}
+
+int other_running_tasks() {
+  constexpr int kSamples = 4;  // a few reads 0.5 ms apart: a task that runs is seen in most
+  int total = 0;
+  for (int k = 0; k < kSamples; ++k) {
+    if (k > 0) std::this_thread::sleep_for(std::chrono::microseconds(500));
+    std::FILE* f = std::fopen("/proc/stat", "r");
+    if (!f) return 0;
+    char line[256];
+    int running = 1;
+    while (std::fgets(line, sizeof line, f))
+      if (std::sscanf(line, "procs_running %d", &running) == 1) break;
+    std::fclose(f);
+    total += std::max(0, running - own_running_threads());
+  }
+  return static_cast<int>(std::lround(static_cast<double>(total) / kSamples));
+}
+
 // The dense factorizations of a calibrated solve and its covariance run in the BLAS;
 // scripts/setup.sh installs Debian's threaded OpenBLAS. It splits each product evenly
 // between its threads, so one thread on a core that something else holds stalls the
 // whole product (128 sensors calibrated, 2 cores busy with other work: 10.5 s on two
-// BLAS threads, 6.7 s on one). Its threads: OPMLOC_JOBS when given, else the cores the
-// load average leaves free at start-up (at least 1). Looked up at run time, so any other
+// BLAS threads, 6.7 s on one). Its threads: OPMLOC_JOBS when given, else the cores that
+// other running tasks leave free at start-up (at least 1). "Running" is the run queue
+// now (procs_running in /proc/stat, less this process), not the load average: that
+// average decays over a minute, so the command a user ran just before made an idle
+// machine look busy and halved the BLAS (localize --calibrate full, 128 sensors: 4.0 s
+// on one thread against 3.2 s on two, issue 25). Looked up at run time, so any other
 // BLAS behind liblapack.so.3 works unchanged.
 int blas_threads() {
   if (std::getenv("OPMLOC_JOBS")) return opmloc::default_jobs();
   const int cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-  double load = 0;
-  if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
-    if (std::fscanf(f, "%lf", &load) != 1) load = 0;
-    std::fclose(f);
-  }
-  return std::clamp(cores - static_cast<int>(std::lround(load)), 1, cores);
+  return std::clamp(cores - other_running_tasks(), 1, cores);
 }
 
 void limit_blas_threads() {

@@ -7,6 +7,7 @@
 
 #include "diagnosis/reduce.h"
 #include "estimation/pair_estimator.h"
+#include "io/parallel.h"
 
 namespace opmloc {
 
@@ -154,12 +155,12 @@ ReversedChannels find_reversed_channels(const Layout& L, const CouplingSet& C, c
   ReversedChannels out;
   const int N = L.num_sensors();
   std::vector<double> as_source(N, -1), as_receiver(N, -1);
-  int suspects = 0;
-  for (int s = 0; s < N; ++s) {
+  parallel_for(static_cast<size_t>(N), 0, [&](size_t s) {  // each sensor its own slots
     if (!nb.as_source[s].empty()) as_source[s] = pattern_fit(L, C, mask, nb.as_source[s], 0, true).chi2;
     if (!nb.as_receiver[s].empty()) as_receiver[s] = pattern_fit(L, C, mask, nb.as_receiver[s], 0, false).chi2;
-    suspects += (as_source[s] > o.suspect_pair_chi2) + (as_receiver[s] > o.suspect_pair_chi2);
-  }
+  });
+  int suspects = 0;
+  for (int s = 0; s < N; ++s) suspects += (as_source[s] > o.suspect_pair_chi2) + (as_receiver[s] > o.suspect_pair_chi2);
   // Most pairs misfit: a model error of the whole array (calibration), not wiring.
   if (suspects > std::max(2, static_cast<int>(o.systematic_fraction * 2 * N))) return out;
   for (int s = 0; s < N; ++s) {

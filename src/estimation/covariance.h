@@ -21,6 +21,7 @@
 
 #include <vector>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include "estimation/gauge.h"
@@ -64,6 +65,12 @@ class NetworkCovariance {
   /// Its diagonal (either way).
   Eigen::VectorXd unprojected_diagonal() const;
   bool partitioned() const { return partitioned_; }
+  /// F^-1 g for g over the free components (the Gauss-Newton step of
+  /// NetworkProblem::refine); before inflate(), and only when every sensor and head coil
+  /// of the problem was kept (inverted_whole()): aborts otherwise.
+  Eigen::VectorXd solve(const Eigen::VectorXd& g) const;
+  /// Whether F was inverted with nothing dropped as degenerate (the problem's own index).
+  bool inverted_whole() const { return whole_ && !inflated_; }
   /// Replaces S by k S + extra (a model-error term over the same components; only when
   /// not partitioned()) and re-prepares the projection.
   void inflate(double k, const Eigen::MatrixXd& extra);
@@ -90,6 +97,9 @@ class NetworkCovariance {
   bool partitioned_ = false;
   Eigen::MatrixXd S_;   // D x D (not partitioned)
   PartitionedInverse part_;  // partitioned: its blocks
+  std::vector<Eigen::MatrixXd> group_cross_info_;         // partitioned: F(kept, g) per group
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> group_info_;  // partitioned: F(g, g) per group
+  bool whole_ = true, inflated_ = false;
   std::vector<int> group_of_, row_in_;  // per component: its group (-1: kept), its row there
   bool project_ = false;
   Eigen::MatrixXd G_;   // D x 6 (free components)

@@ -2,6 +2,7 @@
 #include "io/option_checks.h"
 
 #include <chrono>
+#include <optional>
 
 #include "estimation/closed_loop_terms.h"
 #include "physics/coupling_jacobian.h"
@@ -14,6 +15,7 @@ void JointOptions::validate() const {
   check_count(max_iterations, 0, 100000, "max_iterations");
   check_count(num_threads, 1, 1024, "num_threads");
   check_count(max_closed_loop_passes, 0, 1000, "max_closed_loop_passes");
+  check_count(hand_over_dimension, -1, 1 << 30, "hand_over_dimension");
   if (!initial_valid.empty() && initial_valid.size() != initial.size())
     throw InputError("initial_valid: one flag per initial pose expected");
   for (const DistancePrior& d : distances) {
@@ -314,8 +316,8 @@ SolveReport solve_recentred(const NetworkProblem& P, const SolveOptions& so, Net
     const SolveReport rep = P.solve(x, round);
     if (total.initial_cost < 0) total.initial_cost = rep.initial_cost;
     used += rep.iterations;
-    total = SolveReport{rep.termination, rep.usable, total.initial_cost, rep.final_cost, used};
-    if (!rep.usable || rep.iterations < round.max_iterations) return total;
+    total = SolveReport{rep.termination, rep.usable, total.initial_cost, rep.final_cost, used, rep.handed_over};
+    if (!rep.usable || rep.handed_over || rep.iterations < round.max_iterations) return total;
     if (used >= so.max_iterations) {  // the last round's message would count its own iterations only
       total.termination = "NO_CONVERGENCE: maximum number of iterations reached (" + std::to_string(used) + ", in rounds of " +
                           std::to_string(kRoundIterations) + ")";
@@ -349,6 +351,45 @@ SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const 
   return rep;
 }
 
+// A solve large enough that one factorization costs more than a few gradient
+// evaluations (128 sensors calibrated: 3,195 parameters, 0.3-0.4 s a Ceres iteration
+// against 0.05 s a gradient) hands over to refine() on the covariance's inverse, which is
+// formed anyway. Not with closed-loop sensors (their passes re-solve).
+constexpr double kHandOverCostChange = 1e3;
+
+bool hands_over(const Layout& L, const MeasurementGraph& graph, const ProblemOptions& po, const JointOptions& opt) {
+  if (opt.hand_over_dimension < 0 || any_closed_loop(L)) return false;
+  return NetworkProblem(L, graph, po).index().dimension() >= opt.hand_over_dimension;
+}
+
+// Finishes a solve that Ceres handed over: Gauss-Newton steps on the covariance's
+// inverse (refine) until the next one is negligible. When they cannot finish (the inverse
+// dropped a degenerate sensor, a step raised the cost, or more steps would be needed),
+// Ceres finishes as without a hand-over and F is inverted again at its solution.
+void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, const Gauge& gauge,
+                        const JointOptions& opt, MeasurementGraph* graph, NetworkState* x, SolveReport* rep,
+                        std::optional<NetworkCovariance>* cov, int* passes) {
+  constexpr int kMaxRefineSteps = 3;
+  RefineReport rr;
+  if ((*cov)->inverted_whole())
+    rr = problem.refine(x, [&](const Eigen::VectorXd& g) { return (*cov)->solve(g); }, kMaxRefineSteps, so.num_threads);
+  rep->iterations += rr.steps;
+  if (rr.converged) {
+    if (rr.steps > 0) rep->final_cost = rr.cost_after;
+    rep->termination = "CONVERGENCE: the next Gauss-Newton step would change the cost by less than 1e-4 (negligible in chi2)";
+    return;
+  }
+  SolveOptions strict = so;
+  strict.hand_over_cost_change = 0;
+  int more = 0;
+  const SolveReport again = solve_with_feedback(problem.layout(), graph, problem.options(), strict,
+                                                opt.max_closed_loop_passes, x, &more);
+  *passes += more;
+  *rep = SolveReport{again.termination, again.usable, rep->initial_cost, again.final_cost, rep->iterations + again.iterations, false};
+  StageTimer t("joint: covariance");
+  cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);
+}
+
 }  // namespace
 
 JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const JointOptions& opt) {
@@ -366,20 +407,23 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   so.max_iterations = opt.max_iterations;
   so.num_threads = opt.num_threads;
   so.progress = opt.progress;
+  so.hand_over_cost_change = hands_over(L, graph, po, opt) ? kHandOverCostChange : 0.0;
   int passes = 0;
-  const SolveReport rep = [&] {
+  SolveReport rep = [&] {
     StageTimer t("joint: ceres solves");
     return solve_with_feedback(L, &graph, po, so, opt.max_closed_loop_passes, &out.state, &passes);
   }();
   const NetworkProblem problem(L, graph, po);
 
-  NetworkCovariance cov = [&] { StageTimer t("joint: covariance"); return NetworkCovariance(L, graph, po, out.state, gauge); }();
+  std::optional<NetworkCovariance> cov;
+  { StageTimer t("joint: covariance"); cov.emplace(L, graph, po, out.state, gauge); }
+  if (rep.handed_over) finish_handed_over(problem, so, gauge, opt, &graph, &out.state, &rep, &cov, &passes);
   out.summary = summarize(problem, out.state, rep, gauge);
   out.summary.closed_loop_passes = passes;
-  effective_dof(problem, cov, &out.summary);
-  { StageTimer t("joint: model error"); account_for_model_error(L, graph, po, out.state, &cov, &out.summary); }
-  out.sensors = estimates_of(L, out.state, cov, opt.calibration);
-  out.head_coils = head_estimates_of(L, out.state, cov);
+  effective_dof(problem, *cov, &out.summary);
+  { StageTimer t("joint: model error"); account_for_model_error(L, graph, po, out.state, &*cov, &out.summary); }
+  out.sensors = estimates_of(L, out.state, *cov, opt.calibration);
+  out.head_coils = head_estimates_of(L, out.state, *cov);
   if (out.summary.unit_weights) {
     for (auto& e : out.sensors) e.covariance *= out.summary.chi2_per_dof;
     for (auto& h : out.head_coils) h.position_covariance *= out.summary.chi2_per_dof;

@@ -44,6 +44,10 @@ struct JointOptions {
   int max_iterations = 100;
   int num_threads = 2;
   int max_closed_loop_passes = 8;        ///< fixed-point passes of the feedback terms
+  /// From this many free parameters a converging solve is finished by Gauss-Newton steps
+  /// on the covariance's inverse instead of one more factorization (NetworkProblem::
+  /// refine; the same 1e-4 stop); 0: always, -1: never.
+  int hand_over_dimension = 1500;
   std::function<void(int iteration, double cost)> progress;  ///< optional
   /// Throws InputError "field: expected ..." for a value outside its meaning.
   void validate() const;

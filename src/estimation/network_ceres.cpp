@@ -285,15 +285,31 @@ constexpr double kNegligibleCostChange = 1e-4;
 // Not predicted from the steps' decay: with gains calibrated the steps can converge
 // linearly (rate 0.05-0.1 along the prior-determined scale), and a quadratic
 // extrapolation then stops 0.13 sigma short (NetworkProblem.StatisticalStop...).
+// With a hand-over threshold (SolveOptions) it also ends after an undamped step whose
+// decrease is below it and at most kHandOverRatio of the step before (converging
+// superlinearly): the caller then finishes with refine(), which decides convergence by
+// the same 1e-4 on the predicted decrease, without one more factorization.
 class StatisticalConvergence : public ceres::IterationCallback {
  public:
+  explicit StatisticalConvergence(double hand_over) : hand_over_(hand_over) {}
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    constexpr double kHandOverRatio = 0.01;
     if (s.iteration == 0 || !s.step_is_successful) return ceres::SOLVER_CONTINUE;
-    if (s.trust_region_radius >= kInitialTrustRegionRadius && s.cost_change >= 0 &&
-        s.cost_change < kNegligibleCostChange)
+    const bool undamped = s.trust_region_radius >= kInitialTrustRegionRadius && s.cost_change >= 0;
+    const double previous = previous_change_;
+    previous_change_ = s.cost_change;
+    if (undamped && s.cost_change < kNegligibleCostChange) return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+    if (undamped && hand_over_ > 0 && s.cost_change < hand_over_ && s.cost_change <= kHandOverRatio * previous) {
+      handed_over = true;
       return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+    }
     return ceres::SOLVER_CONTINUE;
   }
+  bool handed_over = false;
+
+ private:
+  double hand_over_;
+  double previous_change_ = 0;
 };
 
 bool any_free(const std::vector<int>& v) {
@@ -482,7 +498,7 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   ceres::Solver::Options o = solver_options(so);
   ProgressCallback cb(so.progress);
   if (so.progress) o.callbacks.push_back(&cb);
-  StatisticalConvergence converged;
+  StatisticalConvergence converged(so.hand_over_cost_change);
   if (so.statistical_stop) o.callbacks.push_back(&converged);
   ceres::Solver::Summary sum;
   {
@@ -495,7 +511,9 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   x->chain = b.chain;
   x->receiver_curvature = b.rcurv;
   SolveReport r;
-  r.termination = sum.termination_type == ceres::USER_SUCCESS
+  r.handed_over = sum.termination_type == ceres::USER_SUCCESS && converged.handed_over;
+  r.termination = r.handed_over ? "HANDED_OVER: converging superlinearly; refine() finishes"
+                  : sum.termination_type == ceres::USER_SUCCESS
                       ? "CONVERGENCE: a Gauss-Newton step changed the cost by less than 1e-4 (negligible in chi2)"
                       : std::string(ceres::TerminationTypeToString(sum.termination_type)) + ": " + sum.message;
   r.usable = sum.IsSolutionUsable() && std::isfinite(sum.final_cost);
@@ -503,6 +521,74 @@ SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const
   r.final_cost = sum.final_cost;
   r.iterations = std::max(0, static_cast<int>(sum.iterations.size()) - 1);
   return r;
+}
+
+// Gauss-Newton steps with a fixed inverse: the gradient of the Ceres cost that solve()
+// minimises (loss, priors and distances included), in ParameterIndex order, and the
+// step -F^-1 g through the same manifolds.
+RefineReport NetworkProblem::refine(NetworkState* x, const NewtonSolve& newton, int max_steps, int num_threads) const {
+  StageTimer t("problem: refine");
+  RefineReport r;
+  SolveBlocks b(problem_options());
+  build(&b, *x);
+  if (b.residual_blocks == 0) return r;
+  ceres::Problem::EvaluateOptions eo;
+  for (const ParameterBlock& blk : index_.blocks())
+    if (b.problem.HasParameterBlock(b.storage(blk))) eo.parameter_blocks.push_back(b.storage(blk));
+  eo.apply_loss_function = true;
+  eo.num_threads = std::max(1, num_threads);
+  double cost = 0;
+  std::vector<double> g;
+  b.problem.Evaluate(eo, &cost, nullptr, &g, nullptr);
+  r.cost_before = r.cost_after = cost;
+  const Params start = b.p;
+  const Eigen::VectorXd chain0 = b.chain, rcurv0 = b.rcurv;
+  for (int step = 0; step <= max_steps; ++step) {
+    if (static_cast<int>(g.size()) != index_.dimension()) return r;
+    const Eigen::Map<const Eigen::VectorXd> gv(g.data(), static_cast<Eigen::Index>(g.size()));
+    const Eigen::VectorXd d = -newton(gv);
+    r.predicted_decrease = -0.5 * gv.dot(d);
+    if (!std::isfinite(r.predicted_decrease) || r.predicted_decrease < 0) break;
+    if (r.predicted_decrease < kNegligibleCostChange) {
+      r.converged = true;
+      break;
+    }
+    if (step == max_steps || !apply_tangent_step(&b, eo.parameter_blocks, d)) break;
+    double next = 0;
+    b.problem.Evaluate(eo, &next, nullptr, &g, nullptr);
+    if (!(next <= cost + kNegligibleCostChange)) {  // the fixed inverse no longer fits: Ceres finishes
+      b.p = start;
+      b.chain = chain0;
+      b.rcurv = rcurv0;
+      r.steps = 0;
+      r.cost_after = r.cost_before;
+      return r;
+    }
+    cost = r.cost_after = next;
+    ++r.steps;
+  }
+  store(b.p, x);
+  x->chain = b.chain;
+  x->receiver_curvature = b.rcurv;
+  return r;
+}
+
+bool NetworkProblem::apply_tangent_step(SolveBlocks* b, const std::vector<double*>& blocks, const Eigen::VectorXd& d) const {
+  int offset = 0;
+  std::vector<double> moved;
+  for (double* x : blocks) {
+    const int ambient = b->problem.ParameterBlockSize(x), tangent = b->problem.ParameterBlockTangentSize(x);
+    if (offset + tangent > d.size()) return false;
+    if (const ceres::Manifold* m = b->problem.GetManifold(x)) {
+      moved.assign(ambient, 0.0);
+      if (!m->Plus(x, d.data() + offset, moved.data())) return false;
+      std::copy(moved.begin(), moved.end(), x);
+    } else {
+      for (int k = 0; k < ambient; ++k) x[k] += d(offset + k);
+    }
+    offset += tangent;
+  }
+  return offset == d.size();
 }
 
 }  // namespace opmloc

@@ -129,6 +129,10 @@ struct SolveOptions {
   /// (0.014 sigma in the information's norm; network_problem.cpp, StatisticalConvergence);
   /// false: Ceres' own tolerances only.
   bool statistical_stop = true;
+  /// > 0 (with statistical_stop): also stop after an undamped step that changed the cost
+  /// by less than this and by at most 1 % of the step before, i.e. converging
+  /// superlinearly; the report says handed_over and the caller finishes with refine().
+  double hand_over_cost_change = 0;
   std::function<void(int iteration, double cost)> progress;
 };
 
@@ -137,6 +141,15 @@ struct SolveReport {
   bool usable = false;
   double initial_cost = 0, final_cost = 0;
   int iterations = 0;
+  bool handed_over = false;  ///< stopped by SolveOptions::hand_over_cost_change
+};
+
+/// What refine() did: Gauss-Newton steps taken with a fixed inverse information.
+struct RefineReport {
+  bool converged = false;         ///< the next step's predicted decrease is below 1e-4
+  int steps = 0;                  ///< steps taken (each one lowered the cost)
+  double cost_before = 0, cost_after = 0;  ///< the Ceres cost (1/2 chi2 with priors)
+  double predicted_decrease = 0;  ///< 1/2 g^T F^-1 g at the end
 };
 
 class NetworkProblem {
@@ -171,6 +184,14 @@ class NetworkProblem {
   Eigen::MatrixXd ceres_information(const NetworkState& x) const;
   /// One Levenberg–Marquardt solve (Ceres, sparse normal Cholesky) from x; x updated.
   SolveReport solve(NetworkState* x, const SolveOptions& options) const;
+  /// F^-1 g for a gradient g in ParameterIndex order (the covariance's inverse).
+  using NewtonSolve = std::function<Eigen::VectorXd(const Eigen::VectorXd& g)>;
+  /// Up to max_steps Gauss-Newton steps from x with a fixed inverse (`newton`, e.g. the
+  /// covariance's, built at a point of a solve that was handed over), until the next
+  /// step's predicted decrease 1/2 g^T F^-1 g is below 1e-4: the same statistical stop
+  /// as solve(), without a factorization. x is updated when every step lowered the cost;
+  /// when one did not, x is left as it was and converged is false (solve() finishes).
+  RefineReport refine(NetworkState* x, const NewtonSolve& newton, int max_steps, int num_threads) const;
 
  private:
   struct SolveBlocks;  // the Ceres problem of one solve and the storage its blocks point into
@@ -178,6 +199,7 @@ class NetworkProblem {
   void build(SolveBlocks* b, const NetworkState& x) const;  // the Ceres problem at x
   void add_edge_costs(SolveBlocks* b, const NetworkState& x) const;
   void add_manifolds_and_priors(SolveBlocks* b) const;
+  bool apply_tangent_step(SolveBlocks* b, const std::vector<double*>& blocks, const Eigen::VectorXd& d) const;
   void add_prior_information(const NetworkState& x, Eigen::MatrixXd* F) const;
   const Layout& L_;
   const MeasurementGraph& G_;

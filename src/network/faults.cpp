@@ -18,16 +18,16 @@ namespace opmloc {
 
 ChannelRepair repair_channels(const Layout& L, const CouplingSet& C, const DiagnosisOptions& o) {
   ChannelRepair r;
-  DeadChannels dead = find_dead_channels(L, C, o);
+  DeadChannels dead = [&] { StageTimer t("repair: dead channels"); return find_dead_channels(L, C, o); }();
   r.mask = std::move(dead.mask);
   r.diagnostics = dead.found;
-  ReversedChannels rev = find_reversed_channels(L, C, r.mask, o);
+  ReversedChannels rev = [&] { StageTimer t("repair: reversed channels"); return find_reversed_channels(L, C, r.mask, o); }();
   for (auto& d : r.diagnostics) d.repaired = true;  // left out
   for (auto& d : rev.found) d.repaired = true;      // negated back
   r.couplings = C;
   undo_reversals(rev.found, L, &r.couplings);
   r.diagnostics.insert(r.diagnostics.end(), rev.found.begin(), rev.found.end());
-  Swaps sw = find_swaps_from_distances(L, r.couplings, r.mask, o);
+  Swaps sw = [&] { StageTimer t("repair: swaps"); return find_swaps_from_distances(L, r.couplings, r.mask, o); }();
   for (auto& d : sw.found) d.repaired = true;
   r.place = std::move(sw.place);
   r.start = with_places(L, r.place);
