@@ -246,11 +246,14 @@ int main(int argc, char** argv) {
   // Beyond a file-size limit a write fails (EFBIG, reported) instead of killing us.
   std::signal(SIGXFSZ, SIG_IGN);
   std::set_terminate(on_terminate);
-  // Buffers of a few hundred kB (a span's samples, its design) come from the heap and
-  // are reused, instead of a fresh mmap each whose pages fault in one by one: page
-  // faults were a fifth of `demodulate` on a virtual machine (issue 25).
-  mallopt(M_MMAP_THRESHOLD, 64 << 20);
-  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  // Buffers up to 1 GB (a span's samples and design, the 80 MB information matrices and
+  // Ceres' Jacobians of a 128-sensor calibrated solve) come from the heap and are reused,
+  // instead of a fresh mmap each whose pages the kernel zeroes as they fault in: page
+  // faults were a fifth of `demodulate` on a virtual machine, and halving them took
+  // 0.4 s of system time off `localize --calibrate full` (issue 25). Freed memory stays
+  // with the process until it exits (a command, not a server).
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   limit_blas_threads();
   guard_inputs(true);                // an output that replaces any file read is refused
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind
