@@ -354,8 +354,14 @@ SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const 
 // A solve large enough that one factorization costs more than a few gradient
 // evaluations (128 sensors calibrated: 3,195 parameters, 0.3-0.4 s a Ceres iteration
 // against 0.05 s a gradient) hands over to refine() on the covariance's inverse, which is
-// formed anyway. Not with closed-loop sensors (their passes re-solve).
-constexpr double kHandOverCostChange = 1e3;
+// formed anyway, once a step decreased the cost by less than kHandOverCostChange and by at
+// most 5 % of the step before (network_ceres.cpp). Not with closed-loop sensors (their
+// passes re-solve). When the steps of refine() lowered the cost by more than
+// kRecovarianceDecrease (a move of 45 sigma in the information's norm), F is inverted
+// again at their end; below it the inverse at the hand-over is the one at the optimum to
+// better than 1e-3 in every std (128 sensors, handed over 12.6 sigma short: 4e-4).
+constexpr double kHandOverCostChange = 1e6;
+constexpr double kRecovarianceDecrease = 1e3;
 
 bool hands_over(const Layout& L, const MeasurementGraph& graph, const ProblemOptions& po, const JointOptions& opt) {
   if (opt.hand_over_dimension < 0 || any_closed_loop(L)) return false;
@@ -376,7 +382,12 @@ void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, c
   rep->iterations += rr.steps;
   if (rr.converged) {
     if (rr.steps > 0) rep->final_cost = rr.cost_after;
-    rep->termination = "CONVERGENCE: the next Gauss-Newton step would change the cost by less than 1e-4 (negligible in chi2)";
+    rep->termination = "CONVERGENCE: the next Gauss-Newton step would change the cost by less than 1e-4 (negligible in chi2; " +
+                       std::to_string(rr.steps) + " step(s) on the covariance's inverse after Ceres)";
+    if (rr.cost_before - rr.cost_after > kRecovarianceDecrease) {
+      StageTimer t("joint: covariance");
+      cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);
+    }
     return;
   }
   SolveOptions strict = so;

@@ -293,7 +293,7 @@ class StatisticalConvergence : public ceres::IterationCallback {
  public:
   explicit StatisticalConvergence(double hand_over) : hand_over_(hand_over) {}
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
-    constexpr double kHandOverRatio = 0.01;
+    constexpr double kHandOverRatio = 0.05;
     if (s.iteration == 0 || !s.step_is_successful) return ceres::SOLVER_CONTINUE;
     const bool undamped = s.trust_region_radius >= kInitialTrustRegionRadius && s.cost_change >= 0;
     const double previous = previous_change_;
