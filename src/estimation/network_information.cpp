@@ -3,6 +3,8 @@
 // blocks of the parameter table, plus the priors' information.
 #include "estimation/network_problem.h"
 
+#include <array>
+
 #include "math/stage_timer.h"
 
 namespace opmloc {
@@ -21,6 +23,23 @@ double NetworkProblem::chi2(const NetworkState& x, int* residuals) const {
   return c;
 }
 
+namespace {
+
+// F(idx, idx) += w M, by the contiguous runs of idx (an edge's blocks: a few runs of up
+// to ~20 components) so that each pair of runs is one vectorised block update instead
+// of scattered scalar ones (the scatter was most of information() on 128 sensors).
+void add_by_runs(const std::vector<int>& idx, const Eigen::MatrixXd& M, double w, Eigen::MatrixXd* F,
+                 std::vector<std::array<int, 3>>* runs) {
+  runs->clear();  // (position in idx, global index, length)
+  for (int k = 0; k < static_cast<int>(idx.size()); ++k)
+    if (!runs->empty() && runs->back()[1] + runs->back()[2] == idx[k]) ++runs->back()[2];
+    else runs->push_back({k, idx[k], 1});
+  for (const auto& a : *runs)
+    for (const auto& b : *runs) F->block(a[1], b[1], a[2], b[2]) += w * M.block(a[0], b[0], a[2], b[2]);
+}
+
+}  // namespace
+
 Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
   StageTimer t("problem: information");
   const ParameterIndex& ix = index_;
@@ -28,12 +47,14 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
   const bool calib = opt_.calibration != CalibrationLevel::kNone || estimates_chain();
   EdgeLinearization lin;
   std::vector<int> idx;
-  Eigen::MatrixXd J;
+  std::vector<std::pair<const BlockJacobian*, int>> cols;  // (block, column) per global index
+  std::vector<std::array<int, 3>> runs;
+  Eigen::MatrixXd J, M;
   for (const Edge& e : G_.edges()) {
     if (!uses(e)) continue;
     linearize_edge(L_, x, e, opt_.model, calib ? EdgeJacobians::kAll : EdgeJacobians::kPoses, &lin);
     idx.clear();
-    std::vector<std::pair<const BlockJacobian*, int>> cols;  // (block, column) per global index
+    cols.clear();
     auto add_block = [&](const BlockJacobian& B, int offset) {
       if (offset < 0) return;
       for (int c = 0; c < B.cols(); ++c) {
@@ -68,8 +89,10 @@ Eigen::MatrixXd NetworkProblem::information(const NetworkState& x) const {
     if (idx.empty()) continue;
     J.resize(e.residuals(), static_cast<int>(idx.size()));
     for (size_t c = 0; c < idx.size(); ++c) J.col(c) = cols[c].first->col(cols[c].second);
-    if (!opt_.loss.robust()) F(idx, idx) += J.transpose() * J;
-    else F(idx, idx) += opt_.loss.weight(lin.residual.squaredNorm(), e.residuals()) * (J.transpose() * J);
+    M.resize(J.cols(), J.cols());
+    M.noalias() = J.transpose() * J;
+    const double w = opt_.loss.robust() ? opt_.loss.weight(lin.residual.squaredNorm(), e.residuals()) : 1.0;
+    add_by_runs(idx, M, w, &F, &runs);
   }
   add_prior_information(x, &F);
   return F;
