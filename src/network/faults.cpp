@@ -10,6 +10,7 @@
 #include "diagnosis/polarity.h"
 #include "diagnosis/reduce.h"
 #include "estimation/edge_model.h"
+#include "io/parallel.h"
 #include "estimation/gauge.h"
 #include "math/statistics.h"
 #include "math/stage_timer.h"
@@ -53,13 +54,17 @@ namespace {
 // array does).
 double robust_inflation(const Layout& L, const MeasurementGraph& G, const NetworkState& x) {
   StageTimer t("faults: robust_inflation");
+  const std::vector<Edge>& edges = G.edges();
+  std::vector<double> all(edges.size(), -1.0);  // per edge (-1: no residual); both cores
+  parallel_for(edges.size(), 0, [&](size_t k) {
+    if (edges[k].residuals() == 0) return;
+    thread_local EdgeLinearization lin;
+    linearize_edge(L, x, edges[k], FieldModel::kExact, EdgeJacobians::kNone, &lin);
+    all[k] = lin.residual.squaredNorm() / chi2_quantile(0.5, edges[k].residuals());
+  });
   std::vector<double> v;
-  EdgeLinearization lin;
-  for (const Edge& e : G.edges()) {
-    if (e.residuals() == 0) continue;
-    linearize_edge(L, x, e, FieldModel::kExact, EdgeJacobians::kNone, &lin);
-    v.push_back(lin.residual.squaredNorm() / chi2_quantile(0.5, e.residuals()));
-  }
+  for (double a : all)
+    if (a >= 0) v.push_back(a);
   if (v.empty()) return 1.0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return std::max(1.0, v[v.size() / 2]);
