@@ -81,6 +81,8 @@ add_library(opmloc_acquisition STATIC
   src/acquisition/npy.cpp
   src/acquisition/recording.cpp
   src/acquisition/recording_simulator.cpp
+  src/acquisition/emission_plan.cpp
+  src/acquisition/ambient_field.cpp
   src/acquisition/demodulator.cpp
   src/acquisition/clean.cpp
   src/acquisition/clean_fif.cpp

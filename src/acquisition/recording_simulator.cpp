@@ -1,53 +1,29 @@
+// opmloc/acquisition/recording_simulator.cpp — the sample loop of a simulated
+// acquisition and its entry points. The emission plan is in emission_plan.cpp, the
+// ambient field in ambient_field.h, the sensors' noise and response in sensor_chain.h.
 #include "acquisition/recording_simulator.h"
 
 #include <array>
-
-#include "acquisition/faults.h"
-#include "acquisition/span_check.h"
-
 #include <cmath>
 #include <limits>
 #include <memory>
 #include <random>
 #include <sstream>
 
+#include "acquisition/ambient_field.h"
 #include "acquisition/coupling_simulator.h"
+#include "acquisition/emission_plan.h"
+#include "acquisition/faults.h"
+#include "acquisition/sensor_chain.h"
+#include "acquisition/span_check.h"
 #include "io/file_util.h"
 #include "physics/closed_loop.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
 
-AmbientModel ambient_preset(const std::string& name) {
-  AmbientModel a;
-  if (name == "unshielded") {
-    a.static_offset = 0.3e-9;  // what the sensors' field nulling leaves
-    a.drift = 1.5e-9;
-    a.drift_gradient = 5e-9;   // T/m
-    a.line = 150e-12;
-    a.line_gradient = 1e-9;    // T/m
-  } else if (name == "shielded") {
-    a.static_offset = 0.05e-9;
-    a.drift = 15e-12;
-    a.drift_gradient = 50e-12;
-    a.line = 1.5e-12;
-    a.line_gradient = 10e-12;
-  } else if (name != "none") {
-    throw InputError("ambient: expected shielded, unshielded or none, got \"" + name + "\"");
-  }
-  return a;
-}
-
 namespace {
-
-// Walsh codes of length 4 orthogonal to each other and to the constant.
-const int kWalsh[3][4] = {{1, -1, 1, -1}, {1, 1, -1, -1}, {1, -1, -1, 1}};
-// Carrier plan (Hz): spread over 10-100 Hz, clear of the 50 Hz line, alternating per source.
-const double kSpreadSets[2][3] = {{18.0, 42.0, 78.0}, {22.0, 54.0, 90.0}};
-const double kCdmCarriers[6] = {18.0, 30.0, 42.0, 54.0, 78.0, 90.0};
-constexpr double kMinSamplesPerSource = 64;
 constexpr size_t kMaxSimultaneousSources = 1024;
-
 }  // namespace
 
 void RecordingSimOptions::validate() const {
@@ -79,298 +55,6 @@ void RecordingSimOptions::validate() const {
 }
 
 namespace {
-
-// ---------------------------------------------------------------------------------------
-// Schedule
-
-struct SchedulePlan {
-  std::vector<Span> spans;
-  long samples = 0;
-};
-
-std::vector<std::string> source_order(const Layout& L, const RecordingSimOptions& o) {
-  std::vector<std::string> order = o.source_order;
-  if (order.empty()) {
-    for (const auto& e : L.sensors())
-      if (e.model.m() > 0) order.push_back(e.id);
-    for (const auto& e : L.sources()) order.push_back(e.id);
-    for (const auto& e : L.head_coils()) order.push_back(e.id);
-  }
-  for (const auto& id : order) {
-    if (!L.contains(id)) throw InputError("source_order: unknown id \"" + id + "\"");
-    if (L.element(L.ref(id)).model.m() == 0) throw InputError("source_order: \"" + id + "\" has no coils");
-  }
-  return order;
-}
-
-constexpr double kLine = 50.0;
-
-// Carriers outside the band: `step` multiples from `lo` up to `hi`, 2 Hz clear of the band
-// and 3 Hz of the line harmonics.
-std::vector<double> carriers_outside_band(const RecordingSimOptions& o, double lo, double hi, double step) {
-  std::vector<double> out;
-  for (double f = lo; f <= hi + 1e-9; f += step) {
-    const double line = std::abs(f - kLine * std::round(f / kLine));
-    if (line >= 3.0 && !(f >= o.band_lo - 2.0 && f <= o.band_hi + 2.0)) out.push_back(f);
-  }
-  return out;
-}
-
-// Six carriers spread over what the band leaves (the two spread sets interleaved).
-std::vector<double> spread_outside_band(const RecordingSimOptions& o) {
-  const std::vector<double> a = carriers_outside_band(o, 10.0, std::min(0.1 * o.sample_rate, 200.0), 2.0);
-  if (a.size() < 6) throw InputError("band: leaves fewer than 6 carriers between 10 and min(fs / 10, 200) Hz");
-  std::vector<double> six;
-  for (int i = 0; i < 6; ++i) six.push_back(a[static_cast<size_t>(std::lround((i + 0.5) / 6.0 * (a.size() - 1)))]);
-  return six;
-}
-
-// The carriers of the k-th span's coils.
-std::vector<double> carriers_for(const RecordingSimOptions& o, int m, size_t k) {
-  std::vector<double> c(m);
-  const bool band = o.has_band();
-  const std::vector<double> six = band ? spread_outside_band(o) : std::vector<double>{};
-  for (int j = 0; j < m; ++j) {
-    if (o.protocol == Protocol::kCdm) {
-      c[j] = o.carrier > 0 ? o.carrier : band ? six[k % 6] : kCdmCarriers[k % 6];
-    } else if (o.protocol == Protocol::kFdm && !o.fdm_frequencies.empty()) {
-      if (static_cast<int>(o.fdm_frequencies.size()) < m) throw InputError("fdm_frequencies: need one carrier per coil");
-      c[j] = o.fdm_frequencies[j];
-    } else if (o.protocol == Protocol::kTdm && o.carrier > 0) {
-      c[j] = o.carrier;
-    } else if (band) {
-      c[j] = six[(k % 2) + 2 * (j % 3)];
-    } else {
-      c[j] = kSpreadSets[k % 2][j];
-    }
-  }
-  return c;
-}
-
-Span make_span(const Layout& L, const RecordingSimOptions& o, const std::string& id, long start, long stop,
-               const std::vector<double>& carriers, bool continuous) {
-  const Element& src = L.element(L.ref(id));
-  const int m = src.model.m();
-  if (o.protocol == Protocol::kCdm && m > 3) throw InputError("protocol: cdm takes at most 3 coils per source");
-  const long Ls = stop - start;
-  Span sp;
-  sp.source = id;
-  sp.start = start;
-  sp.stop = stop;
-  // The emission zone applies to sensors as sources; a fixed source (a large coil set
-  // meant for the whole array) is received by every sensor.
-  for (const auto& r : L.sensors())
-    if (r.id != id && r.model.n() > 0 &&
-        (src.kind == ElementKind::kFixedSource || (r.pose.position - src.pose.position).norm() <= o.zone_radius))
-      sp.receivers.push_back(r.id);
-  for (int j = 0; j < m; ++j) {
-    Drive d;
-    d.coil = j;
-    d.amplitude = src.model.coils[j].current;
-    d.nominal_current = src.model.coils[j].current;
-    d.start = start;
-    d.stop = stop;
-    d.frequency = carriers[j];
-    if (!continuous && o.protocol == Protocol::kCdm) {
-      d.code.assign(kWalsh[j], kWalsh[j] + 4);
-      d.chip = Ls / 4;
-    } else if (!continuous && o.protocol == Protocol::kTdm) {  // slot 0 off, slot j + 1 coil j
-      const long slot = Ls / (m + 1);
-      d.start = start + (j + 1) * slot;
-      d.stop = j == m - 1 ? stop : start + (j + 2) * slot;
-    }
-    sp.drives.push_back(d);
-  }
-  if (!continuous && o.protocol == Protocol::kTdm) sp.off_slots.emplace_back(start, start + Ls / (m + 1));
-  return sp;
-}
-
-// Every fixed source and head coil emits for the whole duration, each coil on its own
-// carrier (multiples of 5 Hz in 15..95 Hz, line harmonics skipped): orthogonal over any
-// window of a multiple of 0.2 s.
-SchedulePlan continuous_schedule(const Layout& L, const RecordingSimOptions& o, long total) {
-  if (total <= 0) throw InputError("duration: needed for continuous emission");
-  std::vector<double> pool;
-  if (o.has_band()) {
-    pool = carriers_outside_band(o, 15.0, std::min(0.2 * o.sample_rate, 400.0), 5.0);
-  } else {
-    for (double f = 15; f < 100; f += 5)
-      if (std::fmod(f, 50.0) != 0) pool.push_back(f);
-  }
-  SchedulePlan plan;
-  size_t next = 0;
-  std::vector<const Element*> emitters;
-  for (const auto& e : L.sources()) emitters.push_back(&e);
-  for (const auto& e : L.head_coils()) emitters.push_back(&e);
-  for (const Element* e : emitters) {
-    std::vector<double> carriers;
-    for (int j = 0; j < e->model.m(); ++j) {
-      if (next >= pool.size()) throw InputError("sources: more than 16 coils emitting at once");
-      carriers.push_back(pool[next++]);
-    }
-    plan.spans.push_back(make_span(L, o, e->id, 0, total, carriers, true));
-  }
-  plan.samples = total;
-  return plan;
-}
-
-// A given program: its spans in samples from time 0, the recording as long as the last.
-SchedulePlan program_schedule(const Layout& L, const RecordingSimOptions& o) {
-  double end = 0;
-  for (const auto& t : o.program->timed) {
-    if (t.t_start < 0) throw InputError("schedule: a span starts before time 0 (the recording's first sample)");
-    end = std::max(end, t.t_stop);
-  }
-  SchedulePlan plan;
-  plan.samples = std::lround(end * o.sample_rate);
-  plan.spans = to_recording_schedule(*o.program, L, o.sample_rate, 0.0, plan.samples, "schedule");
-  return plan;
-}
-
-SchedulePlan build_schedule(const Layout& L, const RecordingSimOptions& o) {
-  if (o.program) return program_schedule(L, o);
-  const double fs = o.sample_rate;
-  const long Ns = std::lround(o.duration_per_source * fs);
-  if (Ns < kMinSamplesPerSource) throw InputError("duration_per_source: fewer than 64 samples per source");
-  const long total = o.duration > 0 ? std::lround(o.duration * fs) : 0;
-  if (o.continuous_fixed_sources && (L.num_sources() > 0 || L.num_head_coils() > 0))
-    return continuous_schedule(L, o, total);
-  const std::vector<std::string> order = source_order(L, o);
-  SchedulePlan plan;
-  long cursor = 0;
-  do {
-    for (const auto& id : order) {
-      if (total > 0 && cursor + Ns > total) break;
-      const int m = L.element(L.ref(id)).model.m();
-      plan.spans.push_back(make_span(L, o, id, cursor, cursor + Ns, carriers_for(o, m, plan.spans.size()), false));
-      cursor += Ns;
-    }
-  } while (total > 0 && cursor + Ns <= total);
-  if (plan.spans.empty()) throw InputError("duration: shorter than one source span");
-  plan.samples = cursor;
-  return plan;
-}
-
-// ---------------------------------------------------------------------------------------
-// Ambient field: slow uniform drift and drifting gradient, line frequency and harmonics
-// with gradients, a static offset per channel.
-
-Mat3d random_traceless_symmetric(std::mt19937_64& rng, double scale) {
-  std::normal_distribution<double> g;
-  Mat3d G;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) G(i, j) = g(rng);
-  G = 0.5 * (G + G.transpose());
-  G -= (G.trace() / 3.0) * Mat3d::Identity();
-  return G * (scale / G.norm());
-}
-
-class AmbientField {
- public:
-  AmbientField(const AmbientModel& amb, const Layout& L, int channels, std::mt19937_64& rng) {
-    std::normal_distribution<double> g;
-    std::uniform_real_distribution<double> uphase(0.0, 2.0 * kPi);
-    for (double P : {17.0, 43.0, 101.0}) {
-      const Vec3d v(g(rng), g(rng), g(rng));
-      const Mat3d G = random_traceless_symmetric(rng, amb.drift_gradient / std::sqrt(3.0));
-      slow_.push_back({v.normalized() * (amb.drift / std::sqrt(3.0)), G, P, uphase(rng)});
-    }
-    const double harm[5] = {1.0, 0.3, 0.45, 0.1, 0.15};
-    for (int h = 0; h < 5; ++h) {
-      const Vec3d v(g(rng), g(rng), g(rng));
-      const Mat3d G = random_traceless_symmetric(rng, amb.line_gradient * harm[h]);
-      lines_.push_back({v.normalized() * (amb.line * harm[h]), G, amb.line_frequency * (h + 1), uphase(rng)});
-    }
-    offset_.resize(channels);
-    for (auto& v : offset_) v = amb.static_offset * g(rng);
-    centre_ = Vec3d::Zero();
-    for (const auto& e : L.sensors()) centre_ += e.pose.position;
-    centre_ /= std::max(1, L.num_sensors());
-  }
-  /// Uniform field and gradient (outer frame) at time t (s).
-  void at(double t, Vec3d* B, Mat3d* G) const {
-    *B = Vec3d::Zero();
-    *G = Mat3d::Zero();
-    for (const auto& s : slow_) {
-      const double v = std::sin(2.0 * kPi * t / s.period + s.phase);
-      *B += v * s.amp;
-      *G += v * s.grad;
-    }
-    for (const auto& l : lines_) {
-      const double v = std::cos(2.0 * kPi * l.freq * t + l.phase);
-      *B += v * l.amp;
-      *G += v * l.grad;
-    }
-  }
-  double offset(int c) const { return offset_[c]; }
-  const Vec3d& centre() const { return centre_; }
-
- private:
-  struct Slow { Vec3d amp; Mat3d grad; double period, phase; };
-  struct Line { Vec3d amp; Mat3d grad; double freq, phase; };
-  std::vector<Slow> slow_;
-  std::vector<Line> lines_;
-  std::vector<double> offset_;
-  Vec3d centre_;
-};
-
-// 1/f noise: a bank of AR(1) processes whose Lorentzians sum to rho^2 fc / f, plus white.
-class SensorNoise {
- public:
-  SensorNoise(double rho, double fc, double fs, int channels, std::mt19937_64& rng) : white_(rho * std::sqrt(fs / 2.0)) {
-    std::normal_distribution<double> g;
-    if (fc > 0) {
-      std::vector<double> fk;
-      for (double f = 0.01; f < std::min(200.0, fs / 4); f *= std::sqrt(10.0)) fk.push_back(f);
-      double S = 0;
-      for (double f : fk) S += 1.0 / (f * (1.0 + (fc / f) * (fc / f)));
-      const double c = rho * rho / S;  // S(fc) = rho^2
-      for (double f : fk) {
-        const double a = std::exp(-2.0 * kPi * f / fs);
-        alpha_.push_back(a);
-        beta_.push_back((1.0 - a) * std::sqrt((c / f) * fs / 2.0));
-      }
-    }
-    const size_t P = alpha_.size();
-    state_.resize(static_cast<size_t>(channels) * P);
-    for (int ch = 0; ch < channels; ++ch)
-      for (size_t k = 0; k < P; ++k)
-        state_[ch * P + k] = g(rng) * beta_[k] / std::sqrt(1.0 - alpha_[k] * alpha_[k]);
-  }
-  double next(int ch, std::mt19937_64& rng) {
-    double noise = white_ * g_(rng);
-    const size_t P = alpha_.size();
-    for (size_t k = 0; k < P; ++k) {
-      double& st = state_[ch * P + k];
-      st = alpha_[k] * st + beta_[k] * g_(rng);
-      noise += st;
-    }
-    return noise;
-  }
-
- private:
-  double white_;
-  std::vector<double> alpha_, beta_, state_;
-  std::normal_distribution<double> g_;
-};
-
-// First-order low-pass, bilinear transform prewarped at the cut-off; fc 0: flat.
-struct LowPass {
-  double k = 0;  // 1 / tan(pi fc / fs)
-  double x1 = 0, y1 = 0;
-  bool primed = false;
-  double step(double x) {
-    if (k == 0) return x;
-    if (!primed) {  // start in the steady state of the first input
-      x1 = y1 = x;
-      primed = true;
-    }
-    const double y = (x + x1 - (1.0 - k) * y1) / (1.0 + k);
-    x1 = x;
-    y1 = y;
-    return y;
-  }
-};
 
 // Couplings (per span of a group, per sensor: n x m) of the physical array, closed loop
 // included: the feedback of every closed-loop sensor, the emitter excluded.
