@@ -58,6 +58,19 @@ double relative_difference(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
   return D.cwiseAbs().maxCoeff();
 }
 
+// A calibrated case with its graph, gauge and problem options at a calibration level.
+struct Gauged {
+  Gauged(std::uint64_t seed, CalibrationLevel level)
+      : c(calibrated_case(seed)), G(MeasurementGraph::build(c.nominal, c.couplings)), gauge(choose_gauge(c.nominal, G, std::nullopt)) {
+    po.calibration = level;
+    po.held = gauge.held;
+  }
+  Case c;
+  MeasurementGraph G;
+  Gauge gauge;
+  ProblemOptions po;
+};
+
 }  // namespace
 
 TEST(NetworkProblem, InformationEqualsTheCeresProblemsJacobianWithCalibrationAndPriors) {
@@ -181,19 +194,14 @@ TEST(NetworkProblem, PartitionedInverseEqualsTheDenseInverseForDecoupledGroups) 
 // inverse: every pose and calibration block and the diagonal, in the fit-to-nominal gauge.
 TEST(NetworkProblem, PartitionedCovarianceEqualsTheDenseOneWithCalibration) {
   for (const CalibrationLevel level : {CalibrationLevel::kGains, CalibrationLevel::kFull}) {
-    const Case c = calibrated_case(31);
-    const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
-    const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
-    ProblemOptions po;
-    po.calibration = level;
-    po.held = gauge.held;
-    const NetworkState x = perturbed_state(c.nominal, 32);
-    const NetworkCovariance part(c.nominal, G, po, x, gauge, true), dense(c.nominal, G, po, x, gauge, false);
+    const Gauged s(31, level);
+    const NetworkState x = perturbed_state(s.c.nominal, 32);
+    const NetworkCovariance part(s.c.nominal, s.G, s.po, x, s.gauge, true), dense(s.c.nominal, s.G, s.po, x, s.gauge, false);
     ASSERT_TRUE(part.partitioned());
     ASSERT_FALSE(dense.partitioned());
     const Eigen::VectorXd dp = part.unprojected_diagonal(), dd = dense.unprojected_diagonal();
     EXPECT_LT(((dp - dd).array() / dd.array()).abs().maxCoeff(), 1e-9);
-    for (int i = 0; i < c.nominal.num_sensors(); ++i) {
+    for (int i = 0; i < s.c.nominal.num_sensors(); ++i) {
       const Eigen::MatrixXd a = part.pose_and_calibration(SensorIndex(i)), b = dense.pose_and_calibration(SensorIndex(i));
       ASSERT_EQ(a.rows(), b.rows());
       Eigen::VectorXd d = b.diagonal();  // unit-diagonal scaling; held rows (zero) compared as they are
@@ -208,14 +216,9 @@ TEST(NetworkProblem, PartitionedCovarianceEqualsTheDenseOneWithCalibration) {
 // dense, against a direct solve of the information at the same point.
 TEST(NetworkProblem, CovarianceSolveEqualsTheInformationsInversePartitionedOrDense) {
   for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kFull}) {
-    const Case c = calibrated_case(41);
-    const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
-    const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
-    ProblemOptions po;
-    po.calibration = level;
-    po.held = gauge.held;
-    const NetworkState x = perturbed_state(c.nominal, 42);
-    const NetworkProblem P(c.nominal, G, po);
+    const Gauged s(41, level);
+    const NetworkState x = perturbed_state(s.c.nominal, 42);
+    const NetworkProblem P(s.c.nominal, s.G, s.po);
     const Eigen::MatrixXd F = P.information(x);
     std::mt19937_64 rng(43);
     std::normal_distribution<double> n01;
@@ -223,7 +226,7 @@ TEST(NetworkProblem, CovarianceSolveEqualsTheInformationsInversePartitionedOrDen
     for (int k = 0; k < g.size(); ++k) g(k) = n01(rng) * std::sqrt(F(k, k));
     const Eigen::VectorXd want = F.ldlt().solve(g);
     for (const bool partition : {true, false}) {
-      const NetworkCovariance cov(c.nominal, G, po, x, gauge, partition);
+      const NetworkCovariance cov(s.c.nominal, s.G, s.po, x, s.gauge, partition);
       ASSERT_TRUE(cov.inverted_whole());
       EXPECT_EQ(cov.partitioned(), partition && level != CalibrationLevel::kNone);
       const Eigen::VectorXd got = cov.solve(g);
@@ -240,12 +243,10 @@ TEST(NetworkProblem, CovarianceSolveEqualsTheInformationsInversePartitionedOrDen
 TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
   for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kFull}) {
     for (std::uint64_t seed : {51u, 52u}) {
-      const Case c = calibrated_case(seed);
-      const MeasurementGraph G = MeasurementGraph::build(c.nominal, c.couplings);
-      const Gauge gauge = choose_gauge(c.nominal, G, std::nullopt);
-      ProblemOptions po;
-      po.calibration = level;
-      po.held = gauge.held;
+      const Gauged s(seed, level);
+      const Case& c = s.c;
+      const MeasurementGraph& G = s.G;
+      const ProblemOptions& po = s.po;
       const NetworkProblem P(c.nominal, G, po);
       NetworkState handed = perturbed_state(c.nominal, seed + 5);
       NetworkState alone = handed;
@@ -256,7 +257,7 @@ TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
       ASSERT_TRUE(a.usable && b.usable);
       ASSERT_TRUE(a.handed_over) << a.termination;
       EXPECT_LT(a.iterations, b.iterations);
-      const NetworkCovariance cov(c.nominal, G, po, handed, gauge);
+      const NetworkCovariance cov(c.nominal, G, po, handed, s.gauge);
       const RefineReport r = P.refine(&handed, [&](const Eigen::VectorXd& g) { return cov.solve(g); }, 3, 2);
       ASSERT_TRUE(r.converged) << "predicted decrease " << r.predicted_decrease;
       EXPECT_LE(r.cost_after, r.cost_before);
