@@ -238,12 +238,18 @@ TEST(NetworkProblem, CovarianceSolveEqualsTheInformationsInversePartitionedOrDen
 }
 
 // A solve handed over to refine() (one factorization fewer) against the statistical stop
-// of Ceres alone, from the same start: the same optimum within 1e-2 sigma in the
-// information's norm and the same cost, with fewer Ceres iterations.
+// of Ceres alone, from the same start: the same optimum within 2e-2 sigma in the
+// information's norm (the stop's own tolerance) and the same cost, with fewer Ceres
+// iterations; also under a robust loss with a distance prior.
 TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
   for (const CalibrationLevel level : {CalibrationLevel::kNone, CalibrationLevel::kFull}) {
-    for (std::uint64_t seed : {51u, 52u}) {
-      const Gauged s(seed, level);
+    for (std::uint64_t seed : {51u, 52u, 53u}) {
+      Gauged s(seed, level);
+      if (seed == 53u) {  // a robust loss and a distance prior: the step is an IRLS one
+        s.po.loss = Loss::student_t(4);
+        const double d15 = (s.c.nominal.sensor(SensorIndex(1)).pose.position - s.c.nominal.sensor(SensorIndex(5)).pose.position).norm();
+        s.po.distances.push_back(DistancePrior{SensorIndex(1), SensorIndex(5), d15, 1e-4});
+      }
       const Case& c = s.c;
       const MeasurementGraph& G = s.G;
       const ProblemOptions& po = s.po;
@@ -252,19 +258,24 @@ TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
       NetworkState alone = handed;
       SolveOptions so;
       const SolveReport b = P.solve(&alone, so);
-      so.hand_over_cost_change = 1e3;
+      // The robust case converges too slowly for the hand-over rule: refine from where
+      // Ceres is one iteration short instead.
+      const bool robust = po.loss.robust();
+      if (robust) so.max_iterations = std::max(1, b.iterations - 1);
+      else so.hand_over_cost_change = 1e3;
       const SolveReport a = P.solve(&handed, so);
       ASSERT_TRUE(a.usable && b.usable);
-      ASSERT_TRUE(a.handed_over) << a.termination;
+      ASSERT_TRUE(a.handed_over || robust) << a.termination;
       EXPECT_LT(a.iterations, b.iterations);
       const NetworkCovariance cov(c.nominal, G, po, handed, s.gauge);
-      const RefineReport r = P.refine(&handed, [&](const Eigen::VectorXd& g) { return cov.solve(g); }, 3, 2);
+      const RefineReport r = P.refine(&handed, [&](const Eigen::VectorXd& g) { return cov.solve(g); }, 5, 2);
       ASSERT_TRUE(r.converged) << "predicted decrease " << r.predicted_decrease;
       EXPECT_LE(r.cost_after, r.cost_before);
       EXPECT_LT(r.predicted_decrease, 1e-4);
       const Eigen::VectorXd d = tangent_difference(P.index(), handed, alone);
       const double mahalanobis = std::sqrt(d.dot(P.information(alone) * d));
-      EXPECT_LT(mahalanobis, 1e-2) << "level " << static_cast<int>(level) << " seed " << seed << " after " << r.steps << " steps";
+      // The stop leaves a step of predicted decrease < 1e-4: at most sqrt(2e-4) = 0.014 sigma.
+      EXPECT_LT(mahalanobis, 2e-2) << "level " << static_cast<int>(level) << " seed " << seed << " after " << r.steps << " steps";
       EXPECT_NEAR(r.cost_after, b.final_cost, 1e-4 + 1e-9 * b.final_cost);
     }
   }

@@ -252,8 +252,9 @@ int main(int argc, char** argv) {
   // faults were a fifth of `demodulate` on a virtual machine, and halving them took
   // 0.4 s of system time off `localize --calibrate full` (issue 25). Freed memory stays
   // with the process until it exits (a command, not a server).
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  // (glibc before 2.35 refuses a threshold above 32 MB: then 32 MB, and the trim
+  // threshold is left alone, since setting it alone would freeze the mmap threshold low.)
+  if (mallopt(M_MMAP_THRESHOLD, 1 << 30) == 1 || mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1) mallopt(M_TRIM_THRESHOLD, 1 << 30);
   limit_blas_threads();
   guard_inputs(true);                // an output that replaces any file read is refused
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind

@@ -6,6 +6,7 @@
 
 #include "estimation/closed_loop_terms.h"
 #include "physics/coupling_jacobian.h"
+#include "physics/rotation.h"
 #include "math/stage_timer.h"
 
 namespace opmloc {
@@ -357,11 +358,23 @@ SolveReport solve_with_feedback(const Layout& L, MeasurementGraph* graph, const 
 // formed anyway, once a step decreased the cost by less than kHandOverCostChange and by at
 // most 5 % of the step before (network_ceres.cpp). Not with closed-loop sensors (their
 // passes re-solve). When the steps of refine() lowered the cost by more than
-// kRecovarianceDecrease (a move of 45 sigma in the information's norm), F is inverted
-// again at their end; below it the inverse at the hand-over is the one at the optimum to
-// better than 1e-3 in every std (128 sensors, handed over 12.6 sigma short: 4e-4).
+// kRecovarianceDecrease (a move of 45 sigma in the information's norm) or moved a sensor
+// by more than kRecovarianceMove (geometry: F changes as the move over the ~5 cm between
+// sensors, 1e-3 at 50 um), F is inverted again at their end; below both the inverse at
+// the hand-over is the one at the optimum to better than 1e-3 in every std (128 sensors,
+// handed over 12.6 sigma short: 4e-4).
 constexpr double kHandOverCostChange = 1e6;
 constexpr double kRecovarianceDecrease = 1e3;
+constexpr double kRecovarianceMove = 50e-6;      // m
+constexpr double kRecovarianceRotation = 1e-3;   // rad
+
+bool moved_beyond(const NetworkState& a, const NetworkState& b) {
+  for (size_t i = 0; i < a.pose.size() && i < b.pose.size(); ++i) {
+    if ((a.pose[i].position - b.pose[i].position).norm() > kRecovarianceMove) return true;
+    if (log_so3(a.pose[i].R * b.pose[i].R.transpose()).norm() > kRecovarianceRotation) return true;
+  }
+  return false;
+}
 
 bool hands_over(const Layout& L, const MeasurementGraph& graph, const ProblemOptions& po, const JointOptions& opt) {
   if (opt.hand_over_dimension < 0 || any_closed_loop(L)) return false;
@@ -377,6 +390,7 @@ void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, c
                         std::optional<NetworkCovariance>* cov, int* passes) {
   constexpr int kMaxRefineSteps = 3;
   RefineReport rr;
+  const NetworkState handed = *x;
   if ((*cov)->inverted_whole())
     rr = problem.refine(x, [&](const Eigen::VectorXd& g) { return (*cov)->solve(g); }, kMaxRefineSteps, so.num_threads);
   rep->iterations += rr.steps;
@@ -384,7 +398,7 @@ void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, c
     if (rr.steps > 0) rep->final_cost = rr.cost_after;
     rep->termination = "CONVERGENCE: the next Gauss-Newton step would change the cost by less than 1e-4 (negligible in chi2; " +
                        std::to_string(rr.steps) + " step(s) on the covariance's inverse after Ceres)";
-    if (rr.cost_before - rr.cost_after > kRecovarianceDecrease) {
+    if (rr.cost_before - rr.cost_after > kRecovarianceDecrease || moved_beyond(handed, *x)) {
       StageTimer t("joint: covariance");
       cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);
     }
@@ -395,7 +409,7 @@ void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, c
   int more = 0;
   const SolveReport again = solve_with_feedback(problem.layout(), graph, problem.options(), strict,
                                                 opt.max_closed_loop_passes, x, &more);
-  *passes += more;
+  *passes = std::max(*passes, more);
   *rep = SolveReport{again.termination, again.usable, rep->initial_cost, again.final_cost, rep->iterations + again.iterations, false};
   StageTimer t("joint: covariance");
   cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);

@@ -553,10 +553,11 @@ RefineReport NetworkProblem::refine(NetworkState* x, const NewtonSolve& newton, 
       r.converged = true;
       break;
     }
-    if (step == max_steps || !apply_tangent_step(&b, eo.parameter_blocks, d)) break;
+    if (step == max_steps) break;
     double next = 0;
-    b.problem.Evaluate(eo, &next, nullptr, &g, nullptr);
-    if (!(next <= cost + kNegligibleCostChange)) {  // the fixed inverse no longer fits: Ceres finishes
+    const bool applied = apply_tangent_step(&b, eo.parameter_blocks, d);
+    if (applied) b.problem.Evaluate(eo, &next, nullptr, &g, nullptr);
+    if (!applied || !(next <= cost + kNegligibleCostChange)) {  // the fixed inverse no longer fits: Ceres finishes
       b.p = start;
       b.chain = chain0;
       b.rcurv = rcurv0;

@@ -130,7 +130,7 @@ struct SolveOptions {
   /// false: Ceres' own tolerances only.
   bool statistical_stop = true;
   /// > 0 (with statistical_stop): also stop after an undamped step that changed the cost
-  /// by less than this and by at most 1 % of the step before, i.e. converging
+  /// by less than this and by at most 5 % of the step before, i.e. converging
   /// superlinearly; the report says handed_over and the caller finishes with refine().
   double hand_over_cost_change = 0;
   std::function<void(int iteration, double cost)> progress;
@@ -190,7 +190,8 @@ class NetworkProblem {
   /// covariance's, built at a point of a solve that was handed over), until the next
   /// step's predicted decrease 1/2 g^T F^-1 g is below 1e-4: the same statistical stop
   /// as solve(), without a factorization. x is updated when every step lowered the cost;
-  /// when one did not, x is left as it was and converged is false (solve() finishes).
+  /// when one did not (or could not be applied), x is left as it was and converged is
+  /// false (solve() finishes).
   RefineReport refine(NetworkState* x, const NewtonSolve& newton, int max_steps, int num_threads) const;
 
  private:

@@ -55,12 +55,16 @@ namespace {
 double robust_inflation(const Layout& L, const MeasurementGraph& G, const NetworkState& x) {
   StageTimer t("faults: robust_inflation");
   const std::vector<Edge>& edges = G.edges();
+  std::vector<double> median;  // chi2 medians per residual count, before the threads (lgamma)
+  for (const Edge& e : edges)
+    if (e.residuals() >= static_cast<int>(median.size())) median.resize(e.residuals() + 1, 0.0);
+  for (size_t k = 1; k < median.size(); ++k) median[k] = chi2_quantile(0.5, static_cast<int>(k));
   std::vector<double> all(edges.size(), -1.0);  // per edge (-1: no residual); both cores
   parallel_for(edges.size(), 0, [&](size_t k) {
     if (edges[k].residuals() == 0) return;
     thread_local EdgeLinearization lin;
     linearize_edge(L, x, edges[k], FieldModel::kExact, EdgeJacobians::kNone, &lin);
-    all[k] = lin.residual.squaredNorm() / chi2_quantile(0.5, edges[k].residuals());
+    all[k] = lin.residual.squaredNorm() / median[edges[k].residuals()];
   });
   std::vector<double> v;
   for (double a : all)
