@@ -182,6 +182,10 @@ TEST(NetworkProblem, PartitionedInverseEqualsTheDenseInverseForDecoupledGroups) 
     EXPECT_LT((P.cross[g] - S(P.kept, groups[g])).cwiseAbs().maxCoeff(), 1e-12 * scale) << g;
     EXPECT_LT((P.group_block[g] - S(groups[g], groups[g])).cwiseAbs().maxCoeff(), 1e-12 * scale) << g;
   }
+  Eigen::VectorXd g(n);
+  for (int k = 0; k < n; ++k) g(k) = std::sin(1.0 + k);
+  const Eigen::VectorXd want = S * g;
+  EXPECT_LT((partitioned_solve(P, g) - want).cwiseAbs().maxCoeff(), 1e-12 * want.cwiseAbs().maxCoeff()) << "F^-1 g";
   Eigen::MatrixXd coupled = F;
   coupled(3, 20) = coupled(20, 3) = 1e-3;  // groups 0 and 1 meet
   EXPECT_FALSE(groups_decoupled(coupled, groups));

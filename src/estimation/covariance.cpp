@@ -209,34 +209,16 @@ bool NetworkCovariance::invert_partitioned(const Eigen::MatrixXd& F) {
       group_of_[groups[g][k]] = static_cast<int>(g);
       row_in_[groups[g][k]] = static_cast<int>(k);
     }
-  group_cross_info_.clear();
-  group_info_.clear();
-  for (const std::vector<int>& g : groups) {
-    group_cross_info_.push_back(F(part_.kept, g));
-    group_info_.emplace_back(F(g, g));
-  }
   S_.resize(0, 0);
   partitioned_ = true;
   return true;
 }
 
-// Dense: S g. Partitioned (F = [A B; B^T C], C block-diagonal over the groups): the kept
-// rows from the stored inverse blocks, d_a = S_aa g_a + sum_g S_ag g_g, then each group
-// from its own rows of F d = g, d_g = C_g^-1 (g_g - B_g^T d_a).
+// Dense: S g. Partitioned: from the inverse's blocks and the groups' factors (dense.h).
 Eigen::VectorXd NetworkCovariance::solve(const Eigen::VectorXd& g) const {
   if (!inverted_whole() || g.size() != index_.dimension())
     throw std::logic_error("NetworkCovariance::solve: F was not inverted whole, or g has another size");
-  if (!partitioned_) return S_ * g;
-  Eigen::VectorXd d(g.size());
-  Eigen::VectorXd da = part_.kept_block * g(part_.kept);
-  for (size_t k = 0; k < part_.groups.size(); ++k) da.noalias() += part_.cross[k] * g(part_.groups[k]);
-  d(part_.kept) = da;
-  for (size_t k = 0; k < part_.groups.size(); ++k) {
-    const Eigen::VectorXd rhs = g(part_.groups[k]) - group_cross_info_[k].transpose() * da;
-    const Eigen::VectorXd dg = group_info_[k].solve(rhs);
-    d(part_.groups[k]) = dg;
-  }
-  return d;
+  return partitioned_ ? partitioned_solve(part_, g) : Eigen::VectorXd(S_ * g);
 }
 
 double NetworkCovariance::entry(int i, int j) const {

@@ -21,7 +21,6 @@
 
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include "estimation/gauge.h"
@@ -97,8 +96,6 @@ class NetworkCovariance {
   bool partitioned_ = false;
   Eigen::MatrixXd S_;   // D x D (not partitioned)
   PartitionedInverse part_;  // partitioned: its blocks
-  std::vector<Eigen::MatrixXd> group_cross_info_;         // partitioned: F(kept, g) per group
-  std::vector<Eigen::LLT<Eigen::MatrixXd>> group_info_;  // partitioned: F(g, g) per group
   bool whole_ = true, inflated_ = false;
   std::vector<int> group_of_, row_in_;  // per component: its group (-1: kept), its row there
   bool project_ = false;

@@ -6,7 +6,7 @@
 
 #include "estimation/closed_loop_terms.h"
 #include "physics/coupling_jacobian.h"
-#include "physics/rotation.h"
+#include "physics/se3.h"
 #include "math/stage_timer.h"
 
 namespace opmloc {
@@ -370,15 +370,15 @@ constexpr double kRecovarianceRotation = 1e-3;   // rad
 
 bool moved_beyond(const NetworkState& a, const NetworkState& b) {
   for (size_t i = 0; i < a.pose.size() && i < b.pose.size(); ++i) {
-    if ((a.pose[i].position - b.pose[i].position).norm() > kRecovarianceMove) return true;
-    if (log_so3(a.pose[i].R * b.pose[i].R.transpose()).norm() > kRecovarianceRotation) return true;
+    const Vec6d d = pose_minus(a.pose[i], b.pose[i]);
+    if (d.head<3>().norm() > kRecovarianceMove || d.tail<3>().norm() > kRecovarianceRotation) return true;
   }
   return false;
 }
 
-bool hands_over(const Layout& L, const MeasurementGraph& graph, const ProblemOptions& po, const JointOptions& opt) {
-  if (opt.hand_over_dimension < 0 || any_closed_loop(L)) return false;
-  return NetworkProblem(L, graph, po).index().dimension() >= opt.hand_over_dimension;
+bool hands_over(const NetworkProblem& problem, const JointOptions& opt) {
+  if (opt.hand_over_dimension < 0 || any_closed_loop(problem.layout())) return false;
+  return problem.index().dimension() >= opt.hand_over_dimension;
 }
 
 // Finishes a solve that Ceres handed over: Gauss-Newton steps on the covariance's
@@ -432,13 +432,13 @@ JointResult solve_joint(const Layout& L, const MeasurementGraph& graph_in, const
   so.max_iterations = opt.max_iterations;
   so.num_threads = opt.num_threads;
   so.progress = opt.progress;
-  so.hand_over_cost_change = hands_over(L, graph, po, opt) ? kHandOverCostChange : 0.0;
+  const NetworkProblem problem(L, graph, po);  // its graph's closed-loop offsets change in the solve, its index not
+  so.hand_over_cost_change = hands_over(problem, opt) ? kHandOverCostChange : 0.0;
   int passes = 0;
   SolveReport rep = [&] {
     StageTimer t("joint: ceres solves");
     return solve_with_feedback(L, &graph, po, so, opt.max_closed_loop_passes, &out.state, &passes);
   }();
-  const NetworkProblem problem(L, graph, po);
 
   std::optional<NetworkCovariance> cov;
   { StageTimer t("joint: covariance"); cov.emplace(L, graph, po, out.state, gauge); }

@@ -168,7 +168,32 @@ bool partitioned_spd_inverse(const Eigen::MatrixXd& F, const std::vector<std::ve
   }
   out->kept_block = std::move(S);
   unscale(d, out);
+  out->scale = d;
+  out->group_factor = std::move(llt);
+  out->kept_by_group = std::move(W);
   return true;
+}
+
+// In the scaled terms (C_g = Dg^-1 Cs_g Dg^-1, B_g = Dk^-1 Bs_g Dg^-1, Bs_g = W_g L_g^T):
+// d_g = Dg L_g^-T (L_g^-1 Dg g_g - W_g^T Dk^-1 d_a).
+Eigen::VectorXd partitioned_solve(const PartitionedInverse& P, const Eigen::VectorXd& g) {
+  Eigen::VectorXd d(g.size());
+  Eigen::VectorXd da = P.kept_block * g(P.kept);
+  for (size_t k = 0; k < P.groups.size(); ++k) da.noalias() += P.cross[k] * g(P.groups[k]);
+  d(P.kept) = da;
+  const Eigen::VectorXd da_scaled = da.array() / P.scale(P.kept).array();
+  int col = 0;
+  for (size_t k = 0; k < P.groups.size(); ++k) {
+    const int n = static_cast<int>(P.groups[k].size());
+    const Eigen::VectorXd dg = P.scale(P.groups[k]);
+    const auto Lg = P.group_factor[k].matrixL();
+    Eigen::VectorXd v = Lg.solve(Eigen::VectorXd(dg.cwiseProduct(g(P.groups[k]))));
+    v.noalias() -= P.kept_by_group.middleCols(col, n).transpose() * da_scaled;
+    const Eigen::VectorXd out = dg.cwiseProduct(Eigen::VectorXd(Lg.transpose().solve(v)));
+    d(P.groups[k]) = out;
+    col += n;
+  }
+  return d;
 }
 
 }  // namespace opmloc

@@ -5,6 +5,7 @@
 
 #include <vector>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 namespace opmloc {
@@ -33,6 +34,10 @@ struct PartitionedInverse {
   Eigen::MatrixXd kept_block;                ///< F^-1(kept, kept)
   std::vector<Eigen::MatrixXd> cross;        ///< per group: F^-1(kept, g)
   std::vector<Eigen::MatrixXd> group_block;  ///< per group: F^-1(g, g)
+  // What partitioned_solve needs, on F scaled to unit diagonal (Fs = D F D, D = diag(scale)):
+  Eigen::VectorXd scale;                             ///< D's diagonal, every row of F
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> group_factor;  ///< per group: Cs_g = L_g L_g^T
+  Eigen::MatrixXd kept_by_group;                     ///< W = [Bs_g L_g^-T ...]: kept x grouped rows
 };
 
 /// Whether F(g, g') = 0 exactly for every pair of distinct groups (the precondition above).
@@ -44,5 +49,10 @@ bool groups_decoupled(const Eigen::MatrixXd& F, const std::vector<std::vector<in
 /// groups' blocks (1-norm estimates), computed on F scaled to unit diagonal.
 bool partitioned_spd_inverse(const Eigen::MatrixXd& F, const std::vector<std::vector<int>>& groups,
                              PartitionedInverse* out, double* rcond);
+
+/// F^-1 g from a partitioned inverse: the kept rows from its blocks, d_a = F^-1(kept, :) g,
+/// then each group from its own rows of F d = g, d_g = C_g^-1 (g_g - B_g^T d_a), with the
+/// groups' factors kept from the inversion (no factorization).
+Eigen::VectorXd partitioned_solve(const PartitionedInverse& P, const Eigen::VectorXd& g);
 
 }  // namespace opmloc

@@ -10,8 +10,8 @@
 #include "diagnosis/polarity.h"
 #include "diagnosis/reduce.h"
 #include "estimation/edge_model.h"
-#include "io/parallel.h"
 #include "estimation/gauge.h"
+#include "io/parallel.h"
 #include "math/statistics.h"
 #include "math/stage_timer.h"
 
