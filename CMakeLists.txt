@@ -84,6 +84,9 @@ add_library(opmloc_acquisition STATIC
   src/acquisition/emission_plan.cpp
   src/acquisition/ambient_field.cpp
   src/acquisition/demodulator.cpp
+  src/acquisition/demodulator_design.cpp
+  src/acquisition/demodulate.cpp
+  src/acquisition/recording_flags.cpp
   src/acquisition/clean.cpp
   src/acquisition/clean_fif.cpp
   src/acquisition/schedule.cpp

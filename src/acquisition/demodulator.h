@@ -33,8 +33,9 @@
 #include <vector>
 
 #include "acquisition/recording.h"
+#include "acquisition/recording_flags.h"
 #include "acquisition/response.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
 
 namespace opmloc {
@@ -99,6 +100,8 @@ struct RawCoupling {
 };
 
 /// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
+struct NoiseShape;  // acquisition/noise_shape.h
+
 class Demodulator {
  public:
   /// With a layout, every measurement comes out resolved against it (source_ref,
@@ -133,7 +136,6 @@ class Demodulator {
   struct Design;
   /// Samples x channels of one fit, row-major as the recording is stored.
   using SampleMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  struct NoiseShape;
   struct ChannelFit;
   Design design(long a, long b, const std::vector<size_t>& targets, long settle, bool sidebands) const;
   void design_columns(Design* d, const std::vector<size_t>& targets, long settle, std::vector<long>* edges) const;
@@ -164,21 +166,6 @@ class Demodulator {
   std::unique_ptr<NoiseShape> noise_;
 };
 
-/// The recording's saturated / nonlinear flags, with the samples in a channel's own
-/// blind spans (its sensor emitting: at the rail on real hardware) never counted.
-struct FlagSummary {
-  /// (channel, kind) -> flagged samples while no drive was on: the channel is beyond
-  /// its range under the ambient field alone, a fault.
-  std::map<std::pair<int, std::string>, long> undriven;
-  /// channel -> flagged samples while another source drove: expected close to an
-  /// emitter (the samples are left out; not a fault of the sensor).
-  std::map<int, long> driven;
-};
-FlagSummary summarize_flags(const RecordingInfo& info);
-
-/// The faults among the flags (FlagSummary::undriven) as diagnostics (JSON, the poses
-/// file's form): one per channel and kind, the flagged samples as the statistic.
-std::vector<Diagnostic> flag_diagnostics(const RecordingInfo& info);
 
 /// Adds one warning to the report counting the expected exclusions (FlagSummary::driven).
 void note_driven_exclusions(const RecordingInfo& info, DemodReport* report);
