@@ -62,6 +62,7 @@ add_library(opmloc_io STATIC
   src/io/couplings_io.cpp
   src/io/couplings_fast.cpp
   src/io/couplings_bin.cpp
+  src/io/run_summary_json.cpp
   src/io/poses_io.cpp
   src/io/exports.cpp
   src/io/tsv_table.cpp
@@ -115,7 +116,8 @@ add_library(opmloc_estimation STATIC
   src/estimation/joint_solver.cpp
   src/estimation/metrics.cpp)
 target_link_libraries(opmloc_estimation PUBLIC opmloc_io Ceres::ceres)
-# No JSON in the estimators and the diagnosis: io/json_util.h refuses to compile there.
+# No JSON in the estimators, the diagnosis, the network and the tracking: io/json_util.h
+# refuses to compile there (tests/check_layers.py also follows every header).
 target_compile_definitions(opmloc_estimation PRIVATE OPMLOC_NO_JSON)
 
 # diagnosis: the fault tests (dead channels, polarities, swaps, moved sensors, outliers).
@@ -136,6 +138,7 @@ add_library(opmloc_network STATIC
   src/network/faults.cpp
   src/network/localize.cpp)
 target_link_libraries(opmloc_network PUBLIC opmloc_estimation opmloc_diagnosis)
+target_compile_definitions(opmloc_network PRIVATE OPMLOC_NO_JSON)
 
 # layouts: built-in helmets.
 add_library(opmloc_layouts STATIC src/io/helmet_presets.cpp)
@@ -145,6 +148,7 @@ target_link_libraries(opmloc_layouts PUBLIC opmloc_io)
 add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/model_pair.cpp src/tracking/head_tracker.cpp
   src/tracking/tracker.cpp src/tracking/track_tsv.cpp)
 target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
+target_compile_definitions(opmloc_tracking PRIVATE OPMLOC_NO_JSON)
 
 # planning: `opmloc plan`, the drive program that meets a target bound in the least time.
 add_library(opmloc_planning STATIC src/planning/plan.cpp)
@@ -225,11 +229,15 @@ if(OPMLOC_BUILD_TESTS)
   set(OPMLOC_FAST_SUITES MotionKind SampleFlagKind ContentHash FaultKind Loss Assignment Layout Coupling
       HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
-      Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers)
+      Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers
+      RunSummary)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-${_fast_filter}" PROPERTIES LABELS slow)
+  add_test(NAME Architecture.CoreLayersSeeNoJsonAndNoFlagText
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_layers.py ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  set_tests_properties(Architecture.CoreLayersSeeNoJsonAndNoFlagText PROPERTIES LABELS fast)
   add_test(NAME Recording.NumpyReadsTheSamplesInTwoLines
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_npy.sh $<TARGET_FILE:opmloc>)
   add_test(NAME Export.FieldTripGradLoadsInOctave

@@ -2,6 +2,7 @@
 
 #include "acquisition/coupling_simulator.h"
 #include "acquisition/demodulator.h"
+#include "acquisition/recording_json.h"
 #include "acquisition/npy.h"
 #include "acquisition/recording_simulator.h"
 #include "estimation/crb.h"

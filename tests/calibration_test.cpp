@@ -63,7 +63,7 @@ TEST(Calibration, MonteCarloErrorsAreAtTheBayesianBound) {
   for (int k = 0; k < draws; ++k) {
     const Layout truth = miscalibrate(perturb_layout(nominal, 0.004, 8 * kPi / 180, 100 + k), datasheet(), 200 + k);
     const PosesFile P = localize(nominal, noisy(truth, 300 + k), lo);
-    ASSERT_EQ(P.summary["sensors_ok"], 32);
+    ASSERT_EQ(P.summary.sensors_ok.value_or(-1), 32);
     const CrbResult crb = layout_crb(truth, bound_options(CalibrationLevel::kFull));
     const ShapeError e = shape_error(P.sensors, truth);
     const CalErrors c = calibration_errors(P, truth);
@@ -77,7 +77,7 @@ TEST(Calibration, MonteCarloErrorsAreAtTheBayesianBound) {
     bg += std::pow(crb.rms_gain, 2);
     std_p += rp * rp;
     nees += mean_nees(P.sensors, truth, nominal, true) / 6 / draws;
-    EXPECT_FALSE(P.summary["model_mismatch"].get<bool>()) << k;
+    EXPECT_FALSE(P.summary.model_mismatch()) << k;
   }
   const double rp = std::sqrt(sp / bp), ra = std::sqrt(sa / ba), rg = std::sqrt(sg / bg);
   std::printf("[ calibration ] adult32, 3 %%/3 %%/2 deg/2 deg, %d draws: RMS error / Bayesian CRB: position %.3f, "
@@ -124,14 +124,14 @@ TEST(Calibration, HighSnrSolveConvergesWithEverySensorOk) {
     o.window = 0.5;
     o.seed = 720 + k;
     const PosesFile P = localize(nominal, simulate_couplings(truth, o), lo);
-    const int iterations = P.summary["iterations"].get<int>();
-    const double err = shape_error(P.sensors, truth).rms_position, bound = P.summary["bound_rms_position"].get<double>();
+    const int iterations = P.summary.joint->iterations;
+    const double err = shape_error(P.sensors, truth).rms_position, bound = P.summary.bound_rms_position.value_or(-1.0);
     std::printf("[ calibration ] adult64 at 3 fT/sqrt(Hz), draw %d: %d iterations, %s; error %.2f um, bound %.2f um\n", k,
-                iterations, P.summary["termination"].get<std::string>().c_str(), err * 1e6, bound * 1e6);
-    EXPECT_EQ(P.summary["sensors_ok"], 64);
+                iterations, P.summary.joint->termination.c_str(), err * 1e6, bound * 1e6);
+    EXPECT_EQ(P.summary.sensors_ok.value_or(-1), 64);
     EXPECT_LT(iterations, 40);
-    EXPECT_NE(P.summary["termination"].get<std::string>().find("CONVERGENCE"), std::string::npos);
-    EXPECT_NEAR(P.summary["chi2_per_dof"].get<double>(), 1.0, 0.05);
+    EXPECT_NE(P.summary.joint->termination.find("CONVERGENCE"), std::string::npos);
+    EXPECT_NEAR(P.summary.joint->chi2_per_dof, 1.0, 0.05);
     EXPECT_LT(err, 3 * bound);
   }
 }
@@ -164,10 +164,10 @@ TEST(Calibration, UncalibratedFitOfAMiscalibratedArrayIsFlaggedAndItsStdCoversTh
   double rp, ro;
   rms_std(P.sensors, &rp, &ro);
   std::printf("[ calibration ] uncalibrated fit: error %.0f um, reported std %.0f um (chi2/dof %.0f, mismatch %d, %s)\n",
-              e.rms_position * 1e6, rp * 1e6, P.summary["chi2_per_dof"].get<double>(),
-              P.summary["model_mismatch"].get<bool>(), P.summary["model_error"].get<std::string>().c_str());
-  EXPECT_TRUE(P.summary["model_mismatch"].get<bool>());
-  EXPECT_FALSE(P.summary["worst_sensors"].empty());
+              e.rms_position * 1e6, rp * 1e6, P.summary.joint->chi2_per_dof,
+              P.summary.model_mismatch(), P.summary.joint->model_error.c_str());
+  EXPECT_TRUE(P.summary.model_mismatch());
+  EXPECT_FALSE(P.summary.joint->worst.empty());
   EXPECT_GE(rp, 0.5 * e.rms_position);
   EXPECT_LE(rp, 3.0 * e.rms_position);
 }
@@ -179,8 +179,8 @@ TEST(Calibration, WellCalibratedArrayRaisesNoMismatch) {
   for (int k = 0; k < 4; ++k) {
     const Layout truth = perturb_layout(nominal, 0.004, 8 * kPi / 180, 600 + k);
     const PosesFile P = localize(nominal, noisy(truth, 700 + k));
-    ASSERT_TRUE(P.summary.contains("model_mismatch"));
-    mismatches += P.summary["model_mismatch"].get<bool>();
+    ASSERT_TRUE(P.summary.joint.has_value());
+    mismatches += P.summary.model_mismatch();
   }
   EXPECT_EQ(mismatches, 0);
 }
@@ -205,9 +205,9 @@ TEST(Calibration, CalibratedLayoutGivesTheSamePosesWithinTheirUncertainty) {
   }
   std::printf("[ calibration ] calibrated layout: %.1f um (calibrating) vs %.1f um (reusing it), worst difference "
               "%.2f sigma, chi2/dof %.3f\n", a.rms_position * 1e6, b.rms_position * 1e6, worst,
-              Q.summary["chi2_per_dof"].get<double>());
+              Q.summary.joint->chi2_per_dof);
   EXPECT_LE(worst, 1.0);
-  EXPECT_FALSE(Q.summary["model_mismatch"].get<bool>());
+  EXPECT_FALSE(Q.summary.model_mismatch());
   EXPECT_LT(reread.sensors()[0].model.tolerances.gain, 0.03);  // shrunk to the posterior
 }
 

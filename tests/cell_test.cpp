@@ -356,9 +356,9 @@ TEST(Cell, HelmetWithCellsDeclaredIsAsGoodAsItsPointCellTwin) {
     e_declared += std::pow(shape_error(declared.sensors, truth).rms_position, 2) / draws;
     e_ignored += std::pow(shape_error(ignored.sensors, truth).rms_position, 2) / draws;
     e_twin += std::pow(shape_error(twin.sensors, truth).rms_position, 2) / draws;
-    mismatch_declared = mismatch_declared || declared.summary.value("model_mismatch", false);
-    mismatch_ignored = mismatch_ignored || ignored.summary.value("model_mismatch", false);
-    EXPECT_FALSE(twin.summary.value("model_mismatch", false));
+    mismatch_declared = mismatch_declared || declared.summary.model_mismatch();
+    mismatch_ignored = mismatch_ignored || ignored.summary.model_mismatch();
+    EXPECT_FALSE(twin.summary.model_mismatch());
   }
   e_declared = std::sqrt(e_declared);
   e_ignored = std::sqrt(e_ignored);

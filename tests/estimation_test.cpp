@@ -2,6 +2,7 @@
 
 #include <random>
 
+#include "io/poses_io.h"
 #include "acquisition/coupling_simulator.h"
 #include "io/layout_json.h"
 #include "estimation/crb.h"
@@ -276,7 +277,7 @@ TEST(JointSolver, FixedSourcesAnchorTheFrameWithoutAFit) {
   o.window = kWindow;
   o.max_distance = 0.3;
   const PosesFile P = localize(nominal, simulate_couplings(truth, o));
-  EXPECT_EQ(P.summary["gauge"], "fixed_sources");
+  EXPECT_EQ(P.summary.joint->gauge, "fixed_sources");
   double worst = 0;
   for (size_t i = 0; i < P.sensors.size(); ++i) {
     ASSERT_TRUE(P.sensors[i].ok());

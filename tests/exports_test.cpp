@@ -79,7 +79,7 @@ TEST(Export, FieldTripChanoriAndTraCarryTheCalibration) {
   LocalizeOptions lo;
   lo.calibration = CalibrationLevel::kFull;
   const PosesFile P = localize(nominal, simulate_couplings(truth, so), lo);
-  ASSERT_EQ(P.summary["sensors_ok"], 32);
+  ASSERT_EQ(P.summary.sensors_ok.value_or(-1), 32);
   const std::vector<ExportChannel> ch = export_channels(P, &nominal);
   ASSERT_EQ(ch.size(), 96u);
   const SE3 T = fit_to_layout(P.sensors, truth);  // the estimate's frame onto the truth's

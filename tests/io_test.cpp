@@ -232,3 +232,119 @@ TEST(FifWriter, NewFileReadsBackWithLongNamesAndFloat32Samples) {
   f.samples = 10;
   EXPECT_THROW(new_fif_raw(f, {}, "new.fif"), InputError);
 }
+
+// ---------------------------------------------------------------------------------------
+// The poses file's summary (io/run_summary.h): typed in memory, the same keys on disk.
+
+#include "io/poses_io.h"
+
+namespace {
+
+opmloc::RunSummary joint_run() {
+  using namespace opmloc;
+  RunSummary s;
+  s.method = "joint";
+  JointSummary j;
+  j.termination = "CONVERGENCE: next Gauss-Newton step";
+  j.usable = true;
+  j.initial_cost = 1.5e6;
+  j.final_cost = 2345.25;
+  j.chi2 = 4690.5;
+  j.chi2_per_dof = 1.0125;
+  j.dof = 4633;
+  j.chi2_quantile = 1.068;
+  j.inflation = 1.0;
+  j.model_error = "chi2";
+  j.worst = {{"S003", 1.7}, {"S017", 1.4}};
+  j.iterations = 4;
+  j.residuals = 4800;
+  j.parameters = 384;
+  j.gauge = "centroid";
+  j.seconds = 0.75;
+  s.joint = j;
+  PatentSummary p;
+  p.pairs_ok = 700;
+  p.pairs_ambiguous = 3;
+  p.frames_placed = 64;
+  p.frames_total = 64;
+  p.reference = "S001";
+  p.seconds = 0.25;
+  s.patent = p;
+  s.calibration = "full";
+  s.bound_rms_position = 4.3e-5;
+  s.bound_rms_position_known_calibration = 2.6e-5;
+  s.weak_modes = "a common scale";
+  s.warnings = {"one", "two"};
+  s.sensors_ok = 63;
+  s.sensors_total = 64;
+  s.measurements = 4032;
+  s.time_s = 1.0;
+  s.demo = TruthCheck{3e-5, 1e-3, 2.9e-5, 9e-4};
+  return s;
+}
+
+}  // namespace
+
+TEST(RunSummary, AJointRunWritesTheContractsKeysAndReadsBackToTheSameDocument) {
+  using namespace opmloc;
+  const Json j = run_summary_to_json(joint_run());
+  EXPECT_EQ(j["method"], "joint");
+  EXPECT_EQ(j["sensors_ok"], 63);
+  EXPECT_EQ(j["initialisation"]["pairs_hemisphere_ambiguous"], 3);
+  EXPECT_EQ(j["initialisation"]["time_s"], 0.25);
+  EXPECT_EQ(j["worst_sensors"][1]["id"], "S017");
+  EXPECT_EQ(j["chi2_quantile_999"], 1.068);
+  EXPECT_EQ(j["demo"]["crb_rms_orientation"], 9e-4);
+  const RunSummary r = run_summary_from_json(j);
+  ASSERT_TRUE(r.joint && r.patent && r.demo);
+  EXPECT_TRUE(r.other.empty()) << r.other;
+  EXPECT_EQ(r.joint->worst.size(), 2u);
+  EXPECT_EQ(r.patent->reference, "S001");
+  EXPECT_DOUBLE_EQ(r.joint->seconds, 0.75);
+  EXPECT_EQ(run_summary_to_json(r), j);
+}
+
+TEST(RunSummary, PatentAndBoundRunsReadBackToTheSameDocument) {
+  using namespace opmloc;
+  RunSummary p;
+  p.method = "patent";
+  p.patent = PatentSummary{10, 1, 2, 3, 8, 9, "S002", 0.5};
+  p.patent_fit = FitConsistency{3.5, true, 3.5};
+  p.time_s = 0.5;
+  p.sensors_ok = 8;
+  p.sensors_total = 9;
+  p.measurements = 72;
+  const Json jp = run_summary_to_json(p);
+  EXPECT_EQ(jp["pairs_failed"], 3);
+  EXPECT_EQ(jp["model_mismatch"], true);
+  const RunSummary rp = run_summary_from_json(jp);
+  EXPECT_TRUE(rp.model_mismatch());
+  EXPECT_TRUE(rp.other.empty()) << rp.other;
+  EXPECT_EQ(run_summary_to_json(rp), jp);
+  RunSummary b;
+  b.bound = BoundSummary{2e-13, 0.5, 0.08, "gains", "centroid", 2.5e-5, 4e-4, 0.0, 1e-3};
+  const Json jb = run_summary_to_json(b);
+  EXPECT_EQ(jb["calibration"], "gains");
+  EXPECT_EQ(jb["noise_density"], 2e-13);
+  const RunSummary rb = run_summary_from_json(jb);
+  ASSERT_TRUE(rb.bound);
+  EXPECT_FALSE(rb.joint || rb.patent);
+  EXPECT_EQ(run_summary_to_json(rb), jb);
+}
+
+TEST(RunSummary, KeysItCannotReadAreKeptWhenTheFileIsWrittenAgain) {
+  using namespace opmloc;
+  Json j = run_summary_to_json(joint_run());
+  j["vendor"] = Json{{"site", "Saclay"}, {"nothing", nullptr}};
+  j["sensors_ok"] = "many";                       // a known key with a value it cannot read
+  j["initialisation"]["seed_of_the_lab"] = 7;      // an unknown key inside a known object
+  j["demo"]["extra"] = true;
+  const RunSummary r = run_summary_from_json(j);
+  EXPECT_FALSE(r.sensors_ok);
+  EXPECT_FALSE(r.other.empty());
+  EXPECT_EQ(run_summary_to_json(r), j);
+  for (const Json& odd : {Json(5), Json::array({1, 2}), Json("text")}) {
+    const RunSummary o = run_summary_from_json(odd);
+    EXPECT_EQ(run_summary_to_json(o), odd);
+  }
+}

@@ -60,7 +60,7 @@ Outcome run(std::uint64_t seed, double lo, double hi, double delay, const std::s
   const ShapeError e = shape_error(P.sensors, truth);
   out.err_p = e.rms_position;
   out.err_o = e.rms_orientation;
-  out.chi2 = P.summary["chi2_per_dof"].get<double>();
+  out.chi2 = P.summary.joint->chi2_per_dof;
   return out;
 }
 

@@ -1,4 +1,5 @@
 #include "acquisition/recording.h"
+#include "acquisition/recording_json.h"
 #include "physics/scalar.h"
 #include "opmloc_version.h"
 
@@ -122,7 +123,7 @@ Json recording_to_json(const RecordingInfo& r) {
   j["flags"] = Json::array();
   for (const auto& f : r.flags)
     j["flags"].push_back({{"channel", f.channel}, {"start", f.start}, {"stop", f.stop}, {"kind", to_string(f.kind)}});
-  j["simulation"] = r.simulation;
+  j["simulation"] = r.simulation.empty() ? Json::object() : parse_json_text(r.simulation, "simulation");
   return j;
 }
 
@@ -219,7 +220,9 @@ RecordingInfo recording_from_json(const Json& j, const std::string& file) {
   if (root.has("simulation")) {
     const JsonCursor sim = root.at("simulation");
     if (!sim.json().is_object()) sim.fail("expected an object");
-    r.simulation = sim.json();
+    r.simulation = sim.json().dump();
+    if (sim.json().contains("linear_range") && sim.json()["linear_range"].is_number())
+      r.linear_range = sim.json()["linear_range"].get<double>();
     if (sim.has("line_frequency")) r.line_frequency = sim.at("line_frequency").number_in(0, 1e4, "Hz", true);
   }
   return r;

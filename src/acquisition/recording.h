@@ -7,10 +7,9 @@
 //   x = np.load("DIR/samples.npy"); meta = json.load(open("DIR/recording.json"))
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
-
-#include "io/json_util.h"
 
 namespace opmloc {
 
@@ -72,8 +71,12 @@ struct RecordingInfo {
   std::vector<RecChannel> channels;
   std::vector<Span> schedule;
   std::vector<SampleFlag> flags;
-  Json simulation = Json::object();  ///< informational: how it was simulated
-  double line_frequency = 0;         ///< Hz, from simulation.line_frequency when given (0: unknown)
+  /// Informational: how it was simulated, the JSON text of the sidecar's "simulation"
+  /// object as read or written (empty: none). Nothing interprets it but the two
+  /// fields below, which the reader and the simulator also set.
+  std::string simulation;
+  double line_frequency = 0;            ///< Hz, from simulation.line_frequency when given (0: unknown)
+  std::optional<double> linear_range;   ///< T, from simulation.linear_range when given
 };
 
 /// The largest |sample| a recording may hold (T): beyond 10 mT a reading is not an OPM's
@@ -98,10 +101,7 @@ std::vector<std::pair<long, long>> merged_intervals(std::vector<std::pair<long, 
 /// Groups of spans with identical [start, stop): sources that emit together.
 std::vector<std::vector<size_t>> simultaneous_spans(const RecordingInfo& info);
 
-Json recording_to_json(const RecordingInfo& r);
-RecordingInfo recording_from_json(const Json& j, const std::string& file);
-
-/// Writes DIR/recording.json and DIR/samples.npy (creates DIR).
+/// Writes DIR/recording.json (its JSON form: acquisition/recording_json.h) and DIR/samples.npy (creates DIR).
 void write_recording(const std::string& dir, const RecordingInfo& info,
                      const std::vector<double>& samples);
 /// Reads both; validates shapes and indices. Throws InputError "file: key: reason".

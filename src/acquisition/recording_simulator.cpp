@@ -358,7 +358,8 @@ SimulatedRecording simulate_recording(const Layout& truth, const RecordingSimOpt
   loop.run();
   loop.write_flags();
   const AmbientModel amb = ambient_preset(o.ambient);
-  info.simulation = simulation_json(o, amb, loop, truth, out.acquisition_time);
+  info.simulation = simulation_json(o, amb, loop, truth, out.acquisition_time).dump();
+  info.linear_range = o.linear_range;
   info.line_frequency = amb.line_frequency;
   return out;
 }

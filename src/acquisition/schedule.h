@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "acquisition/recording.h"
+#include "io/json_util.h"
 #include "io/layout.h"
 
 namespace opmloc {

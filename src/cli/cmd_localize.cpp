@@ -13,30 +13,33 @@ namespace {
 // What the user reads after a localization: one line of figures, one per fault, and the
 // consistency verdict with what to do about it.
 void print_summary(const std::string& method, const PosesFile& P, const std::string& output) {
-  info("%s: %d/%d sensors ok, %.3f s -> %s\n", method.c_str(), P.summary["sensors_ok"].get<int>(),
-       P.summary["sensors_total"].get<int>(), P.summary["time_s"].get<double>(), output.c_str());
-  for (const auto& w : P.summary.value("warnings", Json::array())) info("warning: %s\n", w.get<std::string>().c_str());
+  const RunSummary& S = P.summary;
+  info("%s: %d/%d sensors ok, %.3f s -> %s\n", method.c_str(), S.sensors_ok.value_or(0), S.sensors_total.value_or(0),
+       S.time_s.value_or(0.0), output.c_str());
+  for (const auto& w : S.warnings) info("warning: %s\n", w.c_str());
   for (const auto& d : P.diagnostics) {
     std::string who;
     for (const auto& s : d.sensors) who += (who.empty() ? "" : ",") + s;
     info("fault: %s %s%s%s%s: %s\n", d.kind_name().c_str(), who.c_str(), d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "",
          d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "", d.repaired ? " (repaired)" : "", d.evidence.c_str());
   }
-  if (P.summary.value("model_mismatch", false)) {
+  if (S.model_mismatch()) {
     std::string worst;
-    for (const auto& w : P.summary.value("worst_sensors", Json::array()))
-      worst += (worst.empty() ? "" : ", ") + w.value("id", std::string("?"));
+    if (S.joint)
+      for (const auto& w : S.joint->worst) worst += (worst.empty() ? "" : ", ") + w.first;
+    const double per_dof = S.joint ? S.joint->chi2_per_dof : S.patent_fit->chi2_per_dof;
+    const double inflation = S.joint ? S.joint->inflation : S.patent_fit->covariance_inflation;
+    const std::string model_error = S.joint && !S.joint->model_error.empty() ? S.joint->model_error : "chi2";
     info("model mismatch: chi2/dof %.3g is beyond its 99.9 %% quantile; the reported uncertainties are inflated "
          "(x%.3g, %s). Worst sensors: %s.%s\n",
-         P.summary.value("chi2_per_dof", 0.0), std::sqrt(P.summary.value("covariance_inflation", 1.0)),
-         P.summary.value("model_error", std::string("chi2")).c_str(), worst.empty() ? "-" : worst.c_str(),
-         P.summary.value("calibration", std::string("none")) == "none"
+         per_dof, std::sqrt(inflation), model_error.c_str(), worst.empty() ? "-" : worst.c_str(),
+         S.calibration.empty() || S.calibration == "none"
              ? " The sensors may not match their model: try --calibrate gains or --calibrate full."
              : "");
   }
-  if (P.summary.contains("bound_rms_position"))
+  if (S.bound_rms_position)
     info("bound: %.3g um rms position with this calibration; %.3g um if the calibration were known\n",
-         P.summary["bound_rms_position"].get<double>() * 1e6, P.summary["bound_rms_position_known_calibration"].get<double>() * 1e6);
+         *S.bound_rms_position * 1e6, S.bound_rms_position_known_calibration.value_or(0.0) * 1e6);
 }
 
 }  // namespace
@@ -145,10 +148,8 @@ Command register_crb(CLI::App& app) {
               P.method = "crb";
               P.sensors = r.sensors;
               P.head_coils = r.head_coils;
-              P.summary = Json{{"noise_density", co.noise_density}, {"window", co.window}, {"max_distance", co.max_distance},
-                               {"calibration", o->calibrate}, {"rms_position", r.rms_position},
-                               {"rms_orientation", r.rms_orientation}, {"rms_sensing_axis", r.rms_sensing_axis},
-                               {"rms_gain", r.rms_gain}, {"gauge", r.gauge}};
+              P.summary.bound = BoundSummary{co.noise_density, co.window, co.max_distance, o->calibrate, r.gauge,
+                                             r.rms_position, r.rms_orientation, r.rms_sensing_axis, r.rms_gain};
               write_poses(o->output, P);
             }
             return 0;

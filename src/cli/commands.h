@@ -16,7 +16,9 @@
 #include <vector>
 
 #include "acquisition/schedule.h"
+#include "io/couplings_io.h"
 #include "io/layout_json.h"
+#include "io/poses_io.h"
 #include "estimation/loss.h"
 #include "io/layout.h"
 #include "physics/coupling.h"

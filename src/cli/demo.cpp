@@ -69,7 +69,7 @@ void print_row(const Row& r, const Layout& truth, double crb_p, double crb_o) {
   std::printf("%-16s %3d/%-3zu %13.2f %14.4f %15.4f %8.2f %8.2f %12.2f %9s %9.2f\n", r.name.c_str(), e.sensors,
               r.poses.sensors.size(), e.rms_position * 1e6, e.rms_orientation * 180 / kPi,
               sensing_axis_error(r.poses, truth) * 180 / kPi, e.rms_position / crb_p, e.rms_orientation / crb_o, rp * 1e6,
-              r.poses.summary.value("model_mismatch", false) ? "yes" : "no", r.seconds);
+              r.poses.summary.model_mismatch() ? "yes" : "no", r.seconds);
 }
 
 // What the stages of the demo hand each other.
@@ -199,8 +199,7 @@ void localize_all(DemoRun* d) {
     const CrbResult& b = r.name == "joint-calibrated" ? d->crb_cal : d->crb;
     print_row(r, d->truth, b.rms_position, b.rms_orientation);
     const ShapeError e = shape_error(r.poses.sensors, d->truth);
-    r.poses.summary["demo"] = Json{{"rms_position_error", e.rms_position}, {"rms_orientation_error", e.rms_orientation},
-                                   {"crb_rms_position", b.rms_position}, {"crb_rms_orientation", b.rms_orientation}};
+    r.poses.summary.demo = TruthCheck{e.rms_position, e.rms_orientation, b.rms_position, b.rms_orientation};
     write_poses(d->dir + "/poses_" + r.name + ".json", r.poses);
   }
   if (d->o.miscalibrated)

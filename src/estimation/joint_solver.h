@@ -25,6 +25,7 @@
 #include "estimation/network_problem.h"
 #include "io/layout.h"
 #include "io/poses.h"
+#include "io/run_summary.h"
 
 namespace opmloc {
 
@@ -51,30 +52,6 @@ struct JointOptions {
   std::function<void(int iteration, double cost)> progress;  ///< optional
   /// Throws InputError "field: expected ..." for a value outside its meaning.
   void validate() const;
-};
-
-struct JointSummary {
-  std::string termination;  ///< Ceres' termination type and message
-  bool usable = false;
-  double initial_cost = 0, final_cost = 0;
-  double chi2 = 0;          ///< sum of squared whitened residuals (measurements only; loss-weighted)
-  double chi2_per_dof = 0;  ///< chi2 / (residuals - free parameters + prior components)
-  int dof = 0;
-  int iterations = 0;
-  int residuals = 0, parameters = 0;
-  int closed_loop_passes = 0;
-  double seconds = 0;
-  std::string gauge;
-  bool unit_weights = false;  ///< no sigma given: covariance scaled by chi2_per_dof
-  // Consistency (model_error.h): chi2 against its 99.9 % quantile.
-  bool model_mismatch = false;
-  double chi2_quantile = 0;
-  double inflation = 1.0;           ///< factor on the noise covariance
-  std::string model_error;          ///< "", "chi2" or "chi2+calibration_tolerances"
-  std::vector<std::pair<std::string, double>> worst;  ///< ids, chi2 per residual
-  /// RMS position std (m) of the estimate, and of the same problem with the calibration
-  /// known (held at its estimate): the price of calibrating.
-  double rms_position = 0, rms_position_known_calibration = 0;
 };
 
 struct JointResult {

@@ -2,7 +2,7 @@
 // and the reason, in one line: "layout.json: sensors[3].axes: not orthonormal (...)".
 #pragma once
 
-// The estimators and the diagnosis are built with OPMLOC_NO_JSON (CMakeLists.txt): their
+// The estimators, diagnosis, network and tracking are built with OPMLOC_NO_JSON: their
 // model is typed (io/layout.h, io/coupling_set.h, io/poses.h); files are read in src/io.
 #ifdef OPMLOC_NO_JSON
 #error "JSON in a layer built without it (docs/architecture.md): use the typed model headers"

@@ -1,7 +1,7 @@
 // opmloc/io/poses.h — what an estimate says of each sensor and head coil: status, pose
 // and 6x6 covariance (px, py, pz, rx, ry, rz; rotations small, about the outer frame's
-// axes), the calibration under --calibrate. No JSON: the file (`opmloc.poses/1`) is
-// io/poses_io.h.
+// axes), the calibration under --calibrate, and the whole file's content (PosesFile).
+// No JSON: the file (`opmloc.poses/1`) is io/poses_io.h.
 #pragma once
 
 #include <optional>
@@ -12,6 +12,7 @@
 
 #include "io/diagnostic.h"
 #include "io/layout.h"
+#include "io/run_summary.h"
 #include "physics/se3.h"
 
 namespace opmloc {
@@ -65,6 +66,17 @@ struct HeadCoilEstimate {
   Eigen::Matrix3d position_covariance = Eigen::Matrix3d::Zero();
   double moment = 0.0;             ///< A m^2 (estimated under --calibrate)
   bool ok() const { return status == Status::kOk; }
+};
+
+/// One estimate of the array: what a poses file (`opmloc.poses/1`) holds.
+struct PosesFile {
+  std::string frame = "helmet";
+  std::string method = "joint";
+  std::vector<PoseEstimate> sensors;
+  std::vector<HeadCoilEstimate> head_coils;
+  std::optional<SE3> device_to_head;  ///< output frame -> Neuromag head frame
+  std::vector<Diagnostic> diagnostics;
+  RunSummary summary;
 };
 
 }  // namespace opmloc

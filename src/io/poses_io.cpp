@@ -226,7 +226,7 @@ Json poses_to_json(const PosesFile& p) {
   }
   j["diagnostics"] = Json::array();
   for (const auto& d : p.diagnostics) j["diagnostics"].push_back(diagnostic_to_json(d));
-  j["summary"] = p.summary;
+  j["summary"] = run_summary_to_json(p.summary);
   if (j["summary"].is_object()) j["summary"]["opmloc_version"] = kVersion;  // provenance
   return j;
 }
@@ -256,7 +256,7 @@ PosesFile parse_poses(const Json& j, const std::string& file) {
     const JsonCursor dc = root.at("diagnostics");
     for (size_t i = 0; i < dc.array_size(); ++i) p.diagnostics.push_back(parse_diagnostic(dc.at(i)));
   }
-  if (root.has("summary")) p.summary = root.at("summary").json();
+  if (root.has("summary")) p.summary = run_summary_from_json(root.at("summary").json());
   return p;
 }
 

@@ -16,19 +16,14 @@
 
 namespace opmloc {
 
-struct PosesFile {
-  std::string frame = "helmet";
-  std::string method = "joint";
-  std::vector<PoseEstimate> sensors;
-  std::vector<HeadCoilEstimate> head_coils;
-  std::optional<SE3> device_to_head;  ///< output frame -> Neuromag head frame
-  std::vector<Diagnostic> diagnostics;
-  Json summary = Json::object();
-};
-
 Json diagnostic_to_json(const Diagnostic& d);
 /// Throws InputError "what: key: reason" for a malformed diagnostic.
 Diagnostic diagnostic_from_json(const Json& j, const std::string& what);
+/// The summary object (io/run_summary.h) without "opmloc_version" (poses_to_json adds it).
+Json run_summary_to_json(const RunSummary& s);
+/// Never fails: keys it cannot read are kept in RunSummary::other. A summary opmloc wrote
+/// reads back to the same document.
+RunSummary run_summary_from_json(const Json& j);
 Json poses_to_json(const PosesFile& p);
 void write_poses(const std::string& path, const PosesFile& p);
 PosesFile parse_poses(const Json& j, const std::string& file);

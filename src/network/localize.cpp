@@ -16,46 +16,6 @@
 
 namespace opmloc {
 
-namespace {
-
-Json patent_summary(const PatentSummary& s) {
-  return Json{{"pairs_ok", s.pairs_ok},
-              {"pairs_hemisphere_ambiguous", s.pairs_ambiguous},
-              {"pairs_underdetermined", s.pairs_underdetermined},
-              {"pairs_failed", s.pairs_failed},
-              {"frames_placed", s.frames_placed},
-              {"frames_total", s.frames_total},
-              {"reference_frame", s.reference},
-              {"time_s", s.seconds}};
-}
-
-Json joint_summary(const JointSummary& s, const PatentSummary& init) {
-  Json worst = Json::array();
-  for (const auto& [id, v] : s.worst) worst.push_back(Json{{"id", id}, {"chi2_per_residual", v}});
-  return Json{{"method", "joint"},
-              {"termination", s.termination},
-              {"usable", s.usable},
-              {"initial_cost", s.initial_cost},
-              {"final_cost", s.final_cost},
-              {"chi2", s.chi2},
-              {"chi2_per_dof", s.chi2_per_dof},
-              {"dof", s.dof},
-              {"chi2_quantile_999", s.chi2_quantile},
-              {"model_mismatch", s.model_mismatch},
-              {"covariance_inflation", s.inflation},
-              {"model_error", s.model_error},
-              {"worst_sensors", worst},
-              {"iterations", s.iterations},
-              {"residuals", s.residuals},
-              {"parameters", s.parameters},
-              {"gauge", s.gauge},
-              {"unit_weights", s.unit_weights},
-              {"time_s", s.seconds + init.seconds},
-              {"initialisation", patent_summary(init)}};
-}
-
-}  // namespace
-
 void apply_scale_references(const Layout& L, const std::vector<std::string>& refs, std::vector<SensorIndex>* trusted,
                             std::vector<DistancePrior>* distances) {
   for (const std::string& r : refs) {
@@ -212,9 +172,8 @@ void patent_consistency(const Layout& L, const CouplingSet& couplings, const Los
   const double per_dof = dof > 0 ? chi2 / dof : 0.0;
   const bool testable = !g.unit_weights() && dof > 0;
   const double quantile = testable ? chi2_quantile(kMismatchProbability, dof) / dof : 0.0;
-  out->summary["chi2_per_dof"] = per_dof;
-  out->summary["model_mismatch"] = testable && per_dof > kPatentMismatchFactor * quantile;
-  out->summary["covariance_inflation"] = std::max(1.0, per_dof);
+  out->summary.patent_fit = FitConsistency{per_dof, testable && per_dof > kPatentMismatchFactor * quantile,
+                                            std::max(1.0, per_dof)};
   if (per_dof > 1)
     for (auto& e : out->sensors) e.covariance *= per_dof;
 }
@@ -317,9 +276,9 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
   if (opt.method == "patent") {
     out.sensors = patent.sensors;
-    out.summary = patent_summary(patent.summary);
-    out.summary["method"] = "patent";
-    out.summary["time_s"] = patent.summary.seconds;
+    out.summary.method = "patent";
+    out.summary.patent = patent.summary;
+    out.summary.time_s = patent.summary.seconds;
     patent_consistency(layout, couplings, opt.loss, &out);
   } else {
     StageTimer tj("localize: joint_estimate");
@@ -327,12 +286,15 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.sensors = j.sensors;
     out.head_coils = j.head_coils;
     out.device_to_head = device_to_head(out.head_coils);
-    out.summary = joint_summary(j.summary, patent.summary);
-    out.summary["calibration"] = to_string(opt.calibration);
+    out.summary.method = "joint";
+    out.summary.joint = j.summary;
+    out.summary.patent = patent.summary;
+    out.summary.time_s = j.summary.seconds + patent.summary.seconds;
+    out.summary.calibration = to_string(opt.calibration);
     if (opt.calibration != CalibrationLevel::kNone) {
-      out.summary["bound_rms_position"] = j.summary.rms_position;
-      out.summary["bound_rms_position_known_calibration"] = j.summary.rms_position_known_calibration;
-      out.summary["weak_modes"] =
+      out.summary.bound_rms_position = j.summary.rms_position;
+      out.summary.bound_rms_position_known_calibration = j.summary.rms_position_known_calibration;
+      out.summary.weak_modes =
           "a common scale of all gains and moments against all distances is fixed only by the priors "
           "(or by a fixed source with a calibrated moment, or --scale-reference)";
       if (calibrated) *calibrated = calibrated_layout_of(layout, j);
@@ -344,12 +306,12 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   flag_implausible(layout, &out.sensors);
   flag_uninformed(&out.sensors, opt.method == "patent" ? patent.summary.reference : opt.reference);
   const std::vector<std::string> notes = calibration_notes(layout, opt.calibration);
-  if (!notes.empty()) out.summary["warnings"] = notes;
+  out.summary.warnings = notes;
   int n_ok = 0;
   for (const auto& e : out.sensors) n_ok += e.ok();
-  out.summary["sensors_ok"] = n_ok;
-  out.summary["sensors_total"] = static_cast<int>(out.sensors.size());
-  out.summary["measurements"] = static_cast<int>(couplings.measurements.size());
+  out.summary.sensors_ok = n_ok;
+  out.summary.sensors_total = static_cast<int>(out.sensors.size());
+  out.summary.measurements = static_cast<int>(couplings.measurements.size());
   if (opt.progress) opt.progress(opt.method, 1.0);
   return out;
 }

@@ -14,9 +14,9 @@
 #include <vector>
 
 #include "estimation/joint_solver.h"
-#include "io/couplings_io.h"
+#include "io/coupling_set.h"
 #include "io/layout.h"
-#include "io/poses_io.h"
+#include "io/poses.h"
 #include "diagnosis/options.h"
 #include "network/patent_method.h"
 

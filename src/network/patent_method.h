@@ -24,6 +24,7 @@
 #include "io/coupling_set.h"
 #include "io/layout.h"
 #include "io/poses.h"
+#include "io/run_summary.h"
 #include "physics/coupling.h"
 
 namespace opmloc {
@@ -43,13 +44,6 @@ struct PatentOptions {
   std::uint64_t seed = 1;     ///< of the propagation draws
   /// Throws InputError "field: expected ..." for a value outside its meaning.
   void validate() const;
-};
-
-struct PatentSummary {
-  int pairs_ok = 0, pairs_ambiguous = 0, pairs_underdetermined = 0, pairs_failed = 0;
-  int frames_placed = 0, frames_total = 0;
-  std::string reference;
-  double seconds = 0;
 };
 
 struct PatentResult {

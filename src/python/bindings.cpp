@@ -5,6 +5,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "acquisition/recording_json.h"
 #include "acquisition/clean.h"
 #include "io/layout_json.h"
 #include "acquisition/coupling_simulator.h"

@@ -116,6 +116,7 @@ std::string value_text(const Json& v) {
 
 Json summary_rows(const ReportInput& in, const Totals& t) {
   const PosesFile& P = *in.poses;
+  const Json S = run_summary_to_json(P.summary);
   Json summary = Json::array();
   summary.push_back({"method", P.method});
   summary.push_back({"frame", P.frame});
@@ -131,7 +132,7 @@ Json summary_rows(const ReportInput& in, const Totals& t) {
   }
   for (const char* k : {"chi2_per_dof", "model_mismatch", "covariance_inflation", "calibration", "bound_rms_position",
                         "bound_rms_position_known_calibration", "weak_modes", "iterations", "time_s", "gauge"})
-    if (P.summary.contains(k)) summary.push_back({k, value_text(P.summary[k])});
+    if (S.is_object() && S.contains(k)) summary.push_back({k, value_text(S[k])});
   std::function<void(const std::string&, const Json&)> add = [&](const std::string& k, const Json& v) {
     if (v.is_object()) {
       for (auto it = v.begin(); it != v.end(); ++it) add(k + ": " + it.key(), it.value());
@@ -175,7 +176,7 @@ std::string render_report(const ReportInput& in) {
   data["summary"] = summary_rows(in, t);
   data["diagnostics"] = Json::array();
   for (const auto& d : P.diagnostics) data["diagnostics"].push_back(diagnostic_to_json(d));
-  data["mismatch"] = P.summary.value("model_mismatch", false) == true;
+  data["mismatch"] = P.summary.model_mismatch();
   data["head_coils"] = head_json(P);
   data["head_frame"] = head_frame_json(P);
   data["subtitle"] = std::to_string(P.sensors.size()) + " sensors, method " + P.method +

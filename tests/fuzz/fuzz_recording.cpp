@@ -1,6 +1,6 @@
 // Recording sidecar (recording.json, opmloc.recording/1), then the checks against the
 // layout that demodulate and track apply before any estimator runs.
-#include "acquisition/recording.h"
+#include "acquisition/recording_json.h"
 #include "fuzz_common.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
