@@ -2,7 +2,9 @@
 // diagnostics use against the Ceres problem that the solver minimises.
 #include <gtest/gtest.h>
 
+#include <functional>
 #include <random>
+#include <string>
 
 #include "acquisition/coupling_simulator.h"
 #include "estimation/covariance.h"
@@ -305,4 +307,24 @@ TEST(NetworkProblem, JointSolveWithHandOverGivesTheSameEstimatesAndStd) {
     const Eigen::Vector3d sa = a.sensors[i].covariance.topLeftCorner<3, 3>().diagonal().cwiseSqrt();
     EXPECT_LT(((sa - sd).array() / sd.array()).abs().maxCoeff(), 1e-3) << i;
   }
+}
+
+TEST(NetworkProblem, OptionsNamingSensorsTheLayoutDoesNotHaveAreRefusedAtConstruction) {
+  const Gauged g(41, CalibrationLevel::kNone);
+  const int n = g.c.nominal.num_sensors();
+  EXPECT_NO_THROW(NetworkProblem(g.c.nominal, g.G, g.po));
+  const auto refused = [&](const std::function<void(ProblemOptions*)>& spoil, const std::string& field) {
+    ProblemOptions po = g.po;
+    spoil(&po);
+    try {
+      NetworkProblem P(g.c.nominal, g.G, po);
+      ADD_FAILURE() << field << ": accepted";
+    } catch (const InputError& e) {
+      EXPECT_EQ(std::string(e.what()).rfind(field, 0), 0u) << e.what();
+    }
+  };
+  refused([&](ProblemOptions* o) { o->active.assign(n + 1, true); }, "active");
+  refused([&](ProblemOptions* o) { o->held = SensorIndex(n); }, "held");
+  refused([&](ProblemOptions* o) { o->trusted = {SensorIndex(n + 3)}; }, "trusted");
+  refused([&](ProblemOptions* o) { o->distances = {{SensorIndex(0), SensorIndex(n), 0.05, 1e-6}}; }, "distances");
 }

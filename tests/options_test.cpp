@@ -50,6 +50,11 @@ TEST(Options, EveryValidateRefusesValuesOutsideTheirMeaningNamingTheField) {
   expect_refused<JointOptions>({}, [](auto* o) { o->distances.push_back({SensorIndex(0), SensorIndex(1), 0.1, -1}); },
                                "distances: sigma");
   expect_refused<JointOptions>({}, [](auto* o) { o->loss = Loss::student_t(-4); }, "loss");
+  expect_refused<ProblemOptions>({}, [](auto* o) { o->distances.push_back({SensorIndex(2), SensorIndex(2), 0.1, 1e-6}); },
+                                 "distances");
+  expect_refused<ProblemOptions>({}, [](auto* o) { o->loss = Loss::huber(-1); }, "loss");
+  expect_refused<SolveOptions>({}, [](auto* o) { o->num_threads = 0; }, "num_threads");
+  expect_refused<SolveOptions>({}, [](auto* o) { o->hand_over_cost_change = kNaN; }, "hand_over_cost_change");
   expect_refused<EkfOptions>({}, [](auto* o) { o->gate_probability = 1.5; }, "gate_probability");
   expect_refused<EkfOptions>({}, [](auto* o) { o->p0_position = 0; }, "p0_position");
   expect_refused<EkfOptions>({}, [](auto* o) { o->q_rotation = std::numeric_limits<double>::infinity(); }, "q_rotation");

@@ -490,6 +490,7 @@ Eigen::MatrixXd NetworkProblem::ceres_information(const NetworkState& x) const {
 }
 
 SolveReport NetworkProblem::solve(NetworkState* x, const SolveOptions& so) const {
+  so.validate();
   StageTimer tb("problem: build + solve");
   SolveBlocks b(problem_options());
   build(&b, *x);

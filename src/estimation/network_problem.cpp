@@ -4,6 +4,8 @@
 // (manifolds, costs, the solve) network_ceres.cpp.
 #include "estimation/network_problem.h"
 
+#include <cmath>
+
 namespace opmloc {
 
 std::vector<double> calibration_priors(const Element& e, CalibrationLevel level) {
@@ -25,8 +27,40 @@ int ParameterIndex::calib(SensorIndex s, int k) const {
   return calib_[s.value][k];
 }
 
+void ProblemOptions::validate() const {
+  loss.validate();
+  for (const DistancePrior& d : distances)
+    if (d.a == d.b || !(d.distance > 0) || !std::isfinite(d.distance) || !(d.sigma > 0) || !std::isfinite(d.sigma))
+      throw InputError("distances: expected two different sensors, a positive distance and a positive sigma");
+}
+
+namespace {
+
+// The options' sensors against the layout's.
+void check_sensors(const ProblemOptions& o, const Layout& L) {
+  const auto sensor_ok = [&](SensorIndex s) { return s.valid() && s.value < L.num_sensors(); };
+  if (!o.active.empty() && static_cast<int>(o.active.size()) != L.num_sensors())
+    throw InputError("active: expected one flag per sensor of the layout");
+  if (o.held.valid() && !sensor_ok(o.held)) throw InputError("held: not a sensor of the layout");
+  for (SensorIndex t : o.trusted)
+    if (!sensor_ok(t)) throw InputError("trusted: not a sensor of the layout");
+  for (const DistancePrior& d : o.distances)
+    if (!sensor_ok(d.a) || !sensor_ok(d.b)) throw InputError("distances: not a sensor of the layout");
+}
+
+}  // namespace
+
+void SolveOptions::validate() const {
+  if (max_iterations < 0) throw InputError("max_iterations: expected at least 0");
+  if (num_threads < 1) throw InputError("num_threads: expected at least 1");
+  if (!(hand_over_cost_change >= 0) || !std::isfinite(hand_over_cost_change))
+    throw InputError("hand_over_cost_change: expected a finite value of at least 0");
+}
+
 NetworkProblem::NetworkProblem(const Layout& L, const MeasurementGraph& G, ProblemOptions o)
     : L_(L), G_(G), opt_(std::move(o)) {
+  opt_.validate();
+  check_sensors(opt_, L_);
   build_index();
 }
 

@@ -55,6 +55,9 @@ struct ProblemOptions {
   bool chain_gains = true;
   /// The robust loss of every edge (loss.h): the Ceres cost, information() and chi2().
   Loss loss;
+  /// Throws InputError "field: expected ..." for a value outside its meaning; the
+  /// constructor also checks `active`, `held`, `trusted` and `distances` against the layout.
+  void validate() const;
 };
 
 /// Prior std (Hz^-2) of the chain's residual gain curvature: what the response correction
@@ -134,6 +137,8 @@ struct SolveOptions {
   /// superlinearly; the report says handed_over and the caller finishes with refine().
   double hand_over_cost_change = 0;
   std::function<void(int iteration, double cost)> progress;
+  /// Throws InputError "field: expected ..." for a value outside its meaning.
+  void validate() const;
 };
 
 struct SolveReport {
