@@ -9,44 +9,111 @@ namespace opmloc {
 
 namespace {
 
-Json patent_json(const PatentSummary& s) {
-  return Json{{"pairs_ok", s.pairs_ok},
-              {"pairs_hemisphere_ambiguous", s.pairs_ambiguous},
-              {"pairs_underdetermined", s.pairs_underdetermined},
-              {"pairs_failed", s.pairs_failed},
-              {"frames_placed", s.frames_placed},
-              {"frames_total", s.frames_total},
-              {"reference_frame", s.reference},
-              {"time_s", s.seconds}};
+// Each struct's keys, once: `v(key, member)` for every member written and read (the
+// writer and the reader both walk these lists, so a key cannot be spelt two ways).
+template <class S, class V>
+void patent_fields(S& p, V&& v) {
+  v("pairs_ok", p.pairs_ok);
+  v("pairs_hemisphere_ambiguous", p.pairs_ambiguous);
+  v("pairs_underdetermined", p.pairs_underdetermined);
+  v("pairs_failed", p.pairs_failed);
+  v("frames_placed", p.frames_placed);
+  v("frames_total", p.frames_total);
+  v("reference_frame", p.reference);
 }
 
-Json joint_json(const JointSummary& s) {
-  Json worst = Json::array();
-  for (const auto& [id, v] : s.worst) worst.push_back(Json{{"id", id}, {"chi2_per_residual", v}});
-  return Json{{"termination", s.termination},
-              {"usable", s.usable},
-              {"initial_cost", s.initial_cost},
-              {"final_cost", s.final_cost},
-              {"chi2", s.chi2},
-              {"chi2_per_dof", s.chi2_per_dof},
-              {"dof", s.dof},
-              {"chi2_quantile_999", s.chi2_quantile},
-              {"model_mismatch", s.model_mismatch},
-              {"covariance_inflation", s.inflation},
-              {"model_error", s.model_error},
-              {"worst_sensors", worst},
-              {"iterations", s.iterations},
-              {"residuals", s.residuals},
-              {"parameters", s.parameters},
-              {"gauge", s.gauge},
-              {"unit_weights", s.unit_weights}};
+template <class S, class V>
+void joint_fields(S& s, V&& v) {
+  v("termination", s.termination);
+  v("usable", s.usable);
+  v("initial_cost", s.initial_cost);
+  v("final_cost", s.final_cost);
+  v("chi2", s.chi2);
+  v("chi2_per_dof", s.chi2_per_dof);
+  v("dof", s.dof);
+  v("chi2_quantile_999", s.chi2_quantile);
+  v("model_mismatch", s.model_mismatch);
+  v("covariance_inflation", s.inflation);
+  v("model_error", s.model_error);
+  v("worst_sensors", s.worst);
+  v("iterations", s.iterations);
+  v("residuals", s.residuals);
+  v("parameters", s.parameters);
+  v("gauge", s.gauge);
+  v("unit_weights", s.unit_weights);
 }
 
-Json bound_json(const BoundSummary& b) {
-  return Json{{"noise_density", b.noise_density}, {"window", b.window},   {"max_distance", b.max_distance},
-              {"calibration", b.calibration},     {"rms_position", b.rms_position},
-              {"rms_orientation", b.rms_orientation}, {"rms_sensing_axis", b.rms_sensing_axis},
-              {"rms_gain", b.rms_gain},           {"gauge", b.gauge}};
+template <class S, class V>
+void fit_fields(S& f, V&& v) {
+  v("chi2_per_dof", f.chi2_per_dof);
+  v("model_mismatch", f.model_mismatch);
+  v("covariance_inflation", f.covariance_inflation);
+}
+
+template <class S, class V>
+void bound_fields(S& b, V&& v) {
+  v("noise_density", b.noise_density);
+  v("window", b.window);
+  v("max_distance", b.max_distance);
+  v("calibration", b.calibration);
+  v("rms_position", b.rms_position);
+  v("rms_orientation", b.rms_orientation);
+  v("rms_sensing_axis", b.rms_sensing_axis);
+  v("rms_gain", b.rms_gain);
+  v("gauge", b.gauge);
+}
+
+template <class S, class V>
+void demo_fields(S& c, V&& v) {
+  v("rms_position_error", c.rms_position_error);
+  v("rms_orientation_error", c.rms_orientation_error);
+  v("crb_rms_position", c.crb_rms_position);
+  v("crb_rms_orientation", c.crb_rms_orientation);
+}
+
+// The run's own keys; each written only when set (a string or list not empty, an optional
+// holding a value).
+template <class S, class V>
+void run_fields(S& s, V&& v) {
+  v("method", s.method);
+  v("calibration", s.calibration);
+  v("bound_rms_position", s.bound_rms_position);
+  v("bound_rms_position_known_calibration", s.bound_rms_position_known_calibration);
+  v("weak_modes", s.weak_modes);
+  v("warnings", s.warnings);
+  v("sensors_ok", s.sensors_ok);
+  v("sensors_total", s.sensors_total);
+  v("measurements", s.measurements);
+  v("time_s", s.time_s);
+}
+
+bool is_set(const std::string& v) { return !v.empty(); }
+bool is_set(const std::vector<std::string>& v) { return !v.empty(); }
+template <class T>
+bool is_set(const std::optional<T>& v) {
+  return v.has_value();
+}
+
+template <class T>
+Json value_json(const std::optional<T>& v) {
+  return Json(*v);
+}
+template <class T>
+Json value_json(const T& v) {
+  return Json(v);
+}
+Json value_json(const std::vector<std::pair<std::string, double>>& worst) {
+  Json a = Json::array();
+  for (const auto& [id, v] : worst) a.push_back(Json{{"id", id}, {"chi2_per_residual", v}});
+  return a;
+}
+
+// One struct as an object, through its field list.
+template <class S, class Fields>
+Json object_of(const S& s, Fields fields) {
+  Json j = Json::object();
+  fields(s, [&](const char* k, const auto& m) { j[k] = value_json(m); });
+  return j;
 }
 
 // src's keys into dst, objects merged key by key (nothing deleted, unlike a merge patch).
@@ -64,32 +131,22 @@ void merge_into(Json* dst, const Json& src) {
 
 Json run_summary_to_json(const RunSummary& s) {
   Json j = Json::object();
-  if (s.patent && !s.joint) merge_into(&j, patent_json(*s.patent));
+  const auto patent = [](const PatentSummary& p) {
+    Json o = object_of(p, [](const auto& x, auto&& v) { patent_fields(x, v); });
+    o["time_s"] = p.seconds;
+    return o;
+  };
+  if (s.patent && !s.joint) merge_into(&j, patent(*s.patent));
   if (s.joint) {
-    j = joint_json(*s.joint);
-    if (s.patent) j["initialisation"] = patent_json(*s.patent);
+    j = object_of(*s.joint, [](const auto& x, auto&& v) { joint_fields(x, v); });
+    if (s.patent) j["initialisation"] = patent(*s.patent);
   }
-  if (s.patent_fit)
-    merge_into(&j, Json{{"chi2_per_dof", s.patent_fit->chi2_per_dof},
-                        {"model_mismatch", s.patent_fit->model_mismatch},
-                        {"covariance_inflation", s.patent_fit->covariance_inflation}});
-  if (s.bound) merge_into(&j, bound_json(*s.bound));
-  if (!s.method.empty()) j["method"] = s.method;
-  if (!s.calibration.empty()) j["calibration"] = s.calibration;
-  if (s.bound_rms_position) j["bound_rms_position"] = *s.bound_rms_position;
-  if (s.bound_rms_position_known_calibration)
-    j["bound_rms_position_known_calibration"] = *s.bound_rms_position_known_calibration;
-  if (!s.weak_modes.empty()) j["weak_modes"] = s.weak_modes;
-  if (!s.warnings.empty()) j["warnings"] = s.warnings;
-  if (s.sensors_ok) j["sensors_ok"] = *s.sensors_ok;
-  if (s.sensors_total) j["sensors_total"] = *s.sensors_total;
-  if (s.measurements) j["measurements"] = *s.measurements;
-  if (s.time_s) j["time_s"] = *s.time_s;
-  if (s.demo)
-    j["demo"] = Json{{"rms_position_error", s.demo->rms_position_error},
-                     {"rms_orientation_error", s.demo->rms_orientation_error},
-                     {"crb_rms_position", s.demo->crb_rms_position},
-                     {"crb_rms_orientation", s.demo->crb_rms_orientation}};
+  if (s.patent_fit) merge_into(&j, object_of(*s.patent_fit, [](const auto& x, auto&& v) { fit_fields(x, v); }));
+  if (s.bound) merge_into(&j, object_of(*s.bound, [](const auto& x, auto&& v) { bound_fields(x, v); }));
+  run_fields(s, [&](const char* k, const auto& m) {
+    if (is_set(m)) j[k] = value_json(m);
+  });
+  if (s.demo) j["demo"] = object_of(*s.demo, [](const auto& x, auto&& v) { demo_fields(x, v); });
   if (!s.other.empty()) {
     const Json o = parse_json_text(s.other, "summary");
     if (!o.is_object()) return o;  // a file's summary that was not an object, kept as it was
@@ -124,7 +181,7 @@ class KeyTaker {
     *v = t;
     return true;
   }
-  bool take_worst(const char* k, std::vector<std::pair<std::string, double>>* v) {
+  bool take(const char* k, std::vector<std::pair<std::string, double>>* v) {
     if (!has(k) || !rest_[k].is_array()) return false;
     std::vector<std::pair<std::string, double>> out;
     for (const Json& e : rest_[k]) {
@@ -150,52 +207,12 @@ class KeyTaker {
   Json rest_;
 };
 
-PatentSummary take_patent(KeyTaker* t) {
-  PatentSummary p;
-  t->take("pairs_ok", &p.pairs_ok);
-  t->take("pairs_hemisphere_ambiguous", &p.pairs_ambiguous);
-  t->take("pairs_underdetermined", &p.pairs_underdetermined);
-  t->take("pairs_failed", &p.pairs_failed);
-  t->take("frames_placed", &p.frames_placed);
-  t->take("frames_total", &p.frames_total);
-  t->take("reference_frame", &p.reference);
-  return p;
-}
-
-JointSummary take_joint(KeyTaker* t) {
-  JointSummary s;
-  t->take("termination", &s.termination);
-  t->take("usable", &s.usable);
-  t->take("initial_cost", &s.initial_cost);
-  t->take("final_cost", &s.final_cost);
-  t->take("chi2", &s.chi2);
-  t->take("chi2_per_dof", &s.chi2_per_dof);
-  t->take("dof", &s.dof);
-  t->take("chi2_quantile_999", &s.chi2_quantile);
-  t->take("model_mismatch", &s.model_mismatch);
-  t->take("covariance_inflation", &s.inflation);
-  t->take("model_error", &s.model_error);
-  t->take_worst("worst_sensors", &s.worst);
-  t->take("iterations", &s.iterations);
-  t->take("residuals", &s.residuals);
-  t->take("parameters", &s.parameters);
-  t->take("gauge", &s.gauge);
-  t->take("unit_weights", &s.unit_weights);
+// A struct's members taken out of an object through its field list.
+template <class S, class Fields>
+S taken(KeyTaker* t, Fields fields) {
+  S s;
+  fields(s, [&](const char* k, auto& m) { t->take(k, &m); });
   return s;
-}
-
-BoundSummary take_bound(KeyTaker* t) {
-  BoundSummary b;
-  t->take("noise_density", &b.noise_density);
-  t->take("window", &b.window);
-  t->take("max_distance", &b.max_distance);
-  t->take("calibration", &b.calibration);
-  t->take("rms_position", &b.rms_position);
-  t->take("rms_orientation", &b.rms_orientation);
-  t->take("rms_sensing_axis", &b.rms_sensing_axis);
-  t->take("rms_gain", &b.rms_gain);
-  t->take("gauge", &b.gauge);
-  return b;
 }
 
 // A nested object read whole or not at all (left in `other`): "initialisation", "demo".
@@ -212,20 +229,14 @@ void take_nested(KeyTaker* t, const char* key, F&& read) {
 
 void take_patent_or_joint(KeyTaker* t, RunSummary* s) {
   if (t->has("termination")) {
-    s->joint = take_joint(t);
+    s->joint = taken<JointSummary>(t, [](auto& x, auto&& v) { joint_fields(x, v); });
     take_nested(t, "initialisation", [&](KeyTaker* in) {
-      s->patent = take_patent(in);
+      s->patent = taken<PatentSummary>(in, [](auto& x, auto&& v) { patent_fields(x, v); });
       in->take("time_s", &s->patent->seconds);
     });
   } else if (t->has("pairs_ok")) {
-    s->patent = take_patent(t);
-    if (t->has("chi2_per_dof")) {
-      FitConsistency f;
-      t->take("chi2_per_dof", &f.chi2_per_dof);
-      t->take("model_mismatch", &f.model_mismatch);
-      t->take("covariance_inflation", &f.covariance_inflation);
-      s->patent_fit = f;
-    }
+    s->patent = taken<PatentSummary>(t, [](auto& x, auto&& v) { patent_fields(x, v); });
+    if (t->has("chi2_per_dof")) s->patent_fit = taken<FitConsistency>(t, [](auto& x, auto&& v) { fit_fields(x, v); });
   }
 }
 
@@ -239,27 +250,12 @@ RunSummary run_summary_from_json(const Json& j) {
   }
   KeyTaker t(j);
   take_patent_or_joint(&t, &s);
-  if (t.has("noise_density")) s.bound = take_bound(&t);
-  t.take("method", &s.method);
-  t.take("calibration", &s.calibration);
-  t.take("bound_rms_position", &s.bound_rms_position);
-  t.take("bound_rms_position_known_calibration", &s.bound_rms_position_known_calibration);
-  t.take("weak_modes", &s.weak_modes);
-  t.take("warnings", &s.warnings);
-  t.take("sensors_ok", &s.sensors_ok);
-  t.take("sensors_total", &s.sensors_total);
-  t.take("measurements", &s.measurements);
-  t.take("time_s", &s.time_s);
+  if (t.has("noise_density")) s.bound = taken<BoundSummary>(&t, [](auto& x, auto&& v) { bound_fields(x, v); });
+  run_fields(s, [&](const char* k, auto& m) { t.take(k, &m); });
   if (s.patent && !s.joint && s.time_s) s.patent->seconds = *s.time_s;
   if (s.joint && s.time_s) s.joint->seconds = *s.time_s - (s.patent ? s.patent->seconds : 0.0);
-  take_nested(&t, "demo", [&](KeyTaker* in) {
-    TruthCheck c;
-    in->take("rms_position_error", &c.rms_position_error);
-    in->take("rms_orientation_error", &c.rms_orientation_error);
-    in->take("crb_rms_position", &c.crb_rms_position);
-    in->take("crb_rms_orientation", &c.crb_rms_orientation);
-    s.demo = c;
-  });
+  take_nested(&t, "demo",
+              [&](KeyTaker* in) { s.demo = taken<TruthCheck>(in, [](auto& x, auto&& v) { demo_fields(x, v); }); });
   t.take("opmloc_version", &s.opmloc_version);
   if (!t.rest().empty()) s.other = t.rest().dump();
   return s;
