@@ -18,7 +18,6 @@ namespace opmloc {
 
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586;
 // A channel's fit in a window needs this fraction of a drive column's energy on its
 // valid samples (else the drive is not seen there: the emitter's own channels).
 constexpr double kMinColumnEnergy = 0.25;

@@ -16,7 +16,6 @@ namespace opmloc {
 
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586;
 // Sideband offsets (in units of 1 / window) where the noise's spectral shape is measured.
 constexpr int kSidebands[4] = {-3, -2, 2, 3};
 

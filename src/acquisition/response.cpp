@@ -17,7 +17,6 @@ namespace opmloc {
 namespace {
 
 constexpr double kHalfTurn = kPi;
-constexpr double kPi2 = 6.283185307179586;
 constexpr double kMinPhasePrecision = 100.0;  // phase std below 0.1 rad to count a frequency
 constexpr double kMaxDelay = 0.02;            // s, the search range of the common delay
 constexpr double kDelayStep = 2.5e-5;         // s, the fine grid step of the common delay
@@ -46,7 +45,7 @@ struct PhaseCost {
   template <class T>
   bool operator()(const T* tau_c, const T* nu, const T* delta, T* r) const {
     using std::atan;
-    const T lag = T(kPi2 * f) * (tau_c[0] + delta[0]) + atan(T(f) * nu[0]);
+    const T lag = T(kTwoPi * f) * (tau_c[0] + delta[0]) + atan(T(f) * nu[0]);
     r[0] = T(sqrt_p) * wrap_half(lag - T(phase));
     return true;
   }
@@ -74,7 +73,7 @@ double best_nu(const std::vector<const Obs*>& obs, const std::vector<std::vector
   for (int k = 0; k < kFcCount; ++k) {
     double s = 0;
     for (size_t o = 0; o < obs.size(); ++o) {
-      const double d = wrap_half(kPi2 * obs[o]->f * tau + lp[k][o] - obs[o]->phase);
+      const double d = wrap_half(kTwoPi * obs[o]->f * tau + lp[k][o] - obs[o]->phase);
       s += obs[o]->precision * d * d;
     }
     if (s < bv) {
@@ -161,7 +160,7 @@ double receiver_chi2(const std::vector<Obs>& obs, int r, double tau, double nu, 
   double chi = delta * delta / (delay_prior * delay_prior);
   for (const Obs& o : obs) {
     if (o.receiver != r) continue;
-    const double d = wrap_half(kPi2 * o.f * (tau + delta) + std::atan(o.f * nu) - o.phase);
+    const double d = wrap_half(kTwoPi * o.f * (tau + delta) + std::atan(o.f * nu) - o.phase);
     chi += o.precision * d * d;
   }
   return chi;
@@ -173,9 +172,9 @@ double chi2_at_nu(const std::vector<Obs>& obs, int r, double tau, double nu, dou
   double a = 1.0 / (delay_prior * delay_prior), b = 0;
   for (const Obs& o : obs) {
     if (o.receiver != r) continue;
-    const double d = wrap_half(kPi2 * o.f * tau + std::atan(o.f * nu) - o.phase);
-    a += o.precision * (kPi2 * o.f) * (kPi2 * o.f);
-    b -= o.precision * (kPi2 * o.f) * d;
+    const double d = wrap_half(kTwoPi * o.f * tau + std::atan(o.f * nu) - o.phase);
+    a += o.precision * (kTwoPi * o.f) * (kTwoPi * o.f);
+    b -= o.precision * (kTwoPi * o.f) * d;
   }
   return receiver_chi2(obs, r, tau, nu, b / a, delay_prior);
 }
@@ -214,7 +213,7 @@ Eigen::MatrixXd phase_covariance(const std::vector<Obs>& obs, int R, const std::
   for (const Obs& o : obs) {
     const int r = o.receiver;
     const double nv = nu[r];
-    const double g[3] = {kPi2 * o.f, o.f / (1 + o.f * o.f * nv * nv), kPi2 * o.f};
+    const double g[3] = {kTwoPi * o.f, o.f / (1 + o.f * o.f * nv * nv), kTwoPi * o.f};
     const int idx[3] = {0, 1 + 2 * r, 2 + 2 * r};
     for (int u = 0; u < 3; ++u)
       for (int v = 0; v < 3; ++v) F(idx[u], idx[v]) += o.precision * g[u] * g[v];
@@ -238,7 +237,7 @@ Eigen::MatrixXd phase_covariance(const std::vector<Obs>& obs, int R, const std::
 
 }  // namespace
 
-double ReceiverResponse::lag(double f) const { return kPi2 * f * delay + std::atan(f * nu); }
+double ReceiverResponse::lag(double f) const { return kTwoPi * f * delay + std::atan(f * nu); }
 double ReceiverResponse::gain(double f) const { return 1.0 / std::sqrt(1.0 + f * f * nu * nu); }
 double ReceiverResponse::log_gain_var(double f) const {
   const double d = f * f * gain_curvature_std();
@@ -251,7 +250,7 @@ double ResponseEstimate::settle_time(double time_constants) const {
     d = std::max(d, r.delay + 3 * r.delay_std);
     nu = std::max(nu, r.nu + 3 * r.nu_std);
   }
-  return d + time_constants * nu / kPi2;  // time constant 1 / (2 pi fc)
+  return d + time_constants * nu / kTwoPi;  // time constant 1 / (2 pi fc)
 }
 
 std::map<std::string, ReceiverEstimate> ResponseEstimate::estimates() const {

@@ -30,6 +30,7 @@ using Vec3d = Vec3<double>;
 using Mat3d = Mat3<double>;
 
 inline constexpr double kPi = 3.14159265358979323846;
+inline constexpr double kTwoPi = 2 * kPi;
 /// Vacuum permeability (T m / A): the classical 4 pi 1e-7 (CODATA 2018 differs by
 /// 5.4e-10 relative, far below any measurement; the classical value keeps files
 /// bit-comparable with other implementations).

@@ -40,8 +40,6 @@ void PlanOptions::validate() const {
 
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586;
-
 // A group: emitters (sensor indices) that emit together, each with its carriers.
 struct Group {
   std::vector<int> emitters;
