@@ -343,6 +343,15 @@ TEST(RunSummary, KeysItCannotReadAreKeptWhenTheFileIsWrittenAgain) {
   EXPECT_FALSE(r.sensors_ok);
   EXPECT_FALSE(r.other.empty());
   EXPECT_EQ(run_summary_to_json(r), j);
+  Json old = run_summary_to_json(joint_run());  // an earlier version's keys: fewer of them
+  for (const char* k : {"chi2_quantile_999", "model_error", "worst_sensors", "covariance_inflation"}) old.erase(k);
+  old["initialisation"].erase("time_s");
+  old["warnings"] = Json::array();        // empty values opmloc itself never writes
+  old["weak_modes"] = "";
+  old["dof"] = 1LL << 40;                 // beyond an int
+  old["chi2"] = 4690;                     // an integer where opmloc writes a float
+  const RunSummary ro = run_summary_from_json(old);
+  EXPECT_EQ(run_summary_to_json(ro), old) << run_summary_to_json(ro).dump() << "\n" << old.dump();
   for (const Json& odd : {Json(5), Json::array({1, 2}), Json("text")}) {
     const RunSummary o = run_summary_from_json(odd);
     EXPECT_EQ(run_summary_to_json(o), odd);

@@ -325,6 +325,7 @@ TEST(NetworkProblem, OptionsNamingSensorsTheLayoutDoesNotHaveAreRefusedAtConstru
   };
   refused([&](ProblemOptions* o) { o->active.assign(n + 1, true); }, "active");
   refused([&](ProblemOptions* o) { o->held = SensorIndex(n); }, "held");
+  refused([&](ProblemOptions* o) { o->head_active.assign(g.c.nominal.num_head_coils() + 1, true); }, "head_active");
   refused([&](ProblemOptions* o) { o->trusted = {SensorIndex(n + 3)}; }, "trusted");
   refused([&](ProblemOptions* o) { o->distances = {{SensorIndex(0), SensorIndex(n), 0.05, 1e-6}}; }, "distances");
 }

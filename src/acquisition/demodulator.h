@@ -99,9 +99,9 @@ struct RawCoupling {
   std::vector<int> no_reading;        ///< axes whose channel could not be fitted (written as no reading)
 };
 
-/// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
 struct NoiseShape;  // acquisition/noise_shape.h
 
+/// Demodulation of arbitrary intervals of one recording (the tracker's sliding windows).
 class Demodulator {
  public:
   /// With a layout, every measurement comes out resolved against it (source_ref,
@@ -165,7 +165,6 @@ class Demodulator {
   ResponseEstimate response_;
   std::unique_ptr<NoiseShape> noise_;
 };
-
 
 /// Adds one warning to the report counting the expected exclusions (FlagSummary::driven).
 void note_driven_exclusions(const RecordingInfo& info, DemodReport* report);

@@ -41,6 +41,8 @@ void check_sensors(const ProblemOptions& o, const Layout& L) {
   const auto sensor_ok = [&](SensorIndex s) { return s.valid() && s.value < L.num_sensors(); };
   if (!o.active.empty() && static_cast<int>(o.active.size()) != L.num_sensors())
     throw InputError("active: expected one flag per sensor of the layout");
+  if (!o.head_active.empty() && static_cast<int>(o.head_active.size()) != L.num_head_coils())
+    throw InputError("head_active: expected one flag per head coil of the layout");
   if (o.held.valid() && !sensor_ok(o.held)) throw InputError("held: not a sensor of the layout");
   for (SensorIndex t : o.trusted)
     if (!sensor_ok(t)) throw InputError("trusted: not a sensor of the layout");

@@ -88,6 +88,9 @@ struct RunSummary {
   /// an object (or a file's whole summary when that was not an object); empty: none.
   /// Written back as they were read.
   std::string other;
+  /// Keys a struct above has that the file read did not (JSON pointers, e.g.
+  /// "/initialisation/time_s"): written back absent, not with invented defaults.
+  std::vector<std::string> absent;
 
   /// Whether the estimate's chi2 says the model does not explain the couplings.
   bool model_mismatch() const {

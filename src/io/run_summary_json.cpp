@@ -1,6 +1,8 @@
 // The poses file's "summary" object (io/run_summary.h) as JSON, and back. The keys are
 // the ones opmloc has always written; a file's keys this version cannot read are kept in
 // RunSummary::other and merged back when it is written again.
+#include <climits>
+#include <cstdint>
 #include <utility>
 
 #include "io/poses_io.h"
@@ -147,6 +149,10 @@ Json run_summary_to_json(const RunSummary& s) {
     if (is_set(m)) j[k] = value_json(m);
   });
   if (s.demo) j["demo"] = object_of(*s.demo, [](const auto& x, auto&& v) { demo_fields(x, v); });
+  for (const std::string& key : s.absent) {  // keys the file read did not have
+    const Json::json_pointer ptr(key);
+    if (!ptr.empty() && j.contains(ptr)) j.at(ptr.parent_pointer()).erase(ptr.back());
+  }
   if (!s.other.empty()) {
     const Json o = parse_json_text(s.other, "summary");
     if (!o.is_object()) return o;  // a file's summary that was not an object, kept as it was
@@ -158,12 +164,32 @@ Json run_summary_to_json(const RunSummary& s) {
 namespace {
 
 // Takes the keys it can read out of an object; what is left is what it could not.
+// `absent` collects (as JSON pointers below `path`) the keys a struct has and the object
+// did not: the writer leaves them out again instead of inventing their defaults.
 class KeyTaker {
  public:
-  explicit KeyTaker(Json j) : rest_(std::move(j)) {}
+  KeyTaker(Json j, std::string path, std::vector<std::string>* absent)
+      : rest_(std::move(j)), path_(std::move(path)), absent_(absent) {}
   bool has(const char* k) const { return rest_.contains(k); }
-  bool take(const char* k, double* v) { return take_if(k, &Json::is_number, v); }
-  bool take(const char* k, int* v) { return take_if(k, &Json::is_number_integer, v); }
+  void note_absent(const char* k) { absent_->push_back(path_ + "/" + k); }
+  const std::string& path() const { return path_; }
+  std::vector<std::string>* absent() { return absent_; }
+  /// An empty string or list: a run's key holding it is left in `other` (the writer
+  /// would not write it back).
+  bool holds_empty(const char* k) const {
+    return has(k) && ((rest_[k].is_string() && rest_[k].get_ref<const std::string&>().empty()) ||
+                      (rest_[k].is_array() && rest_[k].empty()));
+  }
+  // A double only from a JSON float, an int only from an integer in its range: anything
+  // else stays in `other`, to be written back as it was.
+  bool take(const char* k, double* v) { return take_if(k, &Json::is_number_float, v); }
+  bool take(const char* k, int* v) {
+    if (!has(k) || !rest_[k].is_number_integer()) return false;
+    const bool fits = rest_[k].is_number_unsigned() ? rest_[k].get<std::uint64_t>() <= INT_MAX
+                                                     : rest_[k].get<std::int64_t>() >= INT_MIN &&
+                                                           rest_[k].get<std::int64_t>() <= INT_MAX;
+    return fits && take_if(k, &Json::is_number_integer, v);
+  }
   bool take(const char* k, bool* v) { return take_if(k, &Json::is_boolean, v); }
   bool take(const char* k, std::string* v) { return take_if(k, &Json::is_string, v); }
   bool take(const char* k, std::vector<std::string>* v) {
@@ -205,13 +231,20 @@ class KeyTaker {
     return true;
   }
   Json rest_;
+  std::string path_;
+  std::vector<std::string>* absent_;
 };
 
 // A struct's members taken out of an object through its field list.
 template <class S, class Fields>
 S taken(KeyTaker* t, Fields fields) {
   S s;
-  fields(s, [&](const char* k, auto& m) { t->take(k, &m); });
+  fields(s, [&](const char* k, auto& m) {
+    if (!t->has(k))
+      t->note_absent(k);
+    else
+      t->take(k, &m);
+  });
   return s;
 }
 
@@ -219,7 +252,7 @@ S taken(KeyTaker* t, Fields fields) {
 template <class F>
 void take_nested(KeyTaker* t, const char* key, F&& read) {
   if (!t->has(key) || !t->rest()[key].is_object()) return;
-  KeyTaker inner(t->rest()[key]);
+  KeyTaker inner(t->rest()[key], t->path() + "/" + key, t->absent());
   read(&inner);
   if (inner.rest().empty())
     t->rest().erase(key);
@@ -232,7 +265,7 @@ void take_patent_or_joint(KeyTaker* t, RunSummary* s) {
     s->joint = taken<JointSummary>(t, [](auto& x, auto&& v) { joint_fields(x, v); });
     take_nested(t, "initialisation", [&](KeyTaker* in) {
       s->patent = taken<PatentSummary>(in, [](auto& x, auto&& v) { patent_fields(x, v); });
-      in->take("time_s", &s->patent->seconds);
+      if (!in->take("time_s", &s->patent->seconds) && !in->has("time_s")) in->note_absent("time_s");
     });
   } else if (t->has("pairs_ok")) {
     s->patent = taken<PatentSummary>(t, [](auto& x, auto&& v) { patent_fields(x, v); });
@@ -248,10 +281,13 @@ RunSummary run_summary_from_json(const Json& j) {
     s.other = j.dump();
     return s;
   }
-  KeyTaker t(j);
+  KeyTaker t(j, "", &s.absent);
   take_patent_or_joint(&t, &s);
   if (t.has("noise_density")) s.bound = taken<BoundSummary>(&t, [](auto& x, auto&& v) { bound_fields(x, v); });
-  run_fields(s, [&](const char* k, auto& m) { t.take(k, &m); });
+  run_fields(s, [&](const char* k, auto& m) {
+    if (!t.holds_empty(k)) t.take(k, &m);
+  });
+  if (s.patent && !s.joint && !t.has("time_s") && !s.time_s) s.absent.push_back("/time_s");
   if (s.patent && !s.joint && s.time_s) s.patent->seconds = *s.time_s;
   if (s.joint && s.time_s) s.joint->seconds = *s.time_s - (s.patent ? s.patent->seconds : 0.0);
   take_nested(&t, "demo",

@@ -4,7 +4,7 @@
 // Joint method, in named steps: resolve the couplings against the layout; initialise
 // with the patent method restricted to the nearest receivers; solve the NetworkProblem
 // (with calibration when asked); test the fit's consistency (chi^2 against its 99.9 %
-// quantile): when it is inconsistent, `summary.model_mismatch` is set and the reported
+// quantile): when it is inconsistent, `summary.model_mismatch()` is true and the reported
 // covariances are inflated to cover the model error (see model_error.h); the summary
 // names the worst sensors. Estimates far from any plausible place are flagged.
 #pragma once
