@@ -329,3 +329,34 @@ TEST(NetworkProblem, OptionsNamingSensorsTheLayoutDoesNotHaveAreRefusedAtConstru
   refused([&](ProblemOptions* o) { o->trusted = {SensorIndex(n + 3)}; }, "trusted");
   refused([&](ProblemOptions* o) { o->distances = {{SensorIndex(0), SensorIndex(n), 0.05, 1e-6}}; }, "distances");
 }
+
+TEST(NetworkProblem, GraphSubsetEqualsABuildWithTheSameKeep) {
+  Case c = calibrated_case(43);
+  for (size_t k = 0; k < c.couplings.measurements.size(); k += 7) c.couplings.measurements[k].covariance.resize(0, 0);
+  EntryMask mask;
+  mask.dead_axis.assign(c.nominal.num_sensors(), {});
+  mask.dead_axis[2] = {false, true, false};
+  mask.dead_coil.assign(c.nominal.num_sensors(), {});
+  mask.dead_coil[5] = {true, true, true};  // every coupling sensor 5 emits is masked whole
+  const MeasurementGraph full = MeasurementGraph::build(c.nominal, c.couplings, mask);
+  std::mt19937_64 rng(44);
+  for (int trial = 0; trial < 3; ++trial) {
+    std::vector<bool> keep(c.couplings.measurements.size());
+    for (size_t k = 0; k < keep.size(); ++k) keep[k] = (rng() % 4) != 0 && (trial < 2 || k % 7 != 0);
+    const MeasurementGraph a = MeasurementGraph::build(c.nominal, c.couplings, mask, keep), b = full.subset(keep);
+    ASSERT_EQ(a.size(), b.size());
+    EXPECT_EQ(a.unit_weights(), b.unit_weights()) << trial;
+    EXPECT_EQ(a.frequencies(), b.frequencies());
+    EXPECT_EQ(a.receiver_curvature_prior(), b.receiver_curvature_prior());
+    for (int e = 0; e < a.size(); ++e) {
+      const Edge &x = a.edges()[e], &y = b.edges()[e];
+      EXPECT_EQ(x.measurement, y.measurement);
+      EXPECT_EQ(x.measured, y.measured);
+      EXPECT_EQ(x.noise.whitener(), y.noise.whitener());
+      EXPECT_EQ(x.frequency, y.frequency);
+      EXPECT_EQ(x.unit_weight, y.unit_weight);
+    }
+  }
+  EXPECT_TRUE(full.unit_weights());
+  EXPECT_FALSE(full.subset(std::vector<bool>(c.couplings.measurements.size(), false)).unit_weights());
+}

@@ -83,27 +83,38 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
   for (size_t k = 0; k < set.measurements.size(); ++k) {
     if (!keep.empty() && !keep[k]) continue;
     Measurement m = set.measurements[k];
-    if (m.covariance.size() == 0) {
-      g.unit_weights_ = true;
-      m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (unit_sigma * unit_sigma);
-    }
+    const bool unit = m.covariance.size() == 0;
+    if (unit) m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (unit_sigma * unit_sigma);
     remove_curvature_variance(&m, included, layout);
     Edge e = make_edge(layout, m, mask);
     e.measurement = static_cast<int>(k);
+    e.unit_weight = unit;
     const auto& f = set.measurements[k].frequency;
     for (int j = 0; j < e.m && j < static_cast<int>(f.size()); ++j)
-      if (f[j] > 0) {
-        e.frequency[j] = f[j];
-        g.frequency_index(f[j]);
-      }
+      if (f[j] > 0) e.frequency[j] = f[j];
     if (e.residuals() == 0) continue;  // every entry masked
     g.add(std::move(e));
   }
   return g;
 }
 
+MeasurementGraph MeasurementGraph::subset(const std::vector<bool>& keep) const {
+  MeasurementGraph g;
+  g.curvature_prior_ = curvature_prior_;
+  g.edges_.reserve(edges_.size());
+  for (const Edge& e : edges_) {
+    const bool known = e.measurement >= 0 && e.measurement < static_cast<int>(keep.size());
+    if (known && !keep[e.measurement]) continue;
+    g.add(e);
+  }
+  return g;
+}
+
+// The graph's unit weights and frequencies follow the edges it holds.
 void MeasurementGraph::add(Edge e) {
-  unit_weights_ = unit_weights_ || e.noise.unit_weights();
+  unit_weights_ = unit_weights_ || e.unit_weight || e.noise.unit_weights();
+  for (int j = 0; j < e.m; ++j)
+    if (e.frequency[j] > 0) frequency_index(e.frequency[j]);
   edges_.push_back(std::move(e));
 }
 

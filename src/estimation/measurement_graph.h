@@ -22,6 +22,7 @@ struct Edge {
   SmallVector offset;     ///< n m entries added to the prediction (T); zero by default
   NoiseModel noise;
   int measurement = -1;   ///< index in the CouplingSet it came from
+  bool unit_weight = false;  ///< the measurement carried no covariance (MeasurementGraph::unit_weights)
   /// Per coil: its drive frequency (Hz; 0: unknown), for the chain's response.
   std::array<double, 3> frequency{0.0, 0.0, 0.0};
   int entries() const { return n * m; }
@@ -50,6 +51,10 @@ class MeasurementGraph {
   /// leaves measurement k out.
   static MeasurementGraph build(const Layout& layout, const CouplingSet& couplings,
                                 const EntryMask& mask = {}, const std::vector<bool>& keep = {});
+  /// The edges of the measurements `keep` names (indexed like the CouplingSet the graph
+  /// was built from; an edge without a measurement index is kept): the same graph as
+  /// build() with that `keep`, without building any edge again.
+  MeasurementGraph subset(const std::vector<bool>& keep) const;
   /// One edge from one resolved measurement.
   static Edge make_edge(const Layout& layout, const Measurement& m, const EntryMask& mask = {});
 
@@ -71,6 +76,7 @@ class MeasurementGraph {
   /// couplings' variances hold (gain_curvature_std): the joint problem estimates it instead.
   const std::vector<double>& receiver_curvature_prior() const { return curvature_prior_; }
   int frequency_index(double f);  ///< adds it when new
+  /// The drive frequencies of the edges that carry one (those of edges added).
 
  private:
   std::vector<Edge> edges_;

@@ -77,6 +77,7 @@ double robust_inflation(const Layout& L, const MeasurementGraph& G, const Networ
 struct Work {
   const Layout& L;
   const ChannelRepair& repair;
+  const MeasurementGraph& graph;  // of repair (start layout, reversals undone, dead entries masked)
   std::vector<bool> keep;   // per measurement
   std::vector<int> moved;   // sensors
   std::vector<PoseEstimate> moved_estimate;  // at its pose before exclusion
@@ -85,7 +86,7 @@ struct Work {
 
 JointResult solve(Work& w, const std::vector<bool>& keep, JointOptions& jo, const JointResult* previous) {
   StageTimer t("faults: solve (graph+joint)");
-  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
+  const MeasurementGraph G = w.graph.subset(keep);
   if (previous) {
     jo.initial = previous->state.pose;
     jo.initial_valid.assign(w.L.num_sensors(), true);
@@ -99,10 +100,9 @@ JointResult solve(Work& w, JointOptions& jo, const JointResult* previous) { retu
 // w.keep without sensor s's couplings (emitted and received).
 std::vector<bool> keep_without(const Work& w, int s) {
   std::vector<bool> keep = w.keep;
-  for (size_t k = 0; k < w.repair.couplings.measurements.size(); ++k) {
-    const Measurement& m = w.repair.couplings.measurements[k];
-    if (m.receiver_ref.value == s || (m.source_ref.is_sensor() && m.source_ref.index == s)) keep[k] = false;
-  }
+  for (const Edge& e : w.graph.edges())
+    if (e.measurement >= 0 && (e.receiver.value == s || (e.source.is_sensor() && e.source.index == s)))
+      keep[e.measurement] = false;
   return keep;
 }
 
@@ -113,7 +113,7 @@ std::vector<bool> keep_without(const Work& w, int s) {
 bool explains_the_others(const Work& w, const std::vector<bool>& keep, const JointResult& trial,
                          std::vector<bool> skip, MovedCandidate* c, const DiagnosisOptions& o) {
   StageTimer st("faults: moved, others without the candidate");
-  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
+  const MeasurementGraph G = w.graph.subset(keep);
   skip[c->sensor] = true;
   const std::vector<SplitTest> tests = split_tests(w.L, G, trial.state, robust_inflation(w.L, G, trial.state), skip, o);
   std::vector<const SplitTest*> others;
@@ -135,7 +135,7 @@ bool keep_larger_side(Work& w, JointOptions& jo, const MovedCandidate& c, const 
   std::vector<bool> with = *keep;
   for (int m : side) with[m] = true;
   JointResult trial = solve(w, with, jo, j);
-  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, with);
+  const MeasurementGraph G = w.graph.subset(with);
   const SplitTest t = split_test(w.L, G, trial.state, SensorIndex(c.sensor), robust_inflation(w.L, G, trial.state), o);
   if (split_passes(t, o)) return false;
   *keep = std::move(with);
@@ -154,7 +154,7 @@ bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const Diag
   std::vector<bool> keep = w.keep;
   keep[c.test.largest] = false;
   JointResult trial = solve(w, keep, jo, j);
-  const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, keep);
+  const MeasurementGraph G = w.graph.subset(keep);
   DiagnosisOptions all = o;
   all.robust_split = false;
   std::vector<bool> skip(w.L.num_sensors(), false);
@@ -162,7 +162,7 @@ bool one_coupling(Work& w, JointOptions& jo, const MovedCandidate& c, const Diag
   for (const SplitTest& t : split_tests(w.L, G, trial.state, robust_inflation(w.L, G, trial.state), skip, all))
     if (split_passes(t, o)) return false;
   if (jo.loss.robust()) return true;  // the loss is its model
-  const MeasurementGraph before = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+  const MeasurementGraph before = w.graph.subset(w.keep);
   Diagnostic d = outlier_diagnostic(w.L, before, j->state, c.test.largest, robust_inflation(w.L, before, j->state), o);
   d.evidence += "; it alone split " + w.L.sensors()[c.sensor].id + " (" + c.test.what + ")";
   d.repaired = true;
@@ -177,7 +177,7 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
                   std::vector<Diagnostic>* diags) {
   std::vector<int> cleared;  // candidates one coupling explained (kept under a robust loss)
   for (int round = 0; round < o.max_moved; ++round) {
-    const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+    const MeasurementGraph G = w.graph.subset(w.keep);
     std::vector<bool> skip(w.L.num_sensors(), false);
     for (int s : w.moved) skip[s] = true;
     for (int s : cleared) skip[s] = true;
@@ -214,7 +214,7 @@ void remove_moved(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointRes
 void remove_outliers(Work& w, JointOptions& jo, const DiagnosisOptions& o, JointResult* j,
                      std::vector<Diagnostic>* diags) {
   for (int round = 0; round < o.max_outlier_rounds; ++round) {
-    const MeasurementGraph G = MeasurementGraph::build(w.L, w.repair.couplings, w.repair.mask, w.keep);
+    const MeasurementGraph G = w.graph.subset(w.keep);
     std::vector<Diagnostic> found;
     const double infl = robust_inflation(w.L, G, j->state);
     StageTimer st("faults: find_outliers");
@@ -246,9 +246,9 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
 
 }  // namespace
 
-JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
-                                 const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
-  Work w{repair.start, repair, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}, {}};
+JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, const MeasurementGraph& graph,
+                                 JointOptions jo, const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
+  Work w{repair.start, repair, graph, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}, {}};
   JointResult j = [&] { StageTimer t("faults: first solve"); return solve(w, jo, nullptr); }();
   // Reversals the calibration absorbed (a coil turned by 180 degrees against a prior of
   // a few): undone, and everything solved again on the rewired data.
@@ -260,7 +260,8 @@ JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, J
     diags->insert(diags->end(), rev.begin(), rev.end());
     DiagnosisOptions once = o;
     once.absorbed_sigmas = HUGE_VAL;  // decided: never a second time
-    return solve_with_diagnosis(L, rewired, jo, once, diags);
+    const MeasurementGraph G = MeasurementGraph::build(rewired.start, rewired.couplings, rewired.mask);
+    return solve_with_diagnosis(L, rewired, G, jo, once, diags);
   }
   { StageTimer t("faults: remove_moved"); remove_moved(w, jo, o, &j, diags); }
   { StageTimer t("faults: remove_outliers"); remove_outliers(w, jo, o, &j, diags); }

@@ -47,8 +47,11 @@ ChannelRepair repair_channels(const Layout& layout, const CouplingSet& couplings
 PatentResult patent_start(const ChannelRepair& repair, const PatentOptions& options);
 
 /// Steps 4–7 from a start (`options` built on repair.start): the joint result (output
-/// frame, statuses of moved and dead sensors set) and the diagnostics appended.
-JointResult solve_with_diagnosis(const Layout& layout, const ChannelRepair& repair, JointOptions options,
-                                 const DiagnosisOptions& dopt, std::vector<Diagnostic>* diagnostics);
+/// frame, statuses of moved and dead sensors set) and the diagnostics appended. `graph`:
+/// of the repaired data (MeasurementGraph::build(repair.start, repair.couplings,
+/// repair.mask)); every solve and test of the loop runs on subsets of it.
+JointResult solve_with_diagnosis(const Layout& layout, const ChannelRepair& repair, const MeasurementGraph& graph,
+                                 JointOptions options, const DiagnosisOptions& dopt,
+                                 std::vector<Diagnostic>* diagnostics);
 
 }  // namespace opmloc

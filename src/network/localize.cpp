@@ -197,7 +197,7 @@ JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const Channe
                            const PatentResult& patent, const LocalizeOptions& opt, std::vector<Diagnostic>* diags) {
   const MeasurementGraph graph = [&] { StageTimer t("localize: graph build"); return MeasurementGraph::build(repair.start, repair.couplings, repair.mask); }();
   JointResult j =
-      solve_with_diagnosis(L, repair, joint_start(repair.start, graph, patent, opt), opt.diagnosis, diags);
+      solve_with_diagnosis(L, repair, graph, joint_start(repair.start, graph, patent, opt), opt.diagnosis, diags);
   if (opt.repair) return j;
   for (auto& d : *diags) d.repaired = false;
   PatentOptions po = opt.patent;
