@@ -68,7 +68,8 @@ class MeasurementGraph {
   int total_residuals() const;
   void add(Edge e);
   void set_unit_weights(bool u);
-  /// The distinct drive frequencies (Hz) the edges' coils were demodulated at.
+  /// The distinct drive frequencies (Hz) the edges' coils were demodulated at (of the edges
+  /// the graph holds; only whether there are any decides the chain curvature block).
   const std::vector<double>& frequencies() const { return frequencies_; }
   /// Per sensor: the prior std (Hz^-2) of its gain curvature from the demodulator's
   /// response fit (couplings "receivers.<id>.gain_curvature_std", or where no low-pass was
@@ -76,7 +77,6 @@ class MeasurementGraph {
   /// couplings' variances hold (gain_curvature_std): the joint problem estimates it instead.
   const std::vector<double>& receiver_curvature_prior() const { return curvature_prior_; }
   int frequency_index(double f);  ///< adds it when new
-  /// The drive frequencies of the edges that carry one (those of edges added).
 
  private:
   std::vector<Edge> edges_;
