@@ -102,6 +102,7 @@ add_library(opmloc_estimation STATIC
   src/estimation/loss.cpp
   src/estimation/measurement_graph.cpp
   src/estimation/network_state.cpp
+  src/estimation/chart.cpp
   src/estimation/edge_model.cpp
   src/estimation/gauge.cpp
   src/estimation/network_problem.cpp
@@ -230,7 +231,7 @@ if(OPMLOC_BUILD_TESTS)
       HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
       Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers
-      RunSummary)
+      RunSummary Chart)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)

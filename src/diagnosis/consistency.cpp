@@ -5,8 +5,9 @@
 #include <cmath>
 #include <cstdio>
 
+#include "estimation/chart.h"
 #include "estimation/edge_model.h"
-#include "math/levenberg_marquardt.h"
+#include "math/chart_solver.h"
 #include "io/parallel.h"
 #include "math/statistics.h"
 
@@ -40,38 +41,27 @@ std::vector<SensorEdge> sensor_edges(const Layout& L, const MeasurementGraph& G,
 
 double reduction(const Mat6d& A, const Vec6d& b) { return b.dot(A.ldlt().solve(b)); }
 
-// Levenberg–Marquardt on the pose of s alone over `edges`; chi2 at the optimum.
+// Levenberg–Marquardt on the pose of s alone over `edges` (in the chart at its start);
+// chi2 at the optimum.
 double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vector<const Edge*>& edges, Pose* out) {
-  struct Normal {
-    Mat6d JtJ = Mat6d::Zero();
-    Vec6d Jtr = Vec6d::Zero();
-    double cost = 0;
-  };
+  const Pose start = x.pose[s.value];
+  int rows = 0;
+  for (const Edge* e : edges) rows += e->residuals();
   EdgeLinearization lin;
-  const auto normal = [&](bool jac) {
-    Normal n;
+  const auto eval = [&](const Vec6d& d, double* r, double* J) {
+    x.pose[s.value] = pose_plus(start, d);
+    const Mat6d D = J_tangent_step_pose(d);
+    StackedRows<6> stack(rows, r, J);
     for (const Edge* e : edges) {
-      linearize_edge(L, x, *e, FieldModel::kExact, jac ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
-      n.cost += lin.residual.squaredNorm();
-      if (!jac) continue;
-      const auto& J = e->receiver == s ? lin.J_rcv_pose : lin.J_src_geom;
-      n.JtJ += J.transpose().lazyProduct(J);
-      n.Jtr += J.transpose() * lin.residual;
+      linearize_edge(L, x, *e, FieldModel::kExact, J ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
+      const auto& J_res_pose = e->receiver == s ? lin.J_rcv_pose : lin.J_src_geom;
+      stack.add(lin.residual, J_res_pose, D);
     }
-    return n;
+    return stack.complete();
   };
-  Pose old;
-  const double chi2 = edges.empty() ? 0.0
-                                    : levenberg_marquardt<Normal>(
-                                          normal,
-                                          [&](const Vec6d& d) {
-                                            old = x.pose[s.value];
-                                            x.pose[s.value] = pose_plus(old, d);
-                                          },
-                                          [&] { x.pose[s.value] = old; }, LmOptions{30, 1e-10})
-                                          .cost;
-  *out = x.pose[s.value];
-  return chi2;
+  const ChartSolution<6> sol = solve_in_chart<6>(rows, eval, LmOptions{30, 1e-10});
+  *out = pose_plus(start, sol.step);
+  return sol.chi2;
 }
 
 // A candidate split of the sensor's edges into two sets, with its first-order statistic.

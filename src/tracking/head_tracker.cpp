@@ -3,16 +3,17 @@
 #include <cmath>
 #include <limits>
 
+#include "estimation/chart.h"
 #include "estimation/edge_model.h"
 #include "estimation/head_coils.h"
-#include "math/levenberg_marquardt.h"
+#include "math/chart_solver.h"
 #include "physics/rotation.h"
 
 namespace opmloc {
 
 namespace {
 
-constexpr LmOptions kLm{20, 1e-9};  // iterations; step tolerance in m (and rad)
+constexpr LmOptions kLm{20, 1e-9};  // iterations; relative step tolerance (m and rad)
 /// Windows whose couplings are kept for refine(): past it, the constellation is refined
 /// there and then, and the later windows use it (memory stays bounded).
 constexpr size_t kRefineWindows = 600;
@@ -28,23 +29,37 @@ struct Normal {
     residual_energy += (lin.predicted - e.measured).squaredNorm();
     signal_energy += (e.measured - e.offset).squaredNorm();
   }
+  /// With the edge's Jacobian J (residuals x K) in the unknowns' tangent.
+  template <class Jac>
+  void add(const EdgeLinearization& lin, const Edge& e, const Jac& J) {
+    add(lin, e);
+    JtJ += J.transpose() * J;
+    Jtr += J.transpose() * lin.residual;
+  }
   double goodness() const { return signal_energy > 0 ? 1.0 - residual_energy / signal_energy : 0.0; }
 };
 
-Normal<5> coil_normal(const Layout& L, const NetworkState& x, const std::vector<const Edge*>& edges, bool jac) {
-  Normal<5> n;
+using Vec5d = Eigen::Matrix<double, 5, 1>;
+using Mat5d = Eigen::Matrix<double, 5, 5>;
+
+int rows_of(const std::vector<const Edge*>& edges) {
+  int rows = 0;
+  for (const Edge* e : edges) rows += e->residuals();
+  return rows;
+}
+
+// Every edge at x: sink(linearization, edge), its Jacobians formed when `jac`.
+template <class Sink>
+void visit_edges(const Layout& L, const NetworkState& x, const std::vector<const Edge*>& edges, bool jac,
+                 Sink&& sink) {
   EdgeLinearization lin;
   for (const Edge* e : edges) {
     linearize_edge(L, x, *e, FieldModel::kExact, jac ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
-    n.add(lin, *e);
-    if (!jac) continue;
-    n.JtJ += lin.J_src_geom.transpose() * lin.J_src_geom;
-    n.Jtr += lin.J_src_geom.transpose() * lin.residual;
+    sink(lin, *e);
   }
-  return n;
 }
 
-HeadCoilState stepped(const HeadCoilState& s, const Eigen::Matrix<double, 5, 1>& d) {
+HeadCoilState stepped(const HeadCoilState& s, const Vec5d& d) {
   HeadCoilState t = s;
   t.position += d.head<3>();
   t.axis = direction_exp(s.axis, d.tail<2>());
@@ -75,16 +90,54 @@ Eigen::Matrix<double, 5, 6> J_coil_motion(const Vec3d& q, const Vec3d& a, const 
   return G;
 }
 
+// M followed by the step d: a translation d_p and a rotation Exp(d_w) about the
+// constellation's centroid c_head where M puts it (the chart of fit_head_motion).
+SE3 moved(const SE3& M, const Vec3d& c_head, const Vec6d& d) {
+  const Vec3d c = M.apply(c_head);
+  const Mat3d dR = exp_so3(Vec3d(d.tail<3>()));
+  SE3 out;
+  out.R = dR * M.R;
+  out.t = dR * (M.t - c) + c + d.head<3>();
+  return out;
+}
+
+// Every edge of the constellation moved by M into x: sink(linearization, edge, J) with J
+// (residuals x 6) in the motion's tangent at M, formed when `jac`.
+template <class Sink>
+void visit_motion(const Layout& L, const std::vector<HeadCoilState>& coils,
+                  const std::vector<std::vector<const Edge*>>& of, const SE3& M, const Vec3d& c_head, bool jac,
+                  NetworkState* x, Sink&& sink) {
+  place(coils, M, x);
+  const Vec3d c = M.apply(c_head);
+  Eigen::MatrixXd J;
+  for (size_t h = 0; h < of.size(); ++h) {
+    const Eigen::Matrix<double, 5, 6> G = J_coil_motion(x->head[h].position, x->head[h].axis, c);
+    visit_edges(L, *x, of[h], jac, [&](const EdgeLinearization& lin, const Edge& e) {
+      if (jac) J.noalias() = lin.J_src_geom * G;
+      sink(lin, e, J);
+    });
+  }
+}
+
 }  // namespace
 
 HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex h,
                           const std::vector<const Edge*>& edges) {
   NetworkState x = x0;
   HeadCoilState& s = x.head[h.value];
-  HeadCoilState old = s;
-  const Normal<5> n = levenberg_marquardt<Normal<5>>(
-      [&](bool jac) { return coil_normal(L, x, edges, jac); },
-      [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); }, [&] { s = old; }, kLm);
+  const HeadCoilState start = s;
+  const int rows = rows_of(edges);
+  const auto eval = [&](const Vec5d& d, double* r, double* J) {
+    s = stepped(start, d);
+    const Mat5d D = J_tangent_step_coil(start.axis, d);
+    StackedRows<5> stack(rows, r, J);
+    visit_edges(L, x, edges, J != nullptr,
+                [&](const EdgeLinearization& lin, const Edge&) { stack.add(lin.residual, lin.J_src_geom, D); });
+    return stack.complete();
+  };
+  s = stepped(start, solve_in_chart<5>(rows, eval, kLm).step);
+  Normal<5> n;
+  visit_edges(L, x, edges, true, [&](const EdgeLinearization& lin, const Edge& e) { n.add(lin, e, lin.J_src_geom); });
   HeadCoilFit fit;
   fit.state = s;
   const Eigen::Matrix<double, 5, 5> C = n.JtJ.ldlt().solve(Eigen::Matrix<double, 5, 5>::Identity());
@@ -98,34 +151,22 @@ HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex
 HeadMotionFit fit_head_motion(const Layout& L, const NetworkState& x0, const std::vector<HeadCoilState>& coils,
                               const std::vector<std::vector<const Edge*>>& of, const SE3& start) {
   NetworkState x = x0;
-  SE3 M = start, old = start;
   const Vec3d c_head = centroid(coils);
-  auto normal = [&](bool jac) {
-    place(coils, M, &x);
-    const Vec3d c = M.apply(c_head);
-    Normal<6> n;
-    EdgeLinearization lin;
-    for (size_t h = 0; h < of.size(); ++h) {
-      const Eigen::Matrix<double, 5, 6> G = J_coil_motion(x.head[h].position, x.head[h].axis, c);
-      for (const Edge* e : of[h]) {
-        linearize_edge(L, x, *e, FieldModel::kExact, jac ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
-        n.add(lin, *e);
-        if (!jac) continue;
-        const Eigen::MatrixXd J = lin.J_src_geom * G;
-        n.JtJ += J.transpose() * J;
-        n.Jtr += J.transpose() * lin.residual;
-      }
-    }
-    return n;
+  int rows = 0;
+  for (const auto& edges : of) rows += rows_of(edges);
+  const auto eval = [&](const Vec6d& d, double* r, double* J) {
+    const Mat6d D = J_tangent_step_pose(d);  // the centroid moves with d_p: as for a pose
+    StackedRows<6> stack(rows, r, J);
+    visit_motion(L, coils, of, moved(start, c_head, d), c_head, J != nullptr, &x,
+                 [&](const EdgeLinearization& lin, const Edge&, const Eigen::MatrixXd& Jm) {
+                   stack.add(lin.residual, Jm, D);
+                 });
+    return stack.complete();
   };
-  auto step = [&](const Eigen::Matrix<double, 6, 1>& d) {
-    old = M;
-    const Vec3d c = M.apply(c_head);
-    const Mat3d dR = exp_so3(Vec3d(d.tail<3>()));
-    M.R = dR * M.R;
-    M.t = dR * (M.t - c) + c + d.head<3>();
-  };
-  const Normal<6> n = levenberg_marquardt<Normal<6>>(normal, step, [&] { M = old; }, kLm);
+  const SE3 M = moved(start, c_head, solve_in_chart<6>(rows, eval, kLm).step);
+  Normal<6> n;
+  visit_motion(L, coils, of, M, c_head, true, &x,
+               [&](const EdgeLinearization& lin, const Edge& e, const Eigen::MatrixXd& Jm) { n.add(lin, e, Jm); });
   HeadMotionFit fit;
   fit.motion = M;
   fit.covariance = n.JtJ.ldlt().solve(Mat6d::Identity());
@@ -227,34 +268,37 @@ void HeadTracker::update(double t, const std::vector<Edge>& edges, const std::ve
 
 // The constellation's coil h (head frame) from every stored window, the motions held.
 void HeadTracker::refine_coil(int h) {
-  HeadCoilState s = coils_[h], old = s;
-  auto normal = [&](bool jac) {
-    Normal<5> n;
+  const HeadCoilState start = coils_[h];
+  std::vector<const Window*> used;
+  int rows = 0;
+  for (const Window& w : windows_) {
+    if (!w.fit.ok || w.edges.empty()) continue;
+    used.push_back(&w);
+    for (const Edge& e : w.edges) rows += e.source.index == h ? e.residuals() : 0;
+  }
+  const auto eval = [&](const Vec5d& d, double* r, double* J) {
+    const HeadCoilState s = stepped(start, d);
+    const Mat5d D = J_tangent_step_coil(start.axis, d);
+    StackedRows<5> stack(rows, r, J);
     EdgeLinearization lin;
-    for (const Window& w : windows_) {
-      if (!w.fit.ok || w.edges.empty()) continue;
-      NetworkState x = state_at(w);
-      const SE3& M = w.fit.motion;
+    for (const Window* w : used) {
+      NetworkState x = state_at(*w);
+      const SE3& M = w->fit.motion;
       x.head[h] = HeadCoilState{M.apply(s.position), (M.R * s.axis).normalized(), s.moment_error};
       // d(device position, device axis tangent) / d(head position, head axis tangent)
-      Eigen::Matrix<double, 5, 5> G = Eigen::Matrix<double, 5, 5>::Zero();
+      Mat5d G = Mat5d::Zero();
       G.topLeftCorner<3, 3>() = M.R;
       G.bottomRightCorner<2, 2>() = tangent_basis(x.head[h].axis).transpose() * M.R * tangent_basis(s.axis);
-      for (const Edge& e : w.edges) {
+      const Mat5d GD = G * D;
+      for (const Edge& e : w->edges) {
         if (e.source.index != h) continue;
-        linearize_edge(L_, x, e, FieldModel::kExact, jac ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
-        n.add(lin, e);
-        if (!jac) continue;
-        const Eigen::MatrixXd J = lin.J_src_geom * G;
-        n.JtJ += J.transpose() * J;
-        n.Jtr += J.transpose() * lin.residual;
+        linearize_edge(L_, x, e, FieldModel::kExact, J ? EdgeJacobians::kPoses : EdgeJacobians::kNone, &lin);
+        stack.add(lin.residual, lin.J_src_geom, GD);
       }
     }
-    return n;
+    return stack.complete();
   };
-  levenberg_marquardt<Normal<5>>(
-      normal, [&](const Eigen::Matrix<double, 5, 1>& d) { old = s; s = stepped(old, d); }, [&] { s = old; }, kLm);
-  coils_[h] = s;
+  coils_[h] = stepped(start, solve_in_chart<5>(rows, eval, kLm).step);
 }
 
 void HeadTracker::refine() {
