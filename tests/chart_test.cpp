@@ -75,35 +75,46 @@ TEST(Chart, CoilStepIsTheIdentityOnThePositionAndTheDirectionsOnTheAxis) {
   EXPECT_TRUE((D.bottomRightCorner<2, 2>().isApprox(Dt)));
 }
 
-// A rigid motion from point correspondences, started 1.2 rad and 5 cm away: the chart's
-// Jacobian makes TinySolver converge to the truth (to the noise: here none).
+// A rigid motion from noisy point correspondences, started 1.2 rad and 5 cm away: with
+// the chart's exact Jacobian TinySolver converges in a few steps to the least-squares pose
+// (the same as from a start at the truth); with the identity for the chart's derivative
+// it needs far more than the bound asserted here.
 TEST(Chart, SolveInChartRecoversAPoseFarFromItsStart) {
   std::mt19937 rng(13);
-  std::vector<Vec3d> p(12);
+  std::vector<Vec3d> p(12), noise(12);
+  std::normal_distribution<double> n01;
   for (auto& q : p) q = random_unit(rng) * 0.1;
+  for (auto& w : noise) w = Vec3d(n01(rng), n01(rng), n01(rng));
   const Pose truth{Vec3d(0.03, -0.01, 0.04), exp_so3(Vec3d(0.3, 0.9, -0.6))};
-  const Pose start{Vec3d::Zero(), Mat3d::Identity()};
   const double sigma = 1e-6;
   const int rows = 3 * static_cast<int>(p.size());
-  Pose x = start;
-  const auto eval = [&](const Vec6d& d, double* r, double* J) {
-    x = pose_plus(start, d);
-    StackedRows<6> stack(rows, r, J);
-    const Mat6d D = J_tangent_step_pose(d);
-    for (const Vec3d& q : p) {
-      const Vec3d y = truth.R * q + truth.position;
-      Eigen::Matrix<double, 3, 6> J_res_tangent;
-      J_res_tangent << Mat3d::Identity(), -hat(Vec3d(x.R * q));
-      stack.add(Vec3d((x.R * q + x.position - y) / sigma), J_res_tangent / sigma, D);
-    }
-    return stack.complete();
+  const auto fit = [&](const Pose& start) {
+    Pose x = start;
+    const auto eval = [&](const Vec6d& d, double* r, double* J) {
+      x = pose_plus(start, d);
+      StackedRows<6> stack(rows, r, J);
+      const Mat6d D = J_tangent_step_pose(d);
+      for (size_t k = 0; k < p.size(); ++k) {
+        const Vec3d& q = p[k];
+        const Vec3d y = truth.R * q + truth.position + sigma * noise[k];
+        Eigen::Matrix<double, 3, 6> J_res_tangent;
+        J_res_tangent << Mat3d::Identity(), -hat(Vec3d(x.R * q));
+        stack.add(Vec3d((x.R * q + x.position - y) / sigma), J_res_tangent / sigma, D);
+      }
+      return stack.complete();
+    };
+    const ChartSolution<6> s = solve_in_chart<6>(rows, eval, LmOptions{50, 1e-12});
+    return std::make_pair(s, pose_plus(start, s.step));
   };
-  const ChartSolution<6> s = solve_in_chart<6>(rows, eval, LmOptions{50, 1e-12});
-  ASSERT_TRUE(s.ok);
-  const Pose got = pose_plus(start, s.step);
-  EXPECT_LT((got.position - truth.position).norm(), 1e-9);
-  EXPECT_LT(log_so3(got.R * truth.R.transpose()).norm(), 1e-9);
-  EXPECT_LT(s.chi2, 1e-6);
+  const auto [far, got] = fit(Pose{Vec3d::Zero(), Mat3d::Identity()});
+  const auto [near, best] = fit(truth);
+  ASSERT_TRUE(far.ok);
+  EXPECT_TRUE(far.converged);
+  EXPECT_LE(far.iterations, 12);
+  EXPECT_LT((got.position - best.position).norm(), 1e-12);
+  EXPECT_LT(log_so3(got.R * best.R.transpose()).norm(), 1e-10);
+  EXPECT_NEAR(far.chi2, near.chi2, 1e-9 * near.chi2);
+  EXPECT_GT(near.chi2, 5.0);  // the noise is there: chi2 ~ 36 - 6
 }
 
 TEST(Chart, TermsThatDoNotMatchTheRowsAnnouncedMakeTheSolutionNotOk) {

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 #include "estimation/chart.h"
 #include "estimation/edge_model.h"
@@ -42,7 +43,7 @@ std::vector<SensorEdge> sensor_edges(const Layout& L, const MeasurementGraph& G,
 double reduction(const Mat6d& A, const Vec6d& b) { return b.dot(A.ldlt().solve(b)); }
 
 // Levenberg–Marquardt on the pose of s alone over `edges` (in the chart at its start);
-// chi2 at the optimum.
+// chi2 at the optimum (NaN when the fit could not be evaluated: no split is then found).
 double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vector<const Edge*>& edges, Pose* out) {
   const Pose start = x.pose[s.value];
   int rows = 0;
@@ -61,7 +62,7 @@ double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vecto
   };
   const ChartSolution<6> sol = solve_in_chart<6>(rows, eval, LmOptions{30, 1e-10});
   *out = pose_plus(start, sol.step);
-  return sol.chi2;
+  return sol.ok ? sol.chi2 : std::numeric_limits<double>::quiet_NaN();
 }
 
 // A candidate split of the sensor's edges into two sets, with its first-order statistic.

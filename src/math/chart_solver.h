@@ -10,10 +10,14 @@
 // Used for the one-sensor and one-coil fits (diagnosis/consistency.cpp,
 // tracking/head_tracker.cpp).
 //
-// Stopping: `max_iterations` (accepted and rejected steps), a step below
-// `step_tolerance` (x (|d| + step_tolerance), in the tangent's units: m and rad), or a
-// change of the cost below 1e-12 of the residual count (whitened residuals: the cost at
-// the minimum is about half of it).
+// Stopping (TinySolver's rules, Ceres 2.1): `max_iterations` trial steps (accepted and
+// rejected), a step below step_tolerance x (|d| + step_tolerance) (relative to the
+// distance travelled: m and rad mixed, so from a start near the optimum it is ~off), or
+// a change of the chi^2 below 1e-12 x the residual count after a trial step (an absolute
+// threshold: for whitened residuals the chi^2 at the minimum is about the residual count,
+// so this is the round-off level). TinySolver's damping grows x2, x4, x8, ... on
+// successive rejections and shrinks by at most 1/3 on an acceptance; a fit that runs out
+// of iterations says so (`converged` false) and keeps its best point.
 //
 // Usage (the residuals stacked term by term; J column-major, rows x K, or null):
 //   const auto eval = [&](const Vec6d& d, double* r, double* J) {
@@ -44,6 +48,7 @@ struct ChartSolution {
   Eigen::Matrix<double, K, 1> step = Eigen::Matrix<double, K, 1>::Zero();  ///< d at the end
   double chi2 = 0;      ///< sum of the squared residuals there
   int iterations = 0;
+  bool converged = false;  ///< stopped by a tolerance, not by max_iterations
   /// Every evaluation succeeded and the cost is finite; otherwise step is zero (the start).
   bool ok = true;
 };
@@ -107,7 +112,8 @@ struct ChartCost {
 
 /// Minimises the sum of the `rows` squared residuals eval(d, r, J) writes, from d = 0.
 /// eval returns false when it cannot evaluate (a programmer's error: the terms did not
-/// match `rows`); the solution is then not ok.
+/// match `rows`, which no step d changes); the solution is then not ok, as when the cost
+/// is not finite.
 template <int K, class Eval>
 ChartSolution<K> solve_in_chart(int rows, Eval eval, const LmOptions& o) {
   ChartSolution<K> s;
@@ -115,12 +121,13 @@ ChartSolution<K> solve_in_chart(int rows, Eval eval, const LmOptions& o) {
   bool failed = false;
   detail::ChartCost<K, Eval> cost{&eval, rows, &failed};
   ceres::TinySolver<detail::ChartCost<K, Eval>> solver;
-  solver.options.max_num_iterations = o.max_iterations;
+  solver.options.max_num_iterations = o.max_iterations + 1;  // it counts from 1
   solver.options.parameter_tolerance = o.step_tolerance;
   solver.options.function_tolerance = 1e-12 * rows;
   solver.options.gradient_tolerance = 1e-14;
   solver.Solve(cost, &s.step);
   s.iterations = solver.summary.iterations;
+  s.converged = solver.summary.status != ceres::TinySolver<detail::ChartCost<K, Eval>>::HIT_MAX_ITERATIONS;
   s.chi2 = 2 * solver.summary.final_cost;
   s.ok = !failed && std::isfinite(s.chi2) && s.step.allFinite();
   if (!s.ok) s.step.setZero();

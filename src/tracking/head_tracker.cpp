@@ -15,7 +15,8 @@ namespace {
 
 constexpr LmOptions kLm{20, 1e-9};  // iterations; relative step tolerance (m and rad)
 /// Windows whose couplings are kept for refine(): past it, the constellation is refined
-/// there and then, and the later windows use it (memory stays bounded).
+/// there and then, and the later windows use it (memory stays bounded: the refit of one
+/// coil holds its stacked Jacobian, 600 windows x ~400 rows x 5, ~10 MB).
 constexpr size_t kRefineWindows = 600;
 constexpr double kMaxPositionStd = 1e-2;  // m: a fit less certain than this is not ok
 
@@ -135,7 +136,8 @@ HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex
                 [&](const EdgeLinearization& lin, const Edge&) { stack.add(lin.residual, lin.J_src_geom, D); });
     return stack.complete();
   };
-  s = stepped(start, solve_in_chart<5>(rows, eval, kLm).step);
+  const ChartSolution<5> sol = solve_in_chart<5>(rows, eval, kLm);
+  s = stepped(start, sol.step);
   Normal<5> n;
   visit_edges(L, x, edges, true, [&](const EdgeLinearization& lin, const Edge& e) { n.add(lin, e, lin.J_src_geom); });
   HeadCoilFit fit;
@@ -143,7 +145,7 @@ HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex
   const Eigen::Matrix<double, 5, 5> C = n.JtJ.ldlt().solve(Eigen::Matrix<double, 5, 5>::Identity());
   fit.position_covariance = C.topLeftCorner<3, 3>();
   fit.goodness = n.goodness();
-  fit.ok = fit.position_covariance.allFinite() && fit.position_covariance.trace() > 0 &&
+  fit.ok = sol.ok && fit.position_covariance.allFinite() && fit.position_covariance.trace() > 0 &&
            std::sqrt(fit.position_covariance.trace()) < kMaxPositionStd;
   return fit;
 }
@@ -163,7 +165,8 @@ HeadMotionFit fit_head_motion(const Layout& L, const NetworkState& x0, const std
                  });
     return stack.complete();
   };
-  const SE3 M = moved(start, c_head, solve_in_chart<6>(rows, eval, kLm).step);
+  const ChartSolution<6> sol = solve_in_chart<6>(rows, eval, kLm);
+  const SE3 M = moved(start, c_head, sol.step);
   Normal<6> n;
   visit_motion(L, coils, of, M, c_head, true, &x,
                [&](const EdgeLinearization& lin, const Edge& e, const Eigen::MatrixXd& Jm) { n.add(lin, e, Jm); });
@@ -172,7 +175,7 @@ HeadMotionFit fit_head_motion(const Layout& L, const NetworkState& x0, const std
   fit.covariance = n.JtJ.ldlt().solve(Mat6d::Identity());
   fit.goodness = n.goodness();
   const double sp = std::sqrt(fit.covariance.topLeftCorner<3, 3>().trace());
-  fit.ok = fit.covariance.allFinite() && sp > 0 && sp < kMaxPositionStd;
+  fit.ok = sol.ok && fit.covariance.allFinite() && sp > 0 && sp < kMaxPositionStd;
   return fit;
 }
 
