@@ -232,10 +232,24 @@ if(OPMLOC_BUILD_TESTS)
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
       Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers
       RunSummary Chart)
+  # The tests of those suites that each take ~0.7 s or more (whole commands with a solve or
+  # a signal): labelled slow, so that `ctest -L fast` stays under 10 s at -j2.
+  set(OPMLOC_SLOW_IN_FAST_SUITES
+      Hardening2.SigtermDuringTheCommandsWriteLeavesNoTemporary
+      Cli.LocalizeTakesALossAndRejectsABadOneNamingTheFlag
+      SpanCheck.ShortSpansAreRefusedOrEverySensorIsWithinItsStd
+      Hardening2.NewSamplesBesideAnOldSidecarAreRefused
+      Hardening2.DemodulateNeverOverwritesTheRecordingsSidecars
+      Hardening2.ALayoutChannelMissingFromTheFileGivesCouplingsLocalizeAccepts
+      Hardening2.AllNaNSamplesGiveNoPairsAndExitTwo
+      Plan.APlayedProgramLocalizesNearItsPrediction)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
-  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}" PROPERTIES LABELS fast)
+  list(JOIN OPMLOC_SLOW_IN_FAST_SUITES ":" _slow_exceptions)
+  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_fast_filter}-${_slow_exceptions}"
+                       PROPERTIES LABELS fast)
   gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-${_fast_filter}" PROPERTIES LABELS slow)
+  gtest_discover_tests(opmloc_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "${_slow_exceptions}" PROPERTIES LABELS slow)
   add_test(NAME Architecture.CoreLayersSeeNoJsonAndNoFlagText
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/tests/check_layers.py ${CMAKE_CURRENT_SOURCE_DIR}/src)
   set_tests_properties(Architecture.CoreLayersSeeNoJsonAndNoFlagText PROPERTIES LABELS fast)

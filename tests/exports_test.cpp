@@ -136,6 +136,25 @@ TEST(Export, FieldTripChanoriAndTraCarryTheCalibration) {
   const std::string d = workdir();
   ExportOptions o{"fieldtrip", d + "/grad.mat"};
   EXPECT_EQ(export_poses(P, &nominal, o).written, std::vector<std::string>{d + "/grad.mat"});
+  // The sensing axes' std is the calibration's (well below the 1 deg prior), and the
+  // command exports the same from the poses file (its reader keeps every calibration key).
+  write_poses(d + "/p.json", P);
+  const std::vector<ExportChannel> again = export_channels(read_poses(d + "/p.json"), &nominal);
+  ASSERT_EQ(again.size(), ch.size());
+  for (size_t i = 0; i < ch.size(); ++i) {
+    const CalibrationEstimate& c = *P.sensors[i / 3].calibration;
+    EXPECT_EQ(ch[i].orientation_std, c.sensing_axis_std[i % 3]);
+    EXPECT_LT(ch[i].orientation_std, 0.2 * kPi / 180);
+    EXPECT_EQ(again[i].orientation_std, ch[i].orientation_std) << i;
+    EXPECT_EQ(again[i].gain_std, ch[i].gain_std) << i;
+    EXPECT_EQ(again[i].gain, ch[i].gain) << i;
+  }
+  const CalibrationEstimate& c0 = *P.sensors[0].calibration;
+  const PosesFile read_back = read_poses(d + "/p.json");
+  const CalibrationEstimate& r0 = *read_back.sensors[0].calibration;
+  EXPECT_EQ(r0.coil_moments.size(), c0.coil_moments.size());
+  EXPECT_EQ(r0.moment_std, c0.moment_std);
+  EXPECT_EQ(r0.coil_axis_std, c0.coil_axis_std);
 }
 
 // The regression of the issue: the export overwrote the recording's _channels.tsv and
@@ -194,6 +213,10 @@ TEST(Export, FilUpdateChannelsKeepsEveryRowAndColumn) {
     EXPECT_EQ(got.rows[r][st], want_status) << r;
     if (s003) {
       EXPECT_EQ(got.rows[r][sd], "opmloc: sensor moved");
+      EXPECT_EQ(got.rows[r][got.column("pos_std_mm")], "n/a");  // no estimate, no std
+      EXPECT_EQ(got.rows[r][got.column("ori_std_deg")], "n/a");
+    } else if (r < 24) {
+      EXPECT_NE(got.rows[r][got.column("pos_std_mm")], "n/a") << r;
     }
   }
   EXPECT_EQ(got.rows.back()[0], "TRIG1");
@@ -321,4 +344,35 @@ TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
   ExportOptions h{"fieldtrip", d + "/g.mat"};
   h.head_frame = true;
   EXPECT_EQ(export_poses(P, &nominal, h).written.size(), 1u);
+}
+
+// Through the command (which guards its inputs): exporting again into the same ROOT
+// replaces the earlier export's files, with and without --update-channels; an export
+// refused on one of its files writes none.
+TEST(Export, FilExportAgainIntoTheSameRootReplacesItsOwnFilesAndARefusalWritesNothing) {
+  const std::string d = workdir();
+  Layout nominal = helmet_preset("adult16"), truth = perturb_layout(nominal, 0.002, 2 * kPi / 180, 5);
+  add_head_coils(&nominal, &truth, 4, 0.005, 6);
+  CouplingSimOptions so;
+  so.noise_density = 100e-15;
+  so.seed = 8;
+  const PosesFile P = localize(nominal, simulate_couplings(truth, so), LocalizeOptions{});
+  ASSERT_TRUE(P.device_to_head.has_value());
+  write_poses(d + "/p.json", P);
+  write_layout(d + "/n.json", nominal);
+  const std::string cmd = "export --poses " + d + "/p.json --layout " + d + "/n.json --format fil --output " + d;
+  std::string err;
+  for (const char* extra : {"", "", " --update-channels", " --update-channels"})
+    ASSERT_EQ(run_cli(cmd + "/r_positions.tsv" + extra, &err), 0) << extra << ": " << err;
+  EXPECT_TRUE(exists(d + "/r_coordsystem.json"));
+  const std::string positions = slurp(d + "/r_positions.tsv"), channels = slurp(d + "/r_channels.tsv");
+  // Another root whose positions sidecar cannot be written (a directory): refused before
+  // the first write, so neither its positions nor its channels table appear.
+  std::filesystem::create_directories(d + "/s_positions.json");
+  EXPECT_EQ(run_cli(cmd + "/s_positions.tsv --update-channels", &err), 2);
+  EXPECT_NE(err.find("s_positions.json: is a directory"), std::string::npos) << err;
+  EXPECT_FALSE(exists(d + "/s_positions.tsv"));
+  EXPECT_FALSE(exists(d + "/s_channels.tsv"));
+  EXPECT_EQ(slurp(d + "/r_positions.tsv"), positions);
+  EXPECT_EQ(slurp(d + "/r_channels.tsv"), channels);
 }

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 
 #include "acquisition/coupling_simulator.h"
@@ -192,6 +193,32 @@ TEST(Cli, MissingFileGivesOneLineAndNonZeroExit) {
   const int rc = run_cli("couplings --layout /nonexistent/L.json --output " + testing::TempDir() + "/c_missing.json", &err);
   EXPECT_EQ(rc, 2);
   EXPECT_EQ(err, "opmloc: /nonexistent/L.json: cannot open file for reading\n");
+}
+
+// An option given with a value the command cannot use is refused by name, never replaced
+// by the default (simulate --motion once took --duration -5 as "unset": 10 s); a file
+// output that cannot be written is refused before the work, not after it.
+TEST(Cli, OptionValuesAreRefusedByNameNeverReplacedByADefault) {
+  const std::string d = testing::TempDir();
+  write_layout(d + "/cli_mini.json", helmet_preset("adult16"));
+  std::string err;
+  for (const char* dur : {"-5", "0", "-0.001"}) {
+    EXPECT_EQ(run_cli("simulate --layout " + d + "/cli_mini.json --motion slip --duration " + dur + " --output " + d +
+                          "/cli_rec_bad",
+                      &err),
+              2)
+        << dur;
+    EXPECT_NE(err.find("--duration: with --motion, expected a positive duration"), std::string::npos) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(d + "/cli_rec_bad"));
+  EXPECT_EQ(run_cli("plan --layout " + d + "/cli_mini.json --output " + d + "/no_such_dir/plan.json", &err), 2);
+  EXPECT_NE(err.find("no_such_dir/plan.json: cannot write in"), std::string::npos) << err;
+  EXPECT_EQ(err.find("planning"), std::string::npos) << err;  // refused before the search
+  EXPECT_EQ(run_cli("plan --layout " + d + "/cli_mini.json --output " + d + "/p.json --waveforms " + d + "/cli_mini.json",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--waveforms: "), std::string::npos) << err;
 }
 
 // A new FIF file (a FIL recording cleaned): what the reader gets back is what was written

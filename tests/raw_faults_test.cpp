@@ -4,6 +4,8 @@
 // axes kept and nothing named on clean recordings.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <cmath>
 #include <cstdio>
 #include <set>
@@ -156,6 +158,34 @@ TEST(ChannelHealth, RunsFindFlatTopsAndDropouts) {
   EXPECT_EQ(r.topped, 4);
   ASSERT_EQ(r.flat_runs.size(), 1u);
   EXPECT_EQ(r.flat, 30);
+}
+
+// A dropout within a span is left out and counted; the same samples outside every span
+// (e.g. the baseline before the trigger, which no fit uses) are not reported.
+TEST(ChannelHealth, DropoutsOutsideTheSchedulesSpansAreNotCounted) {
+  const Helmet h = helmet("adult16", 21);
+  SimulatedRecording rec = record(h, 31, {});
+  const size_t C = rec.info.channels.size();
+  const Span first = rec.info.schedule.front();
+  const long a = first.start + 10, b = a + 300;
+  ASSERT_LT(b, first.stop);
+  size_t c = 0;  // a receiver of the span (the emitter's own channels are blind while it emits)
+  while (c < C && rec.info.channels[c].sensor == first.source) ++c;
+  ASSERT_LT(c, C);
+  for (long n = a; n < b; ++n) rec.samples[n * C + c] = rec.samples[a * C + c];
+  const auto dropout_warning = [](const ChannelHealth& H) {
+    for (const auto& w : H.warnings)
+      if (w.find("dropouts") != std::string::npos) return w;
+    return std::string();
+  };
+  const std::string inside = dropout_warning(check_channel_health(rec.info, rec.samples, &h.nominal));
+  EXPECT_EQ(inside.rfind("300 samples in runs of identical samples", 0), 0u) << inside;
+  RecordingInfo outside = rec.info;  // no span over [a, b) any more
+  outside.schedule.erase(std::remove_if(outside.schedule.begin(), outside.schedule.end(),
+                                        [&](const Span& s) { return s.start < b && s.stop > a; }),
+                         outside.schedule.end());
+  ASSERT_LT(outside.schedule.size(), rec.info.schedule.size());
+  EXPECT_EQ(dropout_warning(check_channel_health(outside, rec.samples, &h.nominal)), "");
 }
 
 // With --calibrate full a reversed coil fits as a 180 degree turn of that coil; the turn

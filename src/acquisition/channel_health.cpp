@@ -184,9 +184,19 @@ Diagnostic channel_diagnostic(const RecChannel& ch, FaultKind kind, double stati
   return d;
 }
 
-// The decisions for one channel: dead, dropouts, flat tops.
+// Samples of [a, b) inside the intervals (sorted, disjoint).
+long overlap(const std::vector<std::pair<long, long>>& in, long a, long b) {
+  long n = 0;
+  for (const auto& [u, v] : in) n += std::max(0L, std::min(b, v) - std::max(a, u));
+  return n;
+}
+
+// The decisions for one channel: dead, dropouts, flat tops. `used`: the samples the
+// schedule's spans cover (a dropout outside them, e.g. before the trigger, costs nothing
+// and is not counted; empty: all).
 void judge_channel(const RecordingInfo& info, const Layout* L, int c, const ChannelRuns& r,
-                   const ChannelHealthOptions& o, ChannelHealth* h, long* dropouts) {
+                   const ChannelHealthOptions& o, const std::vector<std::pair<long, long>>& used, ChannelHealth* h,
+                   long* dropouts) {
   const RecChannel& ch = info.channels[c];
   const long seen = r.readable + r.unreadable;
   if (seen == 0) return;
@@ -204,7 +214,7 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
     return;
   }
   for (const auto& [a, b, v] : r.flat_runs) h->exclude.push_back({c, a, b, SampleFlagKind::kDead});
-  *dropouts += r.flat;
+  for (const auto& [a, b, v] : r.flat_runs) *dropouts += used.empty() ? b - a : overlap(used, a, b);
   if (r.topped < o.min_clipped) return;
   for (const auto& [a, b, v] : r.tops)
     h->exclude.push_back({c, std::max(0L, a - o.margin), std::min(info.samples, b + o.margin), SampleFlagKind::kSaturated});
@@ -236,9 +246,14 @@ ChannelHealth check_channel_health(const RecordingInfo& info, const std::vector<
   long dropouts = 0;
   for (int c = 0; c < C; ++c) blind[c] = merged_intervals(std::move(blind[c]));
   std::vector<ChannelRuns> runs = all_channel_runs(y, info.samples, C, blind, o);
-  for (int c = 0; c < C; ++c) judge_channel(info, L, c, std::move(runs[c]), o, &h, &dropouts);
+  std::vector<std::pair<long, long>> used;
+  for (const Span& sp : info.schedule) used.push_back({sp.start, sp.stop});
+  used = merged_intervals(std::move(used));
+  for (int c = 0; c < C; ++c) judge_channel(info, L, c, std::move(runs[c]), o, used, &h, &dropouts);
   if (dropouts > 0)
-    h.warnings.push_back(strformat("%ld samples in runs of identical samples (dropouts) left out", dropouts));
+    h.warnings.push_back(strformat("%ld samples in runs of identical samples (dropouts) within the schedule's spans "
+                                   "left out",
+                                   dropouts));
   return h;
 }
 

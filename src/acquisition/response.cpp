@@ -368,9 +368,10 @@ void summarise(const PhaseData& d, bool one_frequency, int detected, int bad, Re
     std::vector<double> stds;
     for (const auto& [id, rr] : out->receivers) stds.push_back(rr.delay_std);
     std::nth_element(stds.begin(), stds.begin() + stds.size() / 2, stds.end());
+    const double delay_ms = std::abs(out->common_delay) < 5e-7 ? 0.0 : 1e3 * out->common_delay;  // never "-0.000"
     out->summary = strformat("delay %.3f ms (median std per receiver %.2g ms), low-pass detected on %d of %zu "
                              "receivers, %zu drive frequencies",
-                             1e3 * out->common_delay, 1e3 * stds[stds.size() / 2], detected, d.ids.size(), d.all_f.size());
+                             delay_ms, 1e3 * stds[stds.size() / 2], detected, d.ids.size(), d.all_f.size());
   }
   warn_undetected(d, out);
   if (bad > 0) {

@@ -1,5 +1,6 @@
 // `opmloc simulate`, `opmloc demodulate` and `opmloc schedule`: recordings in, couplings out.
 #include <optional>
+#include <set>
 #include <sstream>
 
 #include "acquisition/demodulator.h"
@@ -9,6 +10,7 @@
 #include "acquisition/schedule.h"
 #include "cli/commands.h"
 #include "io/couplings_check.h"
+#include "io/file_util.h"
 #include "math/stage_timer.h"
 
 namespace opmloc::cli {
@@ -77,15 +79,18 @@ Command register_simulate(CLI::App& app) {
   c->add_option("--motion", o->motion, "move the sensors: nod, shake or drift (rigid head motion + small flex), or slip (the head "
                 "inside a still helmet); writes DIR/truth_track.tsv (and DIR/truth_head.pos with nasion, lpa and rpa "
                 "head coils). With fixed sources or head coils in the layout, they emit continuously");
-  c->add_option("--duration", o->sim.duration, "s, total duration (default with --motion: 10)");
+  CLI::Option* duration = c->add_option("--duration", o->sim.duration, "s, total duration (default with --motion: 10)");
   c->add_option("--brain-field", o->sim.brain_field, "T: add a brain-like source (a dipole inside the helmet at 6 and "
                 "11 Hz) of this field amplitude at 7 cm (default 0: none)");
   c->add_flag("--without-drives", o->without_drives, "render the same recording (same seed: noise, ambient, brain) "
               "without any drive: the reference to measure `opmloc clean` against");
   c->add_flag("--allow-short-spans", o->sim.allow_short_spans, "record spans too short for their carriers (refused "
               "by default; `demodulate` refuses them), as a recording made by another tool may hold them");
-  return {c, [o] {
+  return {c, [o, duration] {
             check_output(o->output, {o->layout, o->schedule});
+            if (!o->motion.empty() && duration->count() > 0 && !(o->sim.duration > 0))
+              throw InputError("--duration: with --motion, expected a positive duration in s, got " +
+                               format_number(o->sim.duration, "%g"));
             const Layout L = read_layout_within_limits(o->layout);
             RecordingSimOptions s = protocol_of(o->sim, o->protocol, o->ambient, o->order, o->band);
             if (!o->schedule.empty()) {
@@ -102,7 +107,7 @@ Command register_simulate(CLI::App& app) {
               motion.kind = motion_kind_from_string(o->motion);
               motion.seed = s.seed;
               validate_motion(motion);
-              if (!(s.duration > 0)) s.duration = 10.0;
+              if (duration->count() == 0) s.duration = 10.0;
               s.layout_at = [&](double t) { return moved_layout(L, motion, t); };
               s.continuous_fixed_sources = L.num_sources() > 0 || L.num_head_coils() > 0;
             }
@@ -114,8 +119,10 @@ Command register_simulate(CLI::App& app) {
               const auto head = truth_head_positions(L, motion, R.acquisition_time, 0.01);
               if (!head.empty()) write_head_pos(o->output + "/truth_head.pos", head);
             }
-            info("%s: %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
-                 to_string(s.protocol), R.info.schedule.size(), R.info.channels.size(), R.info.samples,
+            std::set<std::string> sources;
+            for (const Span& sp : R.info.schedule) sources.insert(sp.source);
+            info("%s: %zu spans of %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
+                 to_string(s.protocol), R.info.schedule.size(), sources.size(), R.info.channels.size(), R.info.samples,
                  R.info.sample_rate, R.acquisition_time, o->output.c_str());
             return 0;
           }};
@@ -150,7 +157,7 @@ Command register_demodulate(CLI::App& app) {
               "carry mm errors their sigmas do not show), with a warning");
   c->add_option("--jobs", o->demod.jobs, "threads over spans and pairs (default: OPMLOC_JOBS, else 2)")->check(CLI::Range(1, 256));
   return {c, [o] {
-            check_output(o->output, {o->input, o->layout, o->schedule});
+            check_output_file(o->output, {o->input, o->layout, o->schedule});
             RawInputOptions ri;
             ri.layout = o->layout;
             ri.schedule = o->schedule;

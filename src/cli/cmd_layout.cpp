@@ -48,7 +48,7 @@ Command register_layout(CLI::App& app) {
               set_tolerances(&truth, t);
             }
             add_head_coils(&nominal, &truth, o->head_coils, o->head_guess_mm * 1e-3, o->seed);
-            if (!o->truth.empty()) check_output(o->truth, {o->output});
+            if (!o->truth.empty()) check_output(o->truth, {o->output}, "--truth");
             write_layout_checked(o->output, nominal);
             if (!o->truth.empty()) write_layout_checked(o->truth, truth);
             info("wrote %d sensors to %s\n", nominal.num_sensors(), o->output.c_str());

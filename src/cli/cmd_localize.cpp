@@ -18,10 +18,16 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
        S.time_s.value_or(0.0), output.c_str());
   for (const auto& w : S.warnings) info("warning: %s\n", w.c_str());
   for (const auto& d : P.diagnostics) {
+    // The poses file has every id; the terminal line names a few of a long list.
+    constexpr size_t kNamed = 6;
     std::string who;
-    for (const auto& s : d.sensors) who += (who.empty() ? "" : ",") + s;
-    info("fault: %s %s%s%s%s: %s\n", d.kind_name().c_str(), who.c_str(), d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "",
-         d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "", d.repaired ? " (repaired)" : "", d.evidence.c_str());
+    for (size_t k = 0; k < d.sensors.size() && k < kNamed; ++k) who += (k ? "," : "") + d.sensors[k];
+    if (d.sensors.size() > kNamed) who += ",... (" + std::to_string(d.sensors.size()) + " sensors)";
+    // Repeats (a program that returns to a source) are combined as they should be: a note.
+    const char* label = d.kind == FaultKind::kRepeatedMeasurements ? "note" : "fault";
+    info("%s: %s %s%s%s%s: %s\n", label, d.kind_name().c_str(), who.c_str(),
+         d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "", d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "",
+         d.repaired ? " (repaired)" : "", d.evidence.c_str());
   }
   if (S.model_mismatch()) {
     std::string worst;
@@ -72,8 +78,9 @@ Command register_localize(CLI::App& app) {
                 "student:NU (multivariate Student-t, e.g. student:4) or cauchy:C; K and C in sigma units")->capture_default_str();
   c->add_option("--max-iterations", o->lo.max_iterations, "Levenberg-Marquardt iterations")->capture_default_str();
   return {c, [o] {
-            check_output(o->output, {o->layout, o->couplings});
-            if (!o->write_layout.empty()) check_output(o->write_layout, {o->layout, o->couplings, o->output});
+            check_output_file(o->output, {o->layout, o->couplings});
+            if (!o->write_layout.empty())
+              check_output_file(o->write_layout, {o->layout, o->couplings, o->output}, "--write-layout");
             const Layout L = read_layout_within_limits(o->layout);
             const CouplingSet C = [&] { StageTimer t("cli: read couplings"); return read_couplings(o->couplings, L); }();
             LocalizeOptions lo = o->lo;
@@ -113,7 +120,7 @@ Command register_crb(CLI::App& app) {
   c->add_option("--scale-reference", o->scale, "ID (a sensor whose model is exact) or ID1,ID2=DIST (m)");
   c->add_option("--output", o->output, "also write the bound as an opmloc.poses/1 file");
   return {c, [o] {
-            if (!o->output.empty()) check_output(o->output, {o->layout});
+            if (!o->output.empty()) check_output_file(o->output, {o->layout});
             const Layout L = read_layout_within_limits(o->layout);
             CrbOptions co = o->crb;
             co.calibration = calibration_level(o->calibrate, "--calibrate");

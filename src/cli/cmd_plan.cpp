@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "cli/commands.h"
+#include "io/file_util.h"
 #include "physics/scalar.h"
 #include "planning/plan.h"
 
@@ -11,11 +12,13 @@ namespace opmloc::cli {
 
 namespace {
 
-void print_summary(const PlanResult& r, const PlanOptions& o, const std::string& output) {
+void print_summary(const Layout& L, const PlanResult& r, const PlanOptions& o, const std::string& output) {
   const PlanCandidate& c = r.chosen;
-  info("plan: %d of %d emitters (%d coils each) in %d groups, carriers %.3g Hz apart, drives down to %.2f x nominal\n",
-       c.emitters, static_cast<int>(std::lround(2 * r.sequential_duration)), c.coils, c.groups, r.carrier_spacing,
-       r.min_amplitude);
+  const int others = L.num_sources() + L.num_head_coils();
+  const std::string with = others > 0 ? strformat(", with the %d fixed sources and head coils in every group,", others) : "";
+  info("plan: %d of %d sensors emit (%d coils each)%s in %d groups, carriers %.3g Hz apart, drives down to %.2f x "
+       "nominal\n",
+       c.emitters, L.num_sensors(), c.coils, with.c_str(), c.groups, r.carrier_spacing, r.min_amplitude);
   info("predicted: position %.1f um RMS (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
        c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / kPi, o.target_axis * 180 / kPi,
        c.targets_met ? "targets met" : "targets NOT met");
@@ -71,8 +74,8 @@ Command register_plan(CLI::App& app) {
   c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
   c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
   return {c, [o, range] {
-            check_output(o->output, {o->layout});
-            if (!o->waveforms.empty()) check_output(o->waveforms, {o->layout});
+            check_output_file(o->output, {o->layout});
+            if (!o->waveforms.empty()) check_output(o->waveforms, {o->layout, o->output}, "--waveforms");
             const Layout L = read_layout_within_limits(o->layout);
             PlanOptions p = o->plan;
             if (range->count() == 0 && !L.sensors().empty() && L.sensors().front().model.linear_range)
@@ -86,11 +89,12 @@ Command register_plan(CLI::App& app) {
             parse_range(o->band, "--band", &p.band_lo, &p.band_hi);
             parse_range(o->carriers, "--carriers", &p.carrier_lo, &p.carrier_hi);
             p.log = [](const std::string& line) { info("%s\n", line.c_str()); };
+            p.validate();  // before the first line of the search
             info("planning %d sensors (bound of each candidate program, fastest first):\n", L.num_sensors());
             const PlanResult r = plan_drives(L, p);
             write_schedule_checked(o->output, r.schedule, L);
             if (!o->waveforms.empty()) write_waveforms(o->waveforms, r.schedule, o->waveform_rate);
-            print_summary(r, p, o->output);
+            print_summary(L, r, p, o->output);
             return 0;
           }};
 }

@@ -32,8 +32,8 @@ Command register_track(CLI::App& app) {
       ->check(CLI::Range(1, 256));
   c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
   return {c, [o] {
-            check_output(o->output, {o->layout, o->recording});
-            if (!o->head_pos.empty()) check_output(o->head_pos, {o->layout, o->recording, o->output});
+            check_output_file(o->output, {o->layout, o->recording});
+            if (!o->head_pos.empty()) check_output_file(o->head_pos, {o->layout, o->recording, o->output}, "--head-pos");
             const Layout L = read_layout_within_limits(o->layout);
             std::vector<double> samples;
             RawInputOptions ri;

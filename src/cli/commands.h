@@ -37,8 +37,14 @@ void progress(const std::string& stage, double fraction);
 /// Informational line on stderr (muted by --quiet).
 void info(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
 
-/// Throws InputError when the output is one of the inputs (or inside an input directory).
-void check_output(const std::string& output, const std::vector<std::string>& inputs);
+/// Throws InputError when the output is one of the inputs (or inside an input directory);
+/// `flag` names the option in the message.
+void check_output(const std::string& output, const std::vector<std::string>& inputs,
+                  const std::string& flag = "--output");
+/// check_output, and for a file: refused at once when it could not be written (a
+/// directory, a directory that does not exist), before a long computation.
+void check_output_file(const std::string& output, const std::vector<std::string>& inputs,
+                       const std::string& flag = "--output");
 
 /// Largest array the commands take (pairs grow as its square: 10^4 sensors are 10^8
 /// pairs at most); a larger layout is refused at once with that reason.

@@ -20,6 +20,8 @@
 #include <iostream>
 #include <new>
 #include <regex>
+#include <sstream>
+#include <iterator>
 #include <string>
 #include <thread>
 
@@ -55,8 +57,33 @@ void info(const char* fmt, ...) {
   va_end(ap);
 }
 
-void check_output(const std::string& output, const std::vector<std::string>& inputs) {
-  refuse_overwriting_inputs(output, inputs, "--output");
+// CLI11's "The following arguments were not expected: b a" lists them last first: in the
+// order they were typed.
+static std::string extras_in_order(const std::string& message, int argc, char** argv) {
+  const std::string lead = "not expected: ";
+  const size_t at = message.find(lead);
+  if (at == std::string::npos) return message;
+  std::istringstream words(message.substr(at + lead.size()));
+  std::vector<std::string> extras{std::istream_iterator<std::string>(words), std::istream_iterator<std::string>()};
+  const auto position = [&](const std::string& w) {
+    for (int k = 1; k < argc; ++k)
+      if (w == argv[k]) return k;
+    return argc;
+  };
+  std::stable_sort(extras.begin(), extras.end(),
+                   [&](const std::string& a, const std::string& b) { return position(a) < position(b); });
+  std::string out = message.substr(0, at + lead.size());
+  for (size_t k = 0; k < extras.size(); ++k) out += (k ? " " : "") + extras[k];
+  return out;
+}
+
+void check_output(const std::string& output, const std::vector<std::string>& inputs, const std::string& flag) {
+  refuse_overwriting_inputs(output, inputs, flag);
+}
+
+void check_output_file(const std::string& output, const std::vector<std::string>& inputs, const std::string& flag) {
+  check_output(output, inputs, flag);
+  refuse_unwritable(output);
 }
 
 Layout read_layout_within_limits(const std::string& path) {
@@ -260,7 +287,7 @@ int main(int argc, char** argv) {
   remove_temporaries_on_signals();   // SIGINT/SIGTERM leave no temporary behind
   CLI::App app{
       "opmloc — localize every sensor of a wearable OPM array with the sensors' own coils "
-      "(EP 3343240).\nAll quantities in SI units (m, T, A, A m^2, s, rad). Every command has --help."};
+      "(EP 3343240).\nFiles and APIs are in SI units (m, T, A, A m^2, s, rad); a few options take the unit their name says\n(--delay-ms, --target-position-um, --target-axis-deg, ...). Every command has --help."};
   app.require_subcommand(1);
   app.fallthrough();  // --quiet may follow the subcommand
   app.add_flag("--quiet,-q", g_quiet, "no progress or informational messages on stderr");
@@ -288,6 +315,8 @@ int main(int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
+  } catch (const CLI::ExtrasError& e) {
+    return fail("command line: " + extras_in_order(e.what(), argc, argv) + " (see --help)");
   } catch (const CLI::ParseError& e) {
     return fail(std::string("command line: ") + e.what() + " (see --help)");
   }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
@@ -16,6 +17,10 @@
 #include "io/tsv_table.h"
 
 namespace opmloc {
+
+namespace {
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+}  // namespace
 
 namespace {
 
@@ -89,8 +94,9 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
       c.good = e.ok();
       c.sensor = e.id;
       c.status = e.status_string();
-      c.position_std = std::sqrt(std::max(0.0, e.covariance.block<3, 3>(0, 0).trace() / 3));
-      c.orientation_std = std::sqrt(std::max(0.0, e.covariance.block<3, 3>(3, 3).trace() / 3));
+      // A sensor that is not ok has no estimate, so no std (NaN; "n/a" in the tables).
+      c.position_std = e.ok() ? std::sqrt(std::max(0.0, e.covariance.block<3, 3>(0, 0).trace() / 3)) : kNaN;
+      c.orientation_std = e.ok() ? std::sqrt(std::max(0.0, e.covariance.block<3, 3>(3, 3).trace() / 3)) : kNaN;
       const std::vector<double>& lg = known ? layout->sensor(si).gains : std::vector<double>{};
       fill_sensing(&c, e, p, axes[k], k < lg.size() ? lg[k] : 1.0, k, key);
       out.push_back(c);
@@ -230,8 +236,8 @@ void update_channels_table(TsvTable* t, const std::vector<ExportChannel>& ch) {
   for (size_t r = 0; r < t->rows.size(); ++r) row_of.emplace(t->rows[r][name], r);
   for (const auto& c : ch) {
     std::vector<std::string>& row = t->rows[row_of.at(c.name)];
-    row[ps] = format_number(c.position_std * 1e3, "%.6f");
-    row[os] = format_number(c.orientation_std * 180 / kPi, "%.6f");
+    row[ps] = std::isfinite(c.position_std) ? format_number(c.position_std * 1e3, "%.6f") : "n/a";
+    row[os] = std::isfinite(c.orientation_std) ? format_number(c.orientation_std * 180 / kPi, "%.6f") : "n/a";
     row[g] = format_number(c.gain, "%.8f");
     if (!c.good) {
       row[st] = "bad";
@@ -274,12 +280,16 @@ ExportResult export_fil(const PosesFile& poses, const std::vector<ExportChannel>
   if (is_file(f.coordsystem) && !own_cs)
     throw InputError(f.coordsystem + ": exists and opmloc did not write it (the recording's own); an export never "
                      "rewrites it: move it or export elsewhere");
+  if (own_cs) release_input(f.coordsystem);  // read above to tell whose it is; an earlier export's, replaced
+  if (o.update_channels) release_input(f.channels);  // read above, replaced at the user's request
+  for (const std::string* out : {&f.positions, &f.sidecar, &f.coordsystem})
+    refuse_unwritable(*out);
+  if (o.update_channels) refuse_unwritable(f.channels);
   write_text_file(f.positions, positions_table(ch));
   write_json_file(f.sidecar, positions_sidecar(poses));
   res.written = {f.positions, f.sidecar};
   if (o.update_channels) {
-    update_channels_table(&table, ch);
-    release_input(f.channels);  // read above, replaced at the user's request (every row and column kept)
+    update_channels_table(&table, ch);  // every row and column kept
     write_text_file(f.channels, table.str());
     res.written.push_back(f.channels);
   } else if (beside) {

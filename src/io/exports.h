@@ -23,7 +23,8 @@
 // Channel names: the layout's `channels` (the vendor's names), else "<sensor id>-X|Y|Z"
 // (axes along the sensor's x, y, z; "-A<k>" otherwise). Every sensor is exported: one
 // that is not "ok" keeps the pose it has (its nominal one when it has none) and is marked
-// bad, never dropped silently.
+// bad, never dropped silently; its pos_std / ori_std are NaN (MAT) or "n/a" (TSV): it has
+// no estimate.
 #pragma once
 
 #include <string>
@@ -41,8 +42,8 @@ struct ExportChannel {
   bool good = true;
   std::string sensor;           ///< the sensor's id
   std::string status;           ///< the sensor's status
-  double position_std = 0;      ///< m (RMS over x, y, z)
-  double orientation_std = 0;   ///< rad (the sensing axis's when calibrated, else the pose's)
+  double position_std = 0;      ///< m (RMS over x, y, z); NaN for a sensor not ok (no estimate)
+  double orientation_std = 0;   ///< rad (the sensing axis's when calibrated, else the pose's); NaN when not ok
   double gain = 1;              ///< calibrated gain (the layout's, else 1, when not estimated)
   double gain_std = 0;          ///< relative (0 when not estimated)
 };

@@ -225,17 +225,48 @@ void remove_temporaries_on_signals() {
 
 void write_text_file(const std::string& path, const std::string& content) { write_file_parts(path, {content}); }
 
-void write_file_parts(const std::string& path, const std::vector<std::string_view>& parts) {
+namespace {
+// Where a write of `path` goes, after the checks every write makes first: a name, not a
+// directory, not an input of the command.
+struct WriteTarget {
+  std::string target;  ///< links followed
+  bool in_place = false, exists = false;
+  struct stat st {};
+  std::filesystem::path dir() const {
+    const std::filesystem::path t(target);
+    return t.has_parent_path() ? t.parent_path() : std::filesystem::path(".");
+  }
+  bool special() const { return exists && (in_place || !S_ISREG(st.st_mode)); }
+};
+
+WriteTarget write_target(const std::string& path) {
   if (path.empty()) throw InputError("output: empty file name");
-  bool in_place = false;
-  const std::string target = follow_links(path, &in_place);
-  struct stat st;
-  const bool exists = ::stat(target.c_str(), &st) == 0;
-  if (exists && S_ISDIR(st.st_mode)) throw InputError(path + ": is a directory, not a file");
-  if (exists && is_input(st)) throw InputError(path + ": is also an input of this command; refusing to overwrite it");
-  if (exists && (in_place || !S_ISREG(st.st_mode))) return write_in_place(target, st, parts);
-  const std::filesystem::path t(target);
-  const std::filesystem::path dir = t.has_parent_path() ? t.parent_path() : std::filesystem::path(".");
+  WriteTarget w;
+  w.target = follow_links(path, &w.in_place);
+  w.exists = ::stat(w.target.c_str(), &w.st) == 0;
+  if (w.exists && S_ISDIR(w.st.st_mode)) throw InputError(path + ": is a directory, not a file");
+  if (w.exists && is_input(w.st)) throw InputError(path + ": is also an input of this command; refusing to overwrite it");
+  return w;
+}
+}  // namespace
+
+void refuse_unwritable(const std::string& path) {
+  const WriteTarget w = write_target(path);
+  if (w.special()) return;
+  const std::filesystem::path dir = w.dir();
+  struct stat ds;
+  if (::stat(dir.c_str(), &ds) != 0 || !S_ISDIR(ds.st_mode))
+    throw InputError(path + ": cannot write in " + dir.string() + ": no such directory");
+  if (::access(dir.c_str(), W_OK) != 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
+}
+
+void write_file_parts(const std::string& path, const std::vector<std::string_view>& parts) {
+  const WriteTarget w = write_target(path);
+  const std::string& target = w.target;
+  const struct stat& st = w.st;
+  const bool exists = w.exists;
+  if (w.special()) return write_in_place(target, st, parts);
+  const std::filesystem::path dir = w.dir();
   std::string tmp;
   // Created and registered under the cleanup's mutex: a signal in between would otherwise
   // leave a temporary the cleanup does not know.

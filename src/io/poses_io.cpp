@@ -128,10 +128,19 @@ PoseEstimate parse_sensor(const JsonCursor& s) {
     CalibrationEstimate cal;
     cal.gains = c.at("gains").numbers();
     if (c.has("gain_std")) cal.gain_std = c.at("gain_std").numbers();
-    if (c.has("sensing_axes")) {
-      const JsonCursor a = c.at("sensing_axes");
-      for (size_t k = 0; k < a.array_size(); ++k) cal.sensing_axes.push_back(a.at(k).vec3());
-    }
+    const auto vectors = [&](const char* key, std::vector<Vec3d>* out) {
+      if (!c.has(key)) return;
+      const JsonCursor a = c.at(key);
+      for (size_t k = 0; k < a.array_size(); ++k) out->push_back(a.at(k).vec3());
+    };
+    const auto numbers = [&](const char* key, std::vector<double>* out) {
+      if (c.has(key)) *out = c.at(key).numbers();
+    };
+    vectors("sensing_axes", &cal.sensing_axes);
+    numbers("sensing_axis_std", &cal.sensing_axis_std);
+    vectors("coil_moments", &cal.coil_moments);
+    numbers("moment_std", &cal.moment_std);
+    numbers("coil_axis_std", &cal.coil_axis_std);
     e.calibration = cal;
   }
   return e;
