@@ -348,7 +348,9 @@ TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
 
 // Through the command (which guards its inputs): exporting again into the same ROOT
 // replaces the earlier export's files, with and without --update-channels; an export
-// refused on one of its files writes none.
+// refused on one of its files writes none (a recording's _channels.tsv stays
+// byte-identical); a file given as an input is never replaced, even one an earlier export
+// could have written.
 TEST(Export, FilExportAgainIntoTheSameRootReplacesItsOwnFilesAndARefusalWritesNothing) {
   const std::string d = workdir();
   Layout nominal = helmet_preset("adult16"), truth = perturb_layout(nominal, 0.002, 2 * kPi / 180, 5);
@@ -356,23 +358,47 @@ TEST(Export, FilExportAgainIntoTheSameRootReplacesItsOwnFilesAndARefusalWritesNo
   CouplingSimOptions so;
   so.noise_density = 100e-15;
   so.seed = 8;
-  const PosesFile P = localize(nominal, simulate_couplings(truth, so), LocalizeOptions{});
+  PosesFile P = localize(nominal, simulate_couplings(truth, so), LocalizeOptions{});
   ASSERT_TRUE(P.device_to_head.has_value());
   write_poses(d + "/p.json", P);
+  P.sensors[0].pose.position.x() += 1e-3;  // a second localization, 1 mm apart
+  P.head_coils[0].position.x() += 1e-3;
+  write_poses(d + "/q.json", P);
   write_layout(d + "/n.json", nominal);
-  const std::string cmd = "export --poses " + d + "/p.json --layout " + d + "/n.json --format fil --output " + d;
+  const auto cmd = [&](const std::string& poses, const std::string& layout) {
+    return "export --poses " + d + "/" + poses + " --layout " + layout + " --format fil --output " + d;
+  };
   std::string err;
-  for (const char* extra : {"", "", " --update-channels", " --update-channels"})
-    ASSERT_EQ(run_cli(cmd + "/r_positions.tsv" + extra, &err), 0) << extra << ": " << err;
-  EXPECT_TRUE(exists(d + "/r_coordsystem.json"));
-  const std::string positions = slurp(d + "/r_positions.tsv"), channels = slurp(d + "/r_channels.tsv");
-  // Another root whose positions sidecar cannot be written (a directory): refused before
-  // the first write, so neither its positions nor its channels table appear.
-  std::filesystem::create_directories(d + "/s_positions.json");
-  EXPECT_EQ(run_cli(cmd + "/s_positions.tsv --update-channels", &err), 2);
-  EXPECT_NE(err.find("s_positions.json: is a directory"), std::string::npos) << err;
-  EXPECT_FALSE(exists(d + "/s_positions.tsv"));
-  EXPECT_FALSE(exists(d + "/s_channels.tsv"));
-  EXPECT_EQ(slurp(d + "/r_positions.tsv"), positions);
-  EXPECT_EQ(slurp(d + "/r_channels.tsv"), channels);
+  std::vector<std::string> positions, systems;
+  for (const char* run : {"p", "q", "p --update-channels", "q --update-channels"}) {
+    const std::string r(run), poses = r.substr(0, 1) + ".json", extra = r.substr(1);
+    ASSERT_EQ(run_cli(cmd(poses, d + "/n.json") + "/r_positions.tsv" + extra, &err), 0) << run << ": " << err;
+    positions.push_back(slurp(d + "/r_positions.tsv"));
+    systems.push_back(slurp(d + "/r_coordsystem.json"));
+  }
+  EXPECT_NE(positions[0], positions[1]);  // replaced, not kept
+  EXPECT_NE(systems[0], systems[1]);
+  EXPECT_EQ(positions[0], positions[2]);
+  EXPECT_EQ(positions[1], positions[3]);
+  // A recording's table beside a root whose sidecar cannot be written (a directory):
+  // refused before the first write, the table byte-identical, no positions table.
+  const std::string root = fil_recording(d), channels = slurp(root + "_channels.tsv");
+  std::filesystem::create_directories(root + "_positions.json");
+  const std::string mini8 = mini8_poses(root.substr(0, root.rfind('/')));
+  EXPECT_EQ(run_cli("export --poses " + mini8 + " --layout " + kNominal + " --format fil --update-channels --output " +
+                        root + "_positions.tsv",
+                    &err),
+            2);
+  EXPECT_NE(err.find("_positions.json: is a directory"), std::string::npos) << err;
+  EXPECT_FALSE(exists(root + "_positions.tsv"));
+  EXPECT_EQ(slurp(root + "_channels.tsv"), channels);
+  // The layout given is the file the export would write as its coordsystem (and looks
+  // like an earlier export's): refused, the layout untouched.
+  Json lj = read_json_file(d + "/n.json");
+  lj["MEGCoordinateSystemDescription"] = "opmloc device frame";
+  std::ofstream(d + "/t_coordsystem.json") << lj.dump();
+  const std::string layout_text = slurp(d + "/t_coordsystem.json");
+  EXPECT_EQ(run_cli(cmd("p.json", d + "/t_coordsystem.json") + "/t_positions.tsv", &err), 2) << err;
+  EXPECT_NE(err.find("is also an input"), std::string::npos) << err;
+  EXPECT_EQ(slurp(d + "/t_coordsystem.json"), layout_text);
 }

@@ -20,6 +20,8 @@ namespace opmloc {
 
 namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// sqrt(trace / 3), NaN kept (a covariance that is not finite says so), round-off below 0 as 0.
+double rms_std(double trace) { return std::isnan(trace) ? kNaN : std::sqrt(std::max(0.0, trace / 3)); }
 }  // namespace
 
 namespace {
@@ -95,8 +97,8 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
       c.sensor = e.id;
       c.status = e.status_string();
       // A sensor that is not ok has no estimate, so no std (NaN; "n/a" in the tables).
-      c.position_std = e.ok() ? std::sqrt(std::max(0.0, e.covariance.block<3, 3>(0, 0).trace() / 3)) : kNaN;
-      c.orientation_std = e.ok() ? std::sqrt(std::max(0.0, e.covariance.block<3, 3>(3, 3).trace() / 3)) : kNaN;
+      c.position_std = e.ok() ? rms_std(e.covariance.block<3, 3>(0, 0).trace()) : kNaN;
+      c.orientation_std = e.ok() ? rms_std(e.covariance.block<3, 3>(3, 3).trace()) : kNaN;
       const std::vector<double>& lg = known ? layout->sensor(si).gains : std::vector<double>{};
       fill_sensing(&c, e, p, axes[k], k < lg.size() ? lg[k] : 1.0, k, key);
       out.push_back(c);
@@ -272,6 +274,9 @@ ExportResult export_fil(const PosesFile& poses, const std::vector<ExportChannel>
   const FilPaths f = fil_paths(o.output);
   ExportResult res;
   // Every check before the first write: an error leaves every file as it was.
+  // An input the command was given (a --layout or --poses that is one of these files) stays
+  // one; a file this function reads only to check it is released below to be replaced.
+  const bool channels_given = is_noted_input(f.channels), coordsystem_given = is_noted_input(f.coordsystem);
   const bool beside = is_file(f.channels);
   TsvTable table = beside ? parse_tsv(read_file(f.channels), f.channels) : new_channels_table(ch);
   check_names_in(table, ch, f.channels);
@@ -280,11 +285,13 @@ ExportResult export_fil(const PosesFile& poses, const std::vector<ExportChannel>
   if (is_file(f.coordsystem) && !own_cs)
     throw InputError(f.coordsystem + ": exists and opmloc did not write it (the recording's own); an export never "
                      "rewrites it: move it or export elsewhere");
-  if (own_cs) release_input(f.coordsystem);  // read above to tell whose it is; an earlier export's, replaced
-  if (o.update_channels) release_input(f.channels);  // read above, replaced at the user's request
-  for (const std::string* out : {&f.positions, &f.sidecar, &f.coordsystem})
-    refuse_unwritable(*out);
-  if (o.update_channels) refuse_unwritable(f.channels);
+  if (own_cs && !coordsystem_given) release_input(f.coordsystem);  // an earlier export's, replaced
+  if (o.update_channels && !channels_given) release_input(f.channels);  // replaced at the user's request
+  // Every target checked before the first write; beside a positions table going to a
+  // device, the other files must be regular (a FIFO or a full device would fail midway).
+  refuse_unwritable(f.positions);
+  for (const std::string* out : {&f.sidecar, &f.coordsystem}) refuse_unwritable(*out, true);
+  if (o.update_channels) refuse_unwritable(f.channels, true);
   write_text_file(f.positions, positions_table(ch));
   write_json_file(f.sidecar, positions_sidecar(poses));
   res.written = {f.positions, f.sidecar};

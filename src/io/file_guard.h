@@ -20,13 +20,17 @@ namespace opmloc {
 void guard_inputs(bool on);
 /// Records one more input (with the guard on).
 void note_input(const std::string& path);
+/// True when the file is one of the inputs recorded so far (with the guard on).
+bool is_noted_input(const std::string& path);
 /// The user asked to update this input in place (e.g. export --update-channels on the
 /// recording's _channels.tsv): a write may now replace it.
 void release_input(const std::string& path);
 /// Throws InputError when a write of `path` would fail on its name: a directory, an input
-/// of the command, or a directory that does not exist or cannot be written. For commands
-/// that write several files: every target checked before the first is written.
-void refuse_unwritable(const std::string& path);
+/// of the command, or a directory that does not exist or cannot be written; with
+/// `regular_only`, also a device, FIFO or descriptor (whose write could fail or block
+/// after other files were written). For commands that write several files: every target
+/// checked before the first is written.
+void refuse_unwritable(const std::string& path, bool regular_only = false);
 /// SIGINT, SIGTERM and SIGHUP unlink the temporaries of writes in progress, then end the
 /// process by the signal as before (no ".opmloc.XXXXXX" left behind).
 void remove_temporaries_on_signals();

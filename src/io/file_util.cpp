@@ -200,6 +200,11 @@ void note_input(const std::string& path) {
   if (::stat(path.c_str(), &st) == 0) note_input_stat(st);
 }
 
+bool is_noted_input(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0 && is_input(st);
+}
+
 void release_input(const std::string& path) {
   struct stat st;
   if (::stat(path.c_str(), &st) != 0) return;
@@ -250,13 +255,16 @@ WriteTarget write_target(const std::string& path) {
 }
 }  // namespace
 
-void refuse_unwritable(const std::string& path) {
+void refuse_unwritable(const std::string& path, bool regular_only) {
   const WriteTarget w = write_target(path);
+  if (w.special() && regular_only)
+    throw InputError(path + ": is not a regular file (a device, FIFO or descriptor); this file is written only to a "
+                            "regular file");
   if (w.special()) return;
   const std::filesystem::path dir = w.dir();
   struct stat ds;
-  if (::stat(dir.c_str(), &ds) != 0 || !S_ISDIR(ds.st_mode))
-    throw InputError(path + ": cannot write in " + dir.string() + ": no such directory");
+  if (::stat(dir.c_str(), &ds) != 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
+  if (!S_ISDIR(ds.st_mode)) throw InputError(path + ": cannot write in " + dir.string() + ": not a directory");
   if (::access(dir.c_str(), W_OK) != 0) throw InputError(path + ": cannot write in " + dir.string() + ": " + reason());
 }
 
