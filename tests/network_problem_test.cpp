@@ -287,6 +287,33 @@ TEST(NetworkProblem, RefineFinishesAHandedOverSolveAtTheSameOptimum) {
   }
 }
 
+// A step that raises the cost (here: the second Newton step overshoots, doubled) is
+// undone and the steps before it are kept: the caller inverts again from there
+// (joint_solver.cpp, finish_handed_over) instead of starting over from the hand-over.
+TEST(NetworkProblem, RefineUndoesAStepThatRaisesTheCostAndKeepsTheOnesBefore) {
+  Gauged s(51u, CalibrationLevel::kNone);
+  const NetworkProblem P(s.c.nominal, s.G, s.po);
+  NetworkState x = perturbed_state(s.c.nominal, 56);
+  SolveOptions so;
+  so.hand_over_cost_change = 1e3;
+  P.solve(&x, so);
+  const NetworkCovariance cov(s.c.nominal, s.G, s.po, x, s.gauge);
+  NetworkState good = x;
+  const RefineReport exact = P.refine(&good, [&](const Eigen::VectorXd& g) { return cov.solve(g); }, 1, 2);
+  ASSERT_EQ(exact.steps, 1);
+  int calls = 0;
+  const RefineReport r = P.refine(&x, [&](const Eigen::VectorXd& g) {
+    const Eigen::VectorXd d = cov.solve(g);
+    return ++calls == 1 ? d : Eigen::VectorXd(3.0 * d + Eigen::VectorXd::Constant(d.size(), 1e-3));
+  }, 5, 2);
+  EXPECT_FALSE(r.converged);
+  EXPECT_EQ(r.steps, 1);
+  EXPECT_LT(r.cost_after, r.cost_before);
+  EXPECT_DOUBLE_EQ(r.cost_after, exact.cost_after);
+  const Eigen::VectorXd d = tangent_difference(P.index(), x, good);
+  EXPECT_LT(d.cwiseAbs().maxCoeff(), 1e-12);  // x is where the first step led
+}
+
 // The whole joint solve with the hand-over (at any size) and without: the same poses
 // within a hundredth of their std, the same reported std and statuses.
 TEST(NetworkProblem, JointSolveWithHandOverGivesTheSameEstimatesAndStd) {

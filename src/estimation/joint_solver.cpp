@@ -382,23 +382,40 @@ bool hands_over(const NetworkProblem& problem, const JointOptions& opt) {
 }
 
 // Finishes a solve that Ceres handed over: Gauss-Newton steps on the covariance's
-// inverse (refine) until the next one is negligible. When they cannot finish (the inverse
-// dropped a degenerate sensor, a step raised the cost, or more steps would be needed),
-// Ceres finishes as without a hand-over and F is inverted again at its solution.
+// inverse (refine) until the next one is negligible. When the steps went far enough that
+// the inverse no longer fits (a step raised the cost after others lowered it), F is
+// inverted again where they led and the steps go on once (the covariance is needed there
+// anyway). When they cannot finish (the inverse dropped a degenerate sensor, no step
+// lowered the cost, or more steps would be needed), Ceres finishes from where they led
+// and F is inverted again at its solution.
 void finish_handed_over(const NetworkProblem& problem, const SolveOptions& so, const Gauge& gauge,
                         const JointOptions& opt, MeasurementGraph* graph, NetworkState* x, SolveReport* rep,
                         std::optional<NetworkCovariance>* cov, int* passes) {
   constexpr int kMaxRefineSteps = 3;
-  RefineReport rr;
-  const NetworkState handed = *x;
-  if ((*cov)->inverted_whole())
-    rr = problem.refine(x, [&](const Eigen::VectorXd& g) { return (*cov)->solve(g); }, kMaxRefineSteps, so.num_threads);
-  rep->iterations += rr.steps;
+  NetworkState inverted_at = *x;  // where *cov's inverse was formed
+  int steps = 0;
+  const auto refine = [&] {
+    RefineReport r;
+    if ((*cov)->inverted_whole())
+      r = problem.refine(x, [&](const Eigen::VectorXd& g) { return (*cov)->solve(g); }, kMaxRefineSteps, so.num_threads);
+    steps += r.steps;
+    if (r.steps > 0) rep->final_cost = r.cost_after;
+    return r;
+  };
+  RefineReport rr = refine();
+  if (!rr.converged && rr.steps > 0) {
+    {
+      StageTimer t("joint: covariance");
+      cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);
+    }
+    inverted_at = *x;
+    rr = refine();
+  }
+  rep->iterations += steps;
   if (rr.converged) {
-    if (rr.steps > 0) rep->final_cost = rr.cost_after;
     rep->termination = "CONVERGENCE: the next Gauss-Newton step would change the cost by less than 1e-4 (negligible in chi2; " +
-                       std::to_string(rr.steps) + " step(s) on the covariance's inverse after Ceres)";
-    if (rr.cost_before - rr.cost_after > kRecovarianceDecrease || moved_beyond(handed, *x)) {
+                       std::to_string(steps) + " step(s) on the covariance's inverse after Ceres)";
+    if (rr.cost_before - rr.cost_after > kRecovarianceDecrease || moved_beyond(inverted_at, *x)) {
       StageTimer t("joint: covariance");
       cov->emplace(problem.layout(), *graph, problem.options(), *x, gauge);
     }

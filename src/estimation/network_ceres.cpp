@@ -542,8 +542,6 @@ RefineReport NetworkProblem::refine(NetworkState* x, const NewtonSolve& newton, 
   std::vector<double> g;
   b.problem.Evaluate(eo, &cost, nullptr, &g, nullptr);
   r.cost_before = r.cost_after = cost;
-  const Params start = b.p;
-  const Eigen::VectorXd chain0 = b.chain, rcurv0 = b.rcurv;
   for (int step = 0; step <= max_steps; ++step) {
     if (static_cast<int>(g.size()) != index_.dimension()) return r;
     const Eigen::Map<const Eigen::VectorXd> gv(g.data(), static_cast<Eigen::Index>(g.size()));
@@ -555,16 +553,18 @@ RefineReport NetworkProblem::refine(NetworkState* x, const NewtonSolve& newton, 
       break;
     }
     if (step == max_steps) break;
+    const Params before = b.p;
+    const Eigen::VectorXd chain_before = b.chain, rcurv_before = b.rcurv;
     double next = 0;
     const bool applied = apply_tangent_step(&b, eo.parameter_blocks, d);
     if (applied) b.problem.Evaluate(eo, &next, nullptr, &g, nullptr);
-    if (!applied || !(next <= cost + kNegligibleCostChange)) {  // the fixed inverse no longer fits: Ceres finishes
-      b.p = start;
-      b.chain = chain0;
-      b.rcurv = rcurv0;
-      r.steps = 0;
-      r.cost_after = r.cost_before;
-      return r;
+    if (!applied || !(next <= cost + kNegligibleCostChange)) {
+      // The fixed inverse no longer fits here: this step undone, the ones before kept
+      // (not converged; the caller inverts again or lets Ceres finish).
+      b.p = before;
+      b.chain = chain_before;
+      b.rcurv = rcurv_before;
+      break;
     }
     cost = r.cost_after = next;
     ++r.steps;

@@ -152,7 +152,7 @@ struct SolveReport {
 /// What refine() did: Gauss-Newton steps taken with a fixed inverse information.
 struct RefineReport {
   bool converged = false;         ///< the next step's predicted decrease is below 1e-4
-  int steps = 0;                  ///< steps taken (each one lowered the cost)
+  int steps = 0;                  ///< steps kept (each one lowered the cost; a step that raised it is undone)
   double cost_before = 0, cost_after = 0;  ///< the Ceres cost (1/2 chi2 with priors)
   double predicted_decrease = 0;  ///< 1/2 g^T F^-1 g at the end
 };
@@ -194,9 +194,9 @@ class NetworkProblem {
   /// Up to max_steps Gauss-Newton steps from x with a fixed inverse (`newton`, e.g. the
   /// covariance's, built at a point of a solve that was handed over), until the next
   /// step's predicted decrease 1/2 g^T F^-1 g is below 1e-4: the same statistical stop
-  /// as solve(), without a factorization. x is updated when every step lowered the cost;
-  /// when one did not (or could not be applied), x is left as it was and converged is
-  /// false (solve() finishes).
+  /// as solve(), without a factorization. x is updated by every step that lowered the
+  /// cost; a step that did not (or could not be applied) is undone and converged is false
+  /// (the caller inverts F again where the steps led, or lets solve() finish from there).
   RefineReport refine(NetworkState* x, const NewtonSolve& newton, int max_steps, int num_threads) const;
 
  private:
