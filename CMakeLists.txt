@@ -242,7 +242,8 @@ if(OPMLOC_BUILD_TESTS)
       Hardening2.DemodulateNeverOverwritesTheRecordingsSidecars
       Hardening2.ALayoutChannelMissingFromTheFileGivesCouplingsLocalizeAccepts
       Hardening2.AllNaNSamplesGiveNoPairsAndExitTwo
-      Plan.APlayedProgramLocalizesNearItsPrediction)
+      Plan.APlayedProgramLocalizesNearItsPrediction
+      Cli.OptionValuesAreRefusedByNameNeverReplacedByADefault)
   list(TRANSFORM OPMLOC_FAST_SUITES APPEND ".*" OUTPUT_VARIABLE _fast_patterns)
   list(JOIN _fast_patterns ":" _fast_filter)
   list(JOIN OPMLOC_SLOW_IN_FAST_SUITES ":" _slow_exceptions)

@@ -199,7 +199,7 @@ TEST(Cli, MissingFileGivesOneLineAndNonZeroExit) {
 // by the default (simulate --motion once took --duration -5 as "unset": 10 s); a file
 // output that cannot be written is refused before the work, not after it.
 TEST(Cli, OptionValuesAreRefusedByNameNeverReplacedByADefault) {
-  const std::string d = testing::TempDir();
+  const std::string d = test::workdir("cli_values_");
   write_layout(d + "/cli_mini.json", helmet_preset("adult16"));
   std::string err;
   for (const char* dur : {"-5", "0", "-0.001"}) {
@@ -219,6 +219,22 @@ TEST(Cli, OptionValuesAreRefusedByNameNeverReplacedByADefault) {
                     &err),
             2);
   EXPECT_NE(err.find("--waveforms: "), std::string::npos) << err;
+  // The other long commands: refused on their output before reading their inputs (the
+  // couplings and recordings named here do not exist).
+  for (const std::string& cmd :
+       {"localize --layout " + d + "/cli_mini.json --couplings " + d + "/none.json --output " + d + "/no_such_dir/p.json",
+        "demodulate " + d + "/no_recording --output " + d + "/no_such_dir/c.json",
+        "track --layout " + d + "/cli_mini.json --recording " + d + "/no_recording --output " + d + "/no_such_dir/t.tsv",
+        "crb --layout " + d + "/cli_mini.json --output " + d + "/no_such_dir/b.json"}) {
+    EXPECT_EQ(run_cli(cmd, &err), 2) << cmd;
+    EXPECT_NE(err.find("no_such_dir/"), std::string::npos) << cmd << ": " << err;
+    EXPECT_NE(err.find(": cannot write in "), std::string::npos) << cmd << ": " << err;
+  }
+  EXPECT_EQ(run_cli("localize --layout " + d + "/cli_mini.json --couplings " + d + "/none.json --output " + d +
+                        "/same.json --write-layout " + d + "/same.json --calibrate full",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--write-layout: " + d + "/same.json is also the --output file"), std::string::npos) << err;
 }
 
 // A new FIF file (a FIL recording cleaned): what the reader gets back is what was written
