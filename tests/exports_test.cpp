@@ -64,6 +64,18 @@ std::string fil_recording(const std::string& d) {
   return d + "/meg/sub-01_task-loc";
 }
 
+// A 16-sensor helmet with 4 head coils (nasion, LPA, RPA and one more), localized:
+// poses with a head frame. *nominal: the layout they were localized with.
+PosesFile with_head_coils(std::uint64_t seed, Layout* nominal) {
+  *nominal = helmet_preset("adult16");
+  Layout truth = perturb_layout(*nominal, 0.002, 2 * kPi / 180, 5);
+  add_head_coils(nominal, &truth, 4, 0.005, 6);
+  CouplingSimOptions so;
+  so.noise_density = 100e-15;
+  so.seed = seed;
+  return localize(*nominal, simulate_couplings(truth, so), LocalizeOptions{});
+}
+
 }  // namespace
 
 // The acceptance figure of the issue: a miscalibrated 32-sensor helmet localized with
@@ -321,12 +333,8 @@ TEST(Export, PositionsTableIsInMillimetresAsItsSidecarSays) {
 // FieldTrip, the head frame on request.
 TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
   const std::string d = workdir();
-  Layout nominal = helmet_preset("adult16"), truth = perturb_layout(nominal, 0.002, 2 * kPi / 180, 5);
-  add_head_coils(&nominal, &truth, 4, 0.005, 6);
-  CouplingSimOptions so;
-  so.noise_density = 100e-15;
-  so.seed = 7;
-  const PosesFile P = localize(nominal, simulate_couplings(truth, so), LocalizeOptions{});
+  Layout nominal;
+  const PosesFile P = with_head_coils(7, &nominal);
   ASSERT_TRUE(P.device_to_head.has_value());
   ExportOptions o{"fil", d + "/s_positions.tsv"};
   const ExportResult r = export_poses(P, &nominal, o);
@@ -353,12 +361,8 @@ TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
 // could have written.
 TEST(Export, FilExportAgainIntoTheSameRootReplacesItsOwnFilesAndARefusalWritesNothing) {
   const std::string d = workdir();
-  Layout nominal = helmet_preset("adult16"), truth = perturb_layout(nominal, 0.002, 2 * kPi / 180, 5);
-  add_head_coils(&nominal, &truth, 4, 0.005, 6);
-  CouplingSimOptions so;
-  so.noise_density = 100e-15;
-  so.seed = 8;
-  PosesFile P = localize(nominal, simulate_couplings(truth, so), LocalizeOptions{});
+  Layout nominal;
+  PosesFile P = with_head_coils(8, &nominal);
   ASSERT_TRUE(P.device_to_head.has_value());
   write_poses(d + "/p.json", P);
   P.sensors[0].pose.position.x() += 1e-3;  // a second localization, 1 mm apart
