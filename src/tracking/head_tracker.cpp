@@ -43,11 +43,19 @@ struct Normal {
 using Vec5d = Eigen::Matrix<double, 5, 1>;
 using Mat5d = Eigen::Matrix<double, 5, 5>;
 
-int rows_of(const std::vector<const Edge*>& edges) {
-  int rows = 0;
-  for (const Edge* e : edges) rows += e->residuals();
-  return rows;
-}
+// The normal equations of the last evaluation made with Jacobians, and its step: those of
+// the solution when TinySolver ended on a step it had linearized (it usually does), so the
+// covariance and goodness need no evaluation of their own.
+template <int K>
+struct LastNormal {
+  Normal<K> n;
+  Eigen::Matrix<double, K, 1> at = Eigen::Matrix<double, K, 1>::Constant(std::numeric_limits<double>::quiet_NaN());
+  void start(const Eigen::Matrix<double, K, 1>& d) {
+    n = Normal<K>();
+    at = d;
+  }
+  bool holds(const Eigen::Matrix<double, K, 1>& d) const { return at == d; }
+};
 
 // Every edge at x: sink(linearization, edge), its Jacobians formed when `jac`.
 template <class Sink>
@@ -127,19 +135,26 @@ HeadCoilFit fit_head_coil(const Layout& L, const NetworkState& x0, HeadCoilIndex
   NetworkState x = x0;
   HeadCoilState& s = x.head[h.value];
   const HeadCoilState start = s;
-  const int rows = rows_of(edges);
+  const int rows = residual_rows(edges);
+  LastNormal<5> last;
   const auto eval = [&](const Vec5d& d, double* r, double* J) {
     s = stepped(start, d);
     const Mat5d D = J_tangent_step_coil(start.axis, d);
     StackedRows<5> stack(rows, r, J);
-    visit_edges(L, x, edges, J != nullptr,
-                [&](const EdgeLinearization& lin, const Edge&) { stack.add(lin.residual, lin.J_src_geom, D); });
+    if (J) last.start(d);
+    visit_edges(L, x, edges, J != nullptr, [&](const EdgeLinearization& lin, const Edge& e) {
+      stack.add(lin.residual, lin.J_src_geom, D);
+      if (J) last.n.add(lin, e, lin.J_src_geom);
+    });
     return stack.complete();
   };
   const ChartSolution<5> sol = solve_in_chart<5>(rows, eval, kLm);
   s = stepped(start, sol.step);
-  Normal<5> n;
-  visit_edges(L, x, edges, true, [&](const EdgeLinearization& lin, const Edge& e) { n.add(lin, e, lin.J_src_geom); });
+  Normal<5> n = last.n;
+  if (!last.holds(sol.step)) {
+    n = Normal<5>();
+    visit_edges(L, x, edges, true, [&](const EdgeLinearization& lin, const Edge& e) { n.add(lin, e, lin.J_src_geom); });
+  }
   HeadCoilFit fit;
   fit.state = s;
   const Eigen::Matrix<double, 5, 5> C = n.JtJ.ldlt().solve(Eigen::Matrix<double, 5, 5>::Identity());
@@ -155,21 +170,27 @@ HeadMotionFit fit_head_motion(const Layout& L, const NetworkState& x0, const std
   NetworkState x = x0;
   const Vec3d c_head = centroid(coils);
   int rows = 0;
-  for (const auto& edges : of) rows += rows_of(edges);
+  for (const auto& edges : of) rows += residual_rows(edges);
+  LastNormal<6> last;
   const auto eval = [&](const Vec6d& d, double* r, double* J) {
     const Mat6d D = J_tangent_step_pose(d);  // the centroid moves with d_p: as for a pose
     StackedRows<6> stack(rows, r, J);
+    if (J) last.start(d);
     visit_motion(L, coils, of, moved(start, c_head, d), c_head, J != nullptr, &x,
-                 [&](const EdgeLinearization& lin, const Edge&, const Eigen::MatrixXd& Jm) {
+                 [&](const EdgeLinearization& lin, const Edge& e, const Eigen::MatrixXd& Jm) {
                    stack.add(lin.residual, Jm, D);
+                   if (J) last.n.add(lin, e, Jm);
                  });
     return stack.complete();
   };
   const ChartSolution<6> sol = solve_in_chart<6>(rows, eval, kLm);
   const SE3 M = moved(start, c_head, sol.step);
-  Normal<6> n;
-  visit_motion(L, coils, of, M, c_head, true, &x,
-               [&](const EdgeLinearization& lin, const Edge& e, const Eigen::MatrixXd& Jm) { n.add(lin, e, Jm); });
+  Normal<6> n = last.n;
+  if (!last.holds(sol.step)) {
+    n = Normal<6>();
+    visit_motion(L, coils, of, M, c_head, true, &x,
+                 [&](const EdgeLinearization& lin, const Edge& e, const Eigen::MatrixXd& Jm) { n.add(lin, e, Jm); });
+  }
   HeadMotionFit fit;
   fit.motion = M;
   fit.covariance = n.JtJ.ldlt().solve(Mat6d::Identity());
