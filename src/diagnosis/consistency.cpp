@@ -46,8 +46,7 @@ double reduction(const Mat6d& A, const Vec6d& b) { return b.dot(A.ldlt().solve(b
 // chi2 at the optimum (NaN when the fit could not be evaluated: no split is then found).
 double fit_pose(const Layout& L, NetworkState x, SensorIndex s, const std::vector<const Edge*>& edges, Pose* out) {
   const Pose start = x.pose[s.value];
-  int rows = 0;
-  for (const Edge* e : edges) rows += e->residuals();
+  const int rows = residual_rows(edges);
   EdgeLinearization lin;
   const auto eval = [&](const Vec6d& d, double* r, double* J) {
     x.pose[s.value] = pose_plus(start, d);

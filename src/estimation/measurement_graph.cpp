@@ -127,6 +127,12 @@ int MeasurementGraph::frequency_index(double f) {
   return static_cast<int>(frequencies_.size()) - 1;
 }
 
+int residual_rows(const std::vector<const Edge*>& edges) {
+  int r = 0;
+  for (const Edge* e : edges) r += e->residuals();
+  return r;
+}
+
 int MeasurementGraph::total_residuals() const {
   int r = 0;
   for (const auto& e : edges_) r += e.residuals();

@@ -44,6 +44,9 @@ struct EntryMask {
   }
 };
 
+/// The whitened residuals of these edges, in all.
+int residual_rows(const std::vector<const Edge*>& edges);
+
 class MeasurementGraph {
  public:
   /// Resolves ids (measurements not yet resolved are resolved through the layout; an
