@@ -1,8 +1,8 @@
 // `opmloc localize` and `opmloc crb`.
 #include <cmath>
-#include <filesystem>
 
 #include "cli/commands.h"
+#include "io/file_util.h"
 #include "math/stage_timer.h"
 #include "estimation/crb.h"
 #include "network/localize.h"
@@ -80,11 +80,7 @@ Command register_localize(CLI::App& app) {
   c->add_option("--max-iterations", o->lo.max_iterations, "Levenberg-Marquardt iterations")->capture_default_str();
   return {c, [o] {
             check_output_file(o->output, {o->layout, o->couplings});
-            const auto path = [](const std::string& f) {
-              std::error_code ec;
-              return std::filesystem::weakly_canonical(std::filesystem::absolute(f, ec), ec);
-            };
-            if (!o->write_layout.empty() && path(o->write_layout) == path(o->output))
+            if (!o->write_layout.empty() && same_path(o->write_layout, o->output))
               throw InputError("--write-layout: " + o->write_layout + " is also the --output file; name another file");
             if (!o->write_layout.empty())
               check_output_file(o->write_layout, {o->layout, o->couplings}, "--write-layout");

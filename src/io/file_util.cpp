@@ -434,19 +434,29 @@ bool same_file(const std::string& a, const std::string& b) {
   struct stat sa, sb;
   return ::stat(a.c_str(), &sa) == 0 && ::stat(b.c_str(), &sb) == 0 && sa.st_dev == sb.st_dev && sa.st_ino == sb.st_ino;
 }
+
+std::filesystem::path canonical_name(const std::string& p, std::error_code& ec) {
+  return std::filesystem::weakly_canonical(std::filesystem::absolute(p, ec), ec);
+}
 }  // namespace
+
+bool same_path(const std::string& a, const std::string& b) {
+  std::error_code ea, eb;
+  const auto ca = canonical_name(a, ea), cb = canonical_name(b, eb);
+  return (!ea && !eb && ca == cb) || same_file(a, b);
+}
 
 void refuse_overwriting_inputs(const std::string& output, const std::vector<std::string>& inputs,
                                const std::string& what) {
   namespace fs = std::filesystem;
   std::error_code ec;
-  const fs::path out = fs::weakly_canonical(fs::absolute(output, ec), ec);
+  const fs::path out = canonical_name(output, ec);
   for (const auto& given : inputs) {
     if (given.empty()) continue;
     for (const auto& in : with_sidecars(given)) {
-      const fs::path p = fs::weakly_canonical(fs::absolute(in, ec), ec);
+      const fs::path p = canonical_name(in, ec);
       if (ec) continue;
-      if (out == p || same_file(output, in))
+      if (same_path(output, in))
         throw InputError(what + ": " + output + " is also an input (" + in + "); refusing to overwrite it");
       if (fs::is_directory(p, ec)) {
         const auto rel = out.lexically_relative(p);

@@ -51,6 +51,9 @@ std::string content_hash_hex(const void* data, size_t bytes);
 /// resolving links), or lies inside an input directory.
 void refuse_overwriting_inputs(const std::string& output, const std::vector<std::string>& inputs,
                                const std::string& what);
+/// True when two names are one file: the same path once links and ".." are resolved (the
+/// file need not exist yet), or the same existing file.
+bool same_path(const std::string& a, const std::string& b);
 
 /// printf-style formatting into a std::string of whatever length it needs (no fixed
 /// buffers: a 1e308 printed with %f or a 256-character id is never cut).
