@@ -213,8 +213,10 @@ void judge_channel(const RecordingInfo& info, const Layout* L, int c, const Chan
                                                        "other axes kept"));
     return;
   }
-  for (const auto& [a, b, v] : r.flat_runs) h->exclude.push_back({c, a, b, SampleFlagKind::kDead});
-  for (const auto& [a, b, v] : r.flat_runs) *dropouts += used.empty() ? b - a : overlap(used, a, b);
+  for (const auto& [a, b, v] : r.flat_runs) {
+    h->exclude.push_back({c, a, b, SampleFlagKind::kDead});
+    *dropouts += used.empty() ? b - a : overlap(used, a, b);
+  }
   if (r.topped < o.min_clipped) return;
   for (const auto& [a, b, v] : r.tops)
     h->exclude.push_back({c, std::max(0L, a - o.margin), std::min(info.samples, b + o.margin), SampleFlagKind::kSaturated});

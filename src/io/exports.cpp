@@ -19,14 +19,12 @@
 namespace opmloc {
 
 namespace {
+
+namespace fs = std::filesystem;
+
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // sqrt(trace / 3), NaN kept (a covariance that is not finite says so), round-off below 0 as 0.
 double rms_std(double trace) { return std::isnan(trace) ? kNaN : std::sqrt(std::max(0.0, trace / 3)); }
-}  // namespace
-
-namespace {
-
-namespace fs = std::filesystem;
 
 bool is_special_file(const std::string& path) {
   std::error_code ec;

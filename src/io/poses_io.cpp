@@ -127,7 +127,6 @@ PoseEstimate parse_sensor(const JsonCursor& s) {
     const JsonCursor c = s.at("calibration");
     CalibrationEstimate cal;
     cal.gains = c.at("gains").numbers();
-    if (c.has("gain_std")) cal.gain_std = c.at("gain_std").numbers();
     const auto vectors = [&](const char* key, std::vector<Vec3d>* out) {
       if (!c.has(key)) return;
       const JsonCursor a = c.at(key);
@@ -136,6 +135,7 @@ PoseEstimate parse_sensor(const JsonCursor& s) {
     const auto numbers = [&](const char* key, std::vector<double>* out) {
       if (c.has(key)) *out = c.at(key).numbers();
     };
+    numbers("gain_std", &cal.gain_std);
     vectors("sensing_axes", &cal.sensing_axes);
     numbers("sensing_axis_std", &cal.sensing_axis_std);
     vectors("coil_moments", &cal.coil_moments);
