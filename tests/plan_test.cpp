@@ -13,6 +13,7 @@
 #include "estimation/metrics.h"
 #include "io/helmet_presets.h"
 #include "network/localize.h"
+#include "math/statistics.h"
 #include "planning/plan.h"
 #include "test_util.h"
 
@@ -120,6 +121,60 @@ TEST(Plan, MeetsTargetsInTheLeastTimeAndMaxDurationTradesBoundForTime) {
   EXPECT_LT(within.chosen.rms_position, fast.chosen.rms_position);
 }
 
+// One acquisition's RMS error scatters as a weighted chi^2 over the bound's position
+// modes: calibrating, the common scale makes that spread wide, and the plan states its
+// 90 % interval and the probability of meeting the target; with a confidence it holds the
+// target against that quantile, which takes longer. Without calibration many modes
+// average and the interval is narrow.
+TEST(Plan, ConfidenceHoldsTheTargetForOneAcquisitionAndTakesLonger) {
+  Layout L = helmet_preset("adult32");
+  set_tolerances(&L, Tolerances{0.03, 0.03, 2 * kPi / 180, 2 * kPi / 180});
+  PlanOptions o = quick_options();
+  o.calibration = CalibrationLevel::kFull;
+  o.target_position = 260e-6;
+  const PlanResult mean = plan_drives(L, o);
+  ASSERT_TRUE(mean.chosen.targets_met);
+  const PlanCandidate& m = mean.chosen;
+  EXPECT_LT(m.rms_position_low, 0.8 * m.rms_position);
+  EXPECT_GT(m.rms_position_high, 1.3 * m.rms_position);
+  EXPECT_LE(m.rms_position_high, std::sqrt(3.8415) * m.rms_position * 1.02);  // one mode alone: chi^2(1) at 95 %
+  EXPECT_GT(m.position_target_probability, 0.5);
+  EXPECT_LT(m.position_target_probability, 0.9);
+  EXPECT_DOUBLE_EQ(m.position_figure, m.rms_position);
+  EXPECT_DOUBLE_EQ(mean.schedule.plan.at("position_target_probability").get<double>(), m.position_target_probability);
+  EXPECT_DOUBLE_EQ(mean.schedule.plan.at("rms_position_interval_90")[1].get<double>(), m.rms_position_high);
+
+  o.confidence = 0.9;
+  const PlanResult sure = plan_drives(L, o);
+  ASSERT_TRUE(sure.chosen.targets_met);
+  EXPECT_GT(sure.chosen.duration, m.duration);
+  EXPECT_GT(sure.chosen.position_figure, sure.chosen.rms_position);
+  EXPECT_LE(sure.chosen.position_figure, o.target_position);
+  EXPECT_GE(sure.chosen.position_target_probability, 0.9 - 0.01);
+
+  const PlanResult plain = plan_drives(helmet_preset("adult32"), quick_options());
+  const PlanCandidate& p = plain.chosen;
+  EXPECT_LT(p.rms_position_low, p.rms_position);
+  EXPECT_GT(p.rms_position_high, p.rms_position);
+  EXPECT_LT(p.rms_position_high / p.rms_position_low, 0.7 * m.rms_position_high / m.rms_position_low);
+}
+
+TEST(WeightedChiSquare, MatchesChiSquareForEqualWeightsAndOneWeight) {
+  for (int k : {1, 5, 40, 300}) {
+    const WeightedChiSquare q(std::vector<double>(k, 2.0));
+    EXPECT_NEAR(q.mean(), 2.0 * k, 1e-9);
+    for (double p : {0.05, 0.5, 0.95})
+      EXPECT_NEAR(q.quantile(p) / (2.0 * chi2_quantile(p, k)), 1.0, k == 1 && p == 0.05 ? 0.1 : 0.025) << k << " " << p;
+    EXPECT_NEAR(q.cdf(2.0 * chi2_quantile(0.7, k)), 0.7, 0.015) << k;
+  }
+  // One large weight over many small: the spread of the large one survives.
+  std::vector<double> w(200, 1e-3);
+  w.push_back(1.0);
+  const WeightedChiSquare q(w);
+  EXPECT_NEAR(q.quantile(0.95), chi2_quantile(0.95, 1) + 0.2, 0.15);
+  EXPECT_NEAR(q.quantile(0.05), 0.2, 0.05);
+}
+
 TEST(Plan, BadOptionsAreInputErrorsNamingTheField) {
   const Layout L = helmet_preset("adult16");
   auto fails = [&](auto edit, const std::string& field) {
@@ -137,6 +192,7 @@ TEST(Plan, BadOptionsAreInputErrorsNamingTheField) {
   fails([](PlanOptions& o) { o.ambient = "outdoors"; }, "ambient");
   fails([](PlanOptions& o) { o.max_duration = 0.01; }, "max_duration");
   fails([](PlanOptions& o) { o.headroom = 2; }, "headroom");
+  fails([](PlanOptions& o) { o.confidence = 1; }, "confidence");
 }
 
 // A program played by the simulator (a delay of the chain, 1/f noise, shielded), then

@@ -27,8 +27,13 @@ void print_summary(const Layout& L, const PlanResult& r, const PlanOptions& o, c
          "array, fixed by the priors; %.1f um if it were known, e.g. with --scale-reference in localize)\n",
          std::sqrt(std::max(0.0, c.rms_position * c.rms_position - r.rms_position_scale_known * r.rms_position_scale_known)) * 1e6,
          r.rms_position_scale_known * 1e6);
-  info("duration %.3f s (one source at a time, 0.5 s each: %.1f s; %.0f x shorter) -> %s\n", c.duration,
-       r.sequential_duration, r.sequential_duration / c.duration, output.c_str());
+  info("one acquisition: RMS position error within %.1f-%.1f um with 90 %% probability; under the target with "
+       "probability %.2f\n",
+       c.rms_position_low * 1e6, c.rms_position_high * 1e6, c.position_target_probability);
+  const double ratio = r.sequential_duration / c.duration;
+  const std::string versus = ratio >= 1 ? strformat("%.0f x shorter", ratio) : strformat("%.1f x longer", 1 / ratio);
+  info("duration %.3f s (one source at a time, 0.5 s each: %.1f s; %s) -> %s\n", c.duration, r.sequential_duration,
+       versus.c_str(), output.c_str());
   for (const auto& w : r.warnings) info("warning: %s\n", w.c_str());
 }
 
@@ -71,6 +76,10 @@ Command register_plan(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--zone", o->plan.zone_radius, "m, receivers demodulated for each emitter")->capture_default_str();
   c->add_option("--max-duration", o->plan.max_duration, "s: the best bound within this time instead");
+  c->add_option("--confidence", o->plan.confidence,
+                "probability in (0, 1): the position target holds for ONE acquisition's RMS error with this "
+                "probability, not for the bound (calibrating, the common scale of gains and moments makes one "
+                "acquisition scatter); longer programs (docs/plan.md)");
   c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
   c->add_option("--waveform-rate", o->waveform_rate, "Hz, sample rate of the waveforms")->capture_default_str();
   return {c, [o, range] {

@@ -282,6 +282,16 @@ Mat6d NetworkCovariance::pose(SensorIndex s) const {
   return 0.5 * (C + C.transpose());
 }
 
+Eigen::MatrixXd NetworkCovariance::positions(const std::vector<SensorIndex>& sensors) const {
+  std::vector<int> r;
+  for (SensorIndex s : sensors) {
+    const std::vector<int> p = pose_rows(s);
+    for (int k = 0; k < 3; ++k) r.push_back(active(s) ? p[k] : -1);
+  }
+  const Eigen::MatrixXd C = block(r, r);
+  return 0.5 * (C + C.transpose());
+}
+
 Eigen::MatrixXd NetworkCovariance::pose_and_calibration(SensorIndex s) const {
   std::vector<int> r = pose_rows(s);
   for (int k : index_.calib_components(s)) r.push_back(k >= 0 ? k : -1);

@@ -55,6 +55,9 @@ class NetworkCovariance {
   /// Covariance of a sensor's pose (6) followed by its free calibration components (in
   /// CalibrationLayout order, held ones with zero rows): (6 + size) square.
   Eigen::MatrixXd pose_and_calibration(SensorIndex s) const;
+  /// The joint covariance of the positions of these sensors (3 rows each, in order;
+  /// zero rows for one not active): the cross blocks too, 3 k square.
+  Eigen::MatrixXd positions(const std::vector<SensorIndex>& sensors) const;
   /// Head coil position (3) and axis tilt (2, tangent_basis of its axis at x), moment error (1).
   Eigen::MatrixXd head_coil(HeadCoilIndex h) const;
 

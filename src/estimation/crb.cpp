@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <Eigen/Eigenvalues>
+
 #include "estimation/joint_solver.h"
 
 namespace opmloc {
@@ -55,6 +57,18 @@ void rms_std(const std::vector<PoseEstimate>& s, double* rp, double* ro) {
   *ro = n ? std::sqrt(so / n) : 0.0;
 }
 
+namespace {
+
+Eigen::VectorXd position_modes(const std::vector<PoseEstimate>& sensors, const NetworkCovariance& cov) {
+  std::vector<SensorIndex> ok;
+  for (size_t i = 0; i < sensors.size(); ++i)
+    if (sensors[i].ok()) ok.push_back(SensorIndex(static_cast<int>(i)));
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov.positions(ok), Eigen::EigenvaluesOnly);
+  return eig.eigenvalues().reverse().cwiseMax(0.0);
+}
+
+}  // namespace
+
 CrbResult acquisition_crb(const Layout& truth, const MeasurementGraph& graph, const CrbOptions& o) {
   const Gauge gauge = choose_gauge(truth, graph, o.reference);
   ProblemOptions po;
@@ -91,6 +105,7 @@ CrbResult acquisition_crb(const Layout& truth, const MeasurementGraph& graph, co
   r.rms_sensing_axis = na ? std::sqrt(sa / na) : 0.0;
   r.rms_gain = na ? std::sqrt(sg / na) : 0.0;
   r.rms_head_coil = nh ? std::sqrt(sh / nh) : 0.0;
+  if (o.position_modes) r.position_modes = position_modes(r.sensors, cov);
   return r;
 }
 

@@ -35,6 +35,9 @@ struct CrbOptions {
   std::optional<SensorIndex> reference;
   std::vector<SensorIndex> trusted;
   std::vector<DistancePrior> distances;
+  /// Also the eigenvalues of the joint position covariance (CrbResult::position_modes):
+  /// a 3 N square eigenproblem more.
+  bool position_modes = false;
   /// Throws InputError naming the field for a non-positive or non-finite value.
   void validate() const;
 };
@@ -47,6 +50,11 @@ struct CrbResult {
   double rms_sensing_axis = 0;  ///< RMS over axes of the sensing-axis std (calibration), rad
   double rms_gain = 0;          ///< RMS over axes of the relative gain std (calibration)
   double rms_head_coil = 0;     ///< sqrt(mean trace) over head coils, m
+  /// With CrbOptions::position_modes: the eigenvalues (m^2, descending) of the joint
+  /// covariance of the ok sensors' positions. One acquisition's squared RMS position error
+  /// is sum_i lambda_i z_i^2 / N (z_i ~ N(0, 1)): a few large modes (the common scale when
+  /// calibrating) make it scatter from one acquisition to the next.
+  Eigen::VectorXd position_modes;
   int measurements = 0;
   std::string gauge;
 };

@@ -1,7 +1,10 @@
 #include "math/statistics.h"
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
+#include <random>
 
 namespace opmloc {
 
@@ -102,6 +105,43 @@ double legendre(int k, double x) {
     p1 = p2;
   }
   return p1;
+}
+
+WeightedChiSquare::WeightedChiSquare(std::vector<double> w, int draws, std::uint64_t seed) {
+  for (double& x : w) x = std::max(0.0, x);
+  std::sort(w.begin(), w.end(), std::greater<double>());
+  const size_t exact = std::min<size_t>(32, w.size());
+  double tail = 0, tail2 = 0;
+  for (size_t i = exact; i < w.size(); ++i) {
+    tail += w[i];
+    tail2 += w[i] * w[i];
+  }
+  for (double x : w) mean_ += x;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> z;
+  // Tail: c chi^2(nu), c = sum w^2 / sum w, nu = (sum w)^2 / sum w^2: a Gamma(nu / 2, 2 c).
+  std::gamma_distribution<double> rest(tail2 > 0 ? 0.5 * tail * tail / tail2 : 1.0, tail2 > 0 ? 2.0 * tail2 / tail : 0.0);
+  draws_.resize(std::max(1, draws));
+  for (double& q : draws_) {
+    q = tail2 > 0 ? rest(rng) : 0.0;
+    for (size_t i = 0; i < exact; ++i) {
+      const double v = z(rng);
+      q += w[i] * v * v;
+    }
+  }
+  std::sort(draws_.begin(), draws_.end());
+}
+
+double WeightedChiSquare::quantile(double p) const {
+  const double at = std::clamp(p, 0.0, 1.0) * static_cast<double>(draws_.size() - 1);
+  const size_t k = static_cast<size_t>(at);
+  if (k + 1 >= draws_.size()) return draws_.back();
+  return draws_[k] + (at - static_cast<double>(k)) * (draws_[k + 1] - draws_[k]);
+}
+
+double WeightedChiSquare::cdf(double q) const {
+  return static_cast<double>(std::upper_bound(draws_.begin(), draws_.end(), q) - draws_.begin()) /
+         static_cast<double>(draws_.size());
 }
 
 }  // namespace opmloc

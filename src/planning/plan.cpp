@@ -9,6 +9,7 @@
 #include "acquisition/coupling_simulator.h"
 #include "estimation/crb.h"
 #include "estimation/measurement_graph.h"
+#include "math/statistics.h"
 #include "io/file_util.h"
 
 namespace opmloc {
@@ -29,6 +30,7 @@ void PlanOptions::validate() const {
   if (!(headroom > 0) || headroom > 1) throw InputError("headroom: expected (0, 1]");
   if (!(bandwidth >= 0)) throw InputError("bandwidth: must be >= 0 (0: flat)");
   if (!(max_duration >= 0)) throw InputError("max_duration: must be >= 0 (0: none)");
+  if (!(confidence >= 0) || !(confidence < 1)) throw InputError("confidence: expected a probability in (0, 1) (0: the bound)");
   if (!(carrier_lo > 0) || !(carrier_hi > carrier_lo) || carrier_hi >= 0.5 * sample_rate)
     throw InputError("carrier_range: expected 0 < LO < HI < sample_rate / 2");
   if (!(band_lo >= 0) || !(band_hi >= band_lo)) throw InputError("band: expected 0 <= LO <= HI");
@@ -310,15 +312,32 @@ double position_bound_with_scale_known(const Layout& L, const PlanOptions& o, co
   return acquisition_crb(L, MeasurementGraph::build(L, predicted_couplings(L, o, p)), co).rms_position;
 }
 
+// One acquisition's RMS position error (PlanCandidate): the square root of a weighted
+// chi^2 over the bound's position modes.
+void single_run_spread(const PlanOptions& o, const CrbResult& r, PlanCandidate* c) {
+  int ok = 0;
+  for (const auto& e : r.sensors) ok += e.ok();
+  std::vector<double> w(r.position_modes.data(), r.position_modes.data() + r.position_modes.size());
+  for (double& x : w) x /= std::max(1, ok);
+  const WeightedChiSquare rms2(w);
+  c->rms_position_low = std::sqrt(rms2.quantile(0.05));
+  c->rms_position_high = std::sqrt(rms2.quantile(0.95));
+  c->position_target_probability = rms2.cdf(o.target_position * o.target_position);
+  c->position_figure = o.confidence > 0 ? std::sqrt(rms2.quantile(o.confidence)) : r.rms_position;
+}
+
 void evaluate(const Layout& L, const PlanOptions& o, const Program& p, PlanCandidate* c) {
   const MeasurementGraph graph = MeasurementGraph::build(L, predicted_couplings(L, o, p));
-  const CrbResult r = acquisition_crb(L, graph, crb_options(o));
+  CrbOptions co = crb_options(o);
+  co.position_modes = true;
+  const CrbResult r = acquisition_crb(L, graph, co);
   c->rms_position = r.rms_position;
+  single_run_spread(o, r, c);
   // Without the calibration the sensing axes turn with the sensor: two of the three
   // orientation components tilt an axis.
   c->rms_sensing_axis = o.calibration == CalibrationLevel::kFull ? r.rms_sensing_axis : r.rms_orientation * std::sqrt(2.0 / 3.0);
   c->evaluated = true;
-  c->targets_met = c->rms_position <= o.target_position && c->rms_sensing_axis <= o.target_axis;
+  c->targets_met = c->position_figure <= o.target_position && c->rms_sensing_axis <= o.target_axis;
 }
 
 // The schedule: groups one after the other, each emitter's span over its group (the
@@ -365,7 +384,7 @@ struct Trial {
   PlanCandidate c;
   double stretch = 1;
   double excess() const {  // how far the bound is from the targets (<= 1: met)
-    return std::max(c.rms_position / target_position, c.rms_sensing_axis / target_axis);
+    return std::max(c.position_figure / target_position, c.rms_sensing_axis / target_axis);
   }
   double target_position = 1, target_axis = 1;
   bool dropped = false;  // stretching it made no progress: the priors floor its bound
@@ -397,8 +416,11 @@ std::vector<Trial> candidates(const Layout& L, const PlanOptions& o, const std::
 
 void log_trial(const PlanOptions& o, const Trial& t) {
   if (!o.log) return;
-  o.log(strformat("  %3d emitters x %d coils in %d groups: %6.3f s -> position %.1f um, sensing axis %.4f deg%s",
-                  t.c.emitters, t.c.coils, t.c.groups, t.c.duration, t.c.rms_position * 1e6,
+  const std::string one = o.confidence > 0
+                              ? strformat(" (one acquisition at %.0f %%: %.1f um)", 100 * o.confidence, t.c.position_figure * 1e6)
+                              : std::string();
+  o.log(strformat("  %3d emitters x %d coils in %d groups: %6.3f s -> position %.1f um%s, sensing axis %.4f deg%s",
+                  t.c.emitters, t.c.coils, t.c.groups, t.c.duration, t.c.rms_position * 1e6, one.c_str(),
                   t.c.rms_sensing_axis * 180 / kPi, t.c.targets_met ? "  (targets met)" : ""));
 }
 
@@ -464,26 +486,30 @@ Trial search_within(const Layout& L, const PlanOptions& o, const std::vector<int
 }
 
 Json plan_json(const PlanOptions& o, const PlanResult& r) {
-  return Json{{"duration", r.chosen.duration},
-              {"rms_position", r.chosen.rms_position},
-              {"rms_sensing_axis", r.chosen.rms_sensing_axis},
-              {"targets_met", r.chosen.targets_met},
-              {"target_position", o.target_position},
-              {"target_sensing_axis", o.target_axis},
-              {"calibrate", to_string(o.calibration)},
-              {"emitters", r.chosen.emitters},
-              {"coils_per_emitter", r.chosen.coils},
-              {"groups", r.chosen.groups},
-              {"carrier_spacing", r.carrier_spacing},
-              {"min_relative_amplitude", r.min_amplitude},
-              {"settle", o.settle},
-              {"noise_density", o.noise_density},
-              {"ambient", o.ambient},
-              {"assumed_bandwidth", o.bandwidth},
-              {"sequential_duration", r.sequential_duration},
-              {"rms_position_scale_known", r.rms_position_scale_known},
-              {"model", "Cramer-Rao bound at the nominal layout (estimation/crb.h), Bayesian with the "
-                        "tolerances when calibrating; per entry rho^2 (1 + fc/f) (1 + (f/fb)^2) / (T a^2)"}};
+  Json j{{"duration", r.chosen.duration},
+         {"rms_position", r.chosen.rms_position},
+         {"rms_sensing_axis", r.chosen.rms_sensing_axis},
+         {"targets_met", r.chosen.targets_met},
+         {"target_position", o.target_position},
+         {"target_sensing_axis", o.target_axis},
+         {"calibrate", to_string(o.calibration)},
+         {"emitters", r.chosen.emitters},
+         {"coils_per_emitter", r.chosen.coils},
+         {"groups", r.chosen.groups},
+         {"carrier_spacing", r.carrier_spacing},
+         {"min_relative_amplitude", r.min_amplitude},
+         {"settle", o.settle},
+         {"noise_density", o.noise_density},
+         {"ambient", o.ambient},
+         {"assumed_bandwidth", o.bandwidth},
+         {"sequential_duration", r.sequential_duration},
+         {"rms_position_scale_known", r.rms_position_scale_known},
+         {"confidence", o.confidence},
+         {"model", "Cramer-Rao bound at the nominal layout (estimation/crb.h), Bayesian with the "
+                   "tolerances when calibrating; per entry rho^2 (1 + fc/f) (1 + (f/fb)^2) / (T a^2)"}};
+  j["rms_position_interval_90"] = Json::array({r.chosen.rms_position_low, r.chosen.rms_position_high});
+  j["position_target_probability"] = r.chosen.position_target_probability;
+  return j;
 }
 
 }  // namespace
@@ -503,8 +529,10 @@ PlanResult plan_drives(const Layout& L, const PlanOptions& o) {
     for (double a : g.amplitude) res.min_amplitude = std::min(res.min_amplitude, a);
   }
   if (!t.c.targets_met)
-    res.warnings.push_back(strformat("targets not met: the best program found predicts %.1f um and %.3f deg",
-                                     t.c.rms_position * 1e6, t.c.rms_sensing_axis * 180 / kPi));
+    res.warnings.push_back(strformat("targets not met: the best program found predicts %.1f um%s and %.3f deg",
+                                     t.c.position_figure * 1e6,
+                                     o.confidence > 0 ? " (one acquisition, at the confidence)" : "",
+                                     t.c.rms_sensing_axis * 180 / kPi));
   if (o.calibration != CalibrationLevel::kNone) res.rms_position_scale_known = position_bound_with_scale_known(L, o, p);
   res.schedule = to_schedule(L, o, p);
   res.schedule.plan = plan_json(o, res);

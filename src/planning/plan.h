@@ -63,6 +63,9 @@ struct PlanOptions {
   double bandwidth = 0;              ///< Hz: receivers' assumed first-order cut-off (0: flat)
   double sample_rate = 2000;         ///< Hz
   double max_duration = 0;           ///< s: > 0, the best bound within this time instead
+  /// In (0, 1): the position target applies to ONE acquisition's RMS error, met with this
+  /// probability (its spread, see PlanCandidate), not to the bound; 0: the bound.
+  double confidence = 0;
   double settle = 0.02;              ///< s left out after each switch
   double linear_range = 4e-9;        ///< T, the receivers' linear range
   double headroom = 1.0;             ///< fraction of the linear range the drives may use
@@ -80,6 +83,16 @@ struct PlanCandidate {
   double duration = 0;          ///< s
   double rms_position = 0;      ///< m (predicted; 0 when not evaluated)
   double rms_sensing_axis = 0;  ///< rad
+  /// What ONE acquisition's RMS position error is likely to be: its square is
+  /// sum_i lambda_i z_i^2 / N over the eigenvalues of the bound's joint position
+  /// covariance (CrbResult::position_modes), so where a few modes dominate (the common
+  /// scale when calibrating) it scatters far more than an RMS over N sensors suggests.
+  /// Its central 90 % interval (m) and the probability that it meets the target.
+  double rms_position_low = 0, rms_position_high = 0;
+  double position_target_probability = 0;
+  /// m: the figure held against the position target: rms_position, or with a confidence
+  /// that one acquisition's quantile.
+  double position_figure = 0;
   bool evaluated = false, targets_met = false;
 };
 
