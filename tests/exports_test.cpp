@@ -269,12 +269,14 @@ TEST(Export, FilRefusesChannelsTheRecordingDoesNotHave) {
 TEST(Export, FilNeverRewritesTheRecordingsFiles) {
   const std::string d = workdir(), P = mini8_poses(d), root = fil_recording(d);
   std::string err;
-  for (const char* own : {"_channels.tsv", "_meg.json", "_meg.bin"}) {
-    const std::string before = slurp(root + own);
-    EXPECT_EQ(run_cli("export --poses " + P + " --format fil --output " + root + own, &err), 2) << own;
-    EXPECT_NE(err.find("--output: \"" + root + own + "\" is the recording's own"), std::string::npos) << err;
-    EXPECT_EQ(slurp(root + own), before);
-  }
+  for (const char* format : {"fil", "spm"})
+    for (const char* own : {"_channels.tsv", "_meg.json", "_meg.bin"}) {
+      if (std::string(format) == "spm" && std::string(own) != "_channels.tsv") continue;  // spm writes .tsv only
+      const std::string before = slurp(root + own);
+      EXPECT_EQ(run_cli("export --poses " + P + " --format " + format + " --output " + root + own, &err), 2) << own;
+      EXPECT_NE(err.find("--output: \"" + root + own + "\" is the recording's own"), std::string::npos) << err;
+      EXPECT_EQ(slurp(root + own), before) << format << " " << own;
+    }
   // A coordsystem.json opmloc did not write (the lab's digitization) is the recording's.
   const std::string lab = "{\"MEGCoordinateSystem\": \"Other\", \"HeadCoilCoordinates\": {}}\n";
   std::ofstream(root + "_coordsystem.json") << lab;
@@ -282,6 +284,37 @@ TEST(Export, FilNeverRewritesTheRecordingsFiles) {
             2);
   EXPECT_NE(err.find("_coordsystem.json: exists and opmloc did not write it"), std::string::npos) << err;
   EXPECT_EQ(slurp(root + "_coordsystem.json"), lab);
+}
+
+// A sensor that is not ok and has no pose in the poses file is exported at its nominal
+// pose (marked bad) when the layout is given; without it there is no pose to write, and
+// the export is refused instead of putting the sensor at the origin.
+TEST(Export, ASensorWithoutAPoseTakesTheNominalOneOrTheExportIsRefused) {
+  const std::string d = workdir(), P = mini8_poses(d);
+  PosesFile poses = read_poses(P);
+  poses.sensors[2].status = Status::kMoved;
+  poses.sensors[2].pose = Pose{};
+  poses.sensors[2].pose.position.setZero();
+  write_poses(d + "/moved.json", poses);
+  std::string err;
+  for (const char* format : {"fieldtrip", "fil", "spm"}) {
+    const std::string out = d + "/m_" + format + (std::string(format) == "fieldtrip" ? ".mat" : "_positions.tsv");
+    EXPECT_EQ(run_cli(std::string("export --poses ") + d + "/moved.json --format " + format + " --output " + out, &err), 2);
+    EXPECT_NE(err.find("sensors[2] (" + poses.sensors[2].id + "): moved, without a pose"), std::string::npos) << err;
+    EXPECT_FALSE(exists(out));
+  }
+  const Layout L = read_layout(kNominal);
+  const auto ch = export_channels(poses, &L);
+  const Vec3d nominal = L.sensor(L.ref(poses.sensors[2].id).sensor()).pose.position;
+  int bad = 0;
+  for (const auto& c : ch)
+    if (c.sensor == poses.sensors[2].id) {
+      ++bad;
+      EXPECT_FALSE(c.good);
+      EXPECT_TRUE(c.position.isApprox(nominal));
+      EXPECT_TRUE(std::isnan(c.position_std));
+    }
+  EXPECT_GT(bad, 0);
 }
 
 TEST(Export, NamesFollowTheFormat) {

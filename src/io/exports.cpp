@@ -81,7 +81,10 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
     if (known) axes = layout->sensor(si).model.measure_axes;
     // A sensor without an estimate keeps its nominal pose, marked bad.
     const bool has_pose = e.ok() || (e.pose.position.allFinite() && e.pose.position.norm() > 0);
-    const Pose p = has_pose ? e.pose : known ? layout->sensor(si).pose : e.pose;
+    if (!has_pose && !known)
+      throw InputError(key + " (" + e.id + "): " + e.status_string() +
+                       ", without a pose; give the nominal layout to export its nominal pose (marked bad)");
+    const Pose p = has_pose ? e.pose : layout->sensor(si).pose;
     if (!Vec3d(p.position * 1e3).allFinite()) throw InputError(key + ".position: not finite (in mm)");
     if (!p.R.allFinite()) throw InputError(key + ".axes: not finite");
     for (size_t k = 0; k < axes.size(); ++k) {
@@ -180,6 +183,15 @@ struct FilPaths {
   std::string positions, sidecar, channels, coordsystem;
 };
 
+// A recording's own BIDS files (an export never writes them): refused as an output name.
+void refuse_recording_file(const std::string& output, const char* hint) {
+  const std::string name = file_name(output);
+  for (const char* own : {"_channels.tsv", "_meg.json", "_meg.bin", "_events.tsv", "_scans.tsv"})
+    if (ends_with(name, own))
+      throw InputError("output: \"" + output + "\" is the recording's own " + own + ", which an export never writes; " +
+                       hint);
+}
+
 // <root>_positions.tsv, or a bare BIDS root (no extension): the files beside each other.
 FilPaths fil_paths(const std::string& output) {
   const std::string name = file_name(output);
@@ -187,10 +199,7 @@ FilPaths fil_paths(const std::string& output) {
   if (ends_with(name, "_positions.tsv")) {
     root = output.substr(0, output.size() - std::string("_positions.tsv").size());
   } else {
-    for (const char* own : {"_channels.tsv", "_meg.json", "_meg.bin"})
-      if (ends_with(name, own))
-        throw InputError("output: \"" + output + "\" is the recording's own " + own +
-                         ", which an export never writes; name the export <root>_positions.tsv");
+    refuse_recording_file(output, "name the export <root>_positions.tsv");
     if (name.empty() || fs::path(name).has_extension())
       throw InputError("output: expected a name ending in _positions.tsv (the FIL/BIDS positions table, or a BIDS root "
                        "without extension), got \"" + output + "\"");
@@ -407,6 +416,7 @@ ExportResult export_poses(const PosesFile& poses, const Layout* layout, const Ex
     return f;
   } else if (o.format == "spm") {
     check_extension(o.output, ".tsv", "the spm format is the positions table (tab-separated text, spm_opm_create's S.positions)");
+    refuse_recording_file(o.output, "name the positions table another way (e.g. <root>_positions.tsv)");
     write_text_file(o.output, positions_table(ch));
     res.written = {o.output};
   } else {
