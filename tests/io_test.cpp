@@ -237,6 +237,29 @@ TEST(Cli, OptionValuesAreRefusedByNameNeverReplacedByADefault) {
   EXPECT_NE(err.find("--write-layout: " + d + "/same.json is also the --output file"), std::string::npos) << err;
 }
 
+// Options that contradict each other are refused, never one of them silently dropped:
+// a trigger and a t0 for time 0, a played program and the protocol options it fixes.
+TEST(Cli, ContradictoryOptionsAreRefusedNotDropped) {
+  const std::string d = test::workdir("cli_contra_");
+  write_layout(d + "/cli_mini.json", helmet_preset("adult16"));
+  std::string err;
+  ASSERT_EQ(run_cli("schedule --layout " + d + "/cli_mini.json --output " + d + "/s.json", &err), 0) << err;
+  for (const char* flag : {"--protocol tdm", "--band 1,45", "--duration-per-source 0.1", "--fdm-frequencies 20,30,40"}) {
+    EXPECT_EQ(run_cli("simulate --layout " + d + "/cli_mini.json --schedule " + d + "/s.json " + flag + " --output " + d +
+                          "/rec",
+                      &err),
+              2)
+        << flag;
+    EXPECT_NE(err.find("excludes --schedule"), std::string::npos) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(d + "/rec"));
+  for (const char* cmd : {"demodulate x.fif --output c.json", "clean x.fif --layout l.json --schedule s.json --output c.fif"}) {
+    EXPECT_EQ(run_cli(std::string(cmd) + " --trigger STI101 --t0 0.3", &err), 2) << cmd;
+    EXPECT_NE(err.find("--trigger excludes --t0"), std::string::npos) << err;
+  }
+}
+
 // A new FIF file (a FIL recording cleaned): what the reader gets back is what was written
 // (names longer than the struct's 15 characters through the extended channel info,
 // float32 samples, calibration), and bad input is refused by name.

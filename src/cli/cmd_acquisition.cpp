@@ -65,10 +65,15 @@ Command register_simulate(CLI::App& app) {
   add_protocol_options(c, &o->sim, &o->protocol, &o->ambient, &o->band,
                        "unshielded, shielded or none: the ambient field rendered (drift, gradients, line and "
                        "harmonics), the same for every protocol");
-  c->add_option("--schedule", o->schedule, "play this drive program (opmloc.schedule/1, e.g. from `opmloc plan`: "
-                                           "sources may emit at once) instead of the protocol; time 0 is the first sample");
+  auto* schedule = c->add_option("--schedule", o->schedule,
+                                 "play this drive program (opmloc.schedule/1, e.g. from `opmloc plan`: sources may emit "
+                                 "at once) instead of the protocol; time 0 is the first sample");
   c->add_option("--seed", o->sim.seed, "random seed")->capture_default_str();
   c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
+  // What a program fixes itself: refused beside it rather than silently ignored.
+  for (const char* name : {"--band", "--protocol", "--duration-per-source", "--zone", "--carrier", "--fdm-frequencies",
+                           "--source-order"})
+    c->get_option(name)->excludes(schedule);
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz), white noise per axis")->capture_default_str();
   c->add_option("--corner-frequency", o->sim.corner_frequency, "Hz, 1/f noise corner (0: none)")->capture_default_str();
   c->add_option("--linear-range", o->sim.linear_range, "T, linear response range")->capture_default_str();
@@ -144,8 +149,9 @@ Command register_demodulate(CLI::App& app) {
                 "which localize reads ~10x faster (OPMLOC_NO_COUPLINGS_BIN=1: not written)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names (needed for .fif and .bin)");
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1; needed for .fif and .bin)");
-  c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
-  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)");
+  auto* trigger = c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
+  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)")
+      ->excludes(trigger);
   c->add_option("--linear-range", o->linear_range, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
   c->add_option("--poly-degree", o->demod.poly_degree, "drift polynomial degree per span")->capture_default_str();
   c->add_option("--harmonics", o->demod.harmonics, "line-frequency harmonics rejected")->capture_default_str();

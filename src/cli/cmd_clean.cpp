@@ -23,8 +23,9 @@ Command register_clean(CLI::App& app) {
                 "the annotations; a FIL input: a new FIF, float32, loc from the layout)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names")->required();
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1)")->required();
-  c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
-  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)");
+  auto* trigger = c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
+  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)")
+      ->excludes(trigger);
   c->add_option("--linear-range", o->linear_range, "T: samples at or beyond it are left out of the fits and marked "
                 "(default: the layout's, else 4e-9)");
   c->add_option("--line-frequency", o->clean.line_frequency, "Hz, for the nuisance model (default 50)");
