@@ -66,6 +66,7 @@ class Bindings(unittest.TestCase):
     def test_every_kind_of_bad_argument_raises_input_error_only(self):
         layout = _load(NOMINAL)
         c = opmloc.couplings(TRUE)
+        poses = opmloc.localize(NOMINAL, NOISY)["document"]
         bad = [None, "abc", -1, 1e308, float("nan"), [], {}, {"format": 3}, b"x", 3 + 4j, "/nonexistent", "/tmp"]
         calls = [
             lambda a: opmloc.couplings(a), lambda a: opmloc.couplings(layout, noise_density=a),
@@ -76,6 +77,8 @@ class Bindings(unittest.TestCase):
             lambda a: opmloc.simulate(layout, protocol=a), lambda a: opmloc.demodulate(np.zeros((10, 3)), a),
             lambda a: opmloc.demodulate(a, {}), lambda a: opmloc.read_raw(a),
             lambda a: opmloc.mne.make_info(a, 1000.0), lambda a: opmloc.mne.apply_poses(a, "/nonexistent"),
+            lambda a: opmloc.mne.make_info(poses, a), lambda a: opmloc.mne.clean(a, layout, {}, t0=0.0),
+            lambda a: opmloc.mne.demodulate(a, layout, {}, trigger="STI101"),
         ]
         leaks = []
         for k, call in enumerate(calls):
@@ -368,6 +371,46 @@ class VendorFiles(unittest.TestCase):
         info = opmloc.mne.make_info(p, 1000.0, layout=lay)
         self.assertEqual(len(info["ch_names"]), 24)
         self.assertEqual(info["bads"], ["S003-X", "S003-Y", "S003-Z"])
+
+    def test_mne_reads_poses_as_the_command_line_does(self):
+        p = opmloc.localize(NOMINAL, NOISY)["document"]
+        for sfreq in (float("nan"), float("inf"), -5.0, 0.0, "abc"):
+            with self.assertRaises(opmloc.InputError) as cm:
+                opmloc.mne.make_info(p, sfreq)
+            self.assertIn("sfreq", str(cm.exception))
+        scaled = json.loads(json.dumps(p))
+        scaled["device_to_head"] = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+        with self.assertRaises(opmloc.InputError) as cm:
+            opmloc.mne.make_info(scaled, 1000.0)
+        self.assertIn("device_to_head", str(cm.exception))
+        with self.assertRaises(opmloc.InputError) as cm:  # a schedule is not a poses file
+            opmloc.mne.apply_poses(opmloc.mne.make_info(p, 1000.0), opmloc.schedule(NOMINAL))
+        self.assertIn("format", str(cm.exception))
+
+    def test_a_sensor_without_any_pose_keeps_the_recordings_loc(self):
+        p = opmloc.localize(NOMINAL, NOISY)["document"]
+        info = opmloc.mne.make_info(p, 1000.0)
+        before = info["chs"][6]["loc"].copy()  # S003-X
+        moved = json.loads(json.dumps(p))
+        s = moved["sensors"][2]
+        moved["sensors"][2] = {"id": s["id"], "status": "moved"}
+        opmloc.mne.apply_poses(info, moved)  # no layout: no nominal pose either
+        np.testing.assert_array_equal(info["chs"][6]["loc"], before)
+        self.assertIn(info["ch_names"][6], info["bads"])
+
+    def test_time_zero_is_a_trigger_or_a_t0_not_both(self):
+        import mne
+        raw = mne.io.RawArray(np.zeros((1, 100)), mne.create_info(["STI101"], 1000.0, "stim"), verbose=False)
+        for fn in (opmloc.mne.demodulate, opmloc.mne.clean):
+            with self.assertRaises(opmloc.InputError) as cm:
+                fn(raw, NOMINAL, {}, trigger="STI101", t0=0.1)
+            self.assertIn("not both", str(cm.exception))
+            with self.assertRaises(opmloc.InputError) as cm:
+                fn(raw, NOMINAL, {}, t0=float("nan"))
+            self.assertIn("t0", str(cm.exception))
+            with self.assertRaises(opmloc.InputError) as cm:
+                fn(raw.info, NOMINAL, {}, t0=0.0)
+            self.assertIn("expected an mne.io.Raw", str(cm.exception))
 
 
 if __name__ == "__main__":

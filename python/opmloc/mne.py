@@ -107,6 +107,9 @@ def _calibration(s, n):
 def _channels(poses, layout, coil_type):
     """(name, loc, coil type, good, gain) per sensing axis of every sensor of the poses.
 
+    A sensor with neither an estimated pose (not "ok") nor a nominal one in the layout has
+    a NaN position in loc (apply_poses then keeps the channel's own loc).
+
     loc[9:12] is the calibrated sensing axis when the poses carry `calibration`, else
     the layout's measure axis turned by the estimated pose; gain is the estimated gain
     of the axis (1 without calibration)."""
@@ -119,8 +122,8 @@ def _channels(poses, layout, coil_type):
             p, R = np.asarray(s["position"], float), np.array(s["axes"], float).T  # columns = the sensor's axes
         elif nominal_p is not None:
             p, R = nominal_p, nominal_R
-        else:
-            p, R = np.zeros(3), np.eye(3)
+        else:  # neither an estimate nor a nominal pose: the position is unknown (NaN)
+            p, R = np.full(3, np.nan), np.eye(3)
         cal_axes, gains = _calibration(s, len(axes)) if ok else (None, None)
         names = s.get("channels") or names
         if coil_type is not None:
@@ -181,7 +184,13 @@ def make_info(poses, sfreq, layout=None, coil_type=None):
     import mne
     from mne.io.constants import FIFF
 
-    doc = _load(poses)
+    try:
+        rate = float(sfreq)
+    except (TypeError, ValueError):
+        rate = float("nan")
+    if not (np.isfinite(rate) and rate > 0):
+        raise InputError(f"sfreq: expected a positive finite sample rate (Hz), got {sfreq!r}")
+    doc = _load_poses(poses)
     chans = _channels(doc, layout, coil_type)
     if not any(c[3] for c in chans):
         raise InputError(f"{_name(poses)}: no sensor with status \"ok\"")
@@ -199,6 +208,35 @@ def make_info(poses, sfreq, layout=None, coil_type=None):
 
 def _name(poses):
     return poses if isinstance(poses, (str, os.PathLike)) else "poses"
+
+
+def _time_zero(what, raw, trigger, t0):
+    """(trigger name or "", t0 or NaN): exactly one of them, t0 a finite number; and the
+    Raw checked to be one."""
+    import mne
+    if not isinstance(raw, mne.io.BaseRaw):
+        raise InputError(f"{what}: raw: expected an mne.io.Raw, got {type(raw).__name__}")
+    if trigger is None and t0 is None:
+        raise InputError(f"{what}: give trigger= (a channel name) or t0= (seconds): where time 0 of the schedule is")
+    if trigger is not None and t0 is not None:
+        raise InputError(f"{what}: give trigger= or t0=, not both")
+    if t0 is not None:
+        try:
+            t0 = float(t0)
+        except (TypeError, ValueError):
+            t0 = float("nan")
+        if not np.isfinite(t0):
+            raise InputError(f"{what}: t0: expected a finite number of seconds")
+        return "", t0
+    return str(trigger), float("nan")
+
+
+def _load_poses(poses):
+    """The poses document, checked as the command line reads one (rotations, unit axes,
+    positive gains, the device-to-head transform) before anything is written."""
+    doc = _load(poses)
+    _core.check_poses(_document(doc, "poses"), str(_name(poses)))
+    return doc
 
 
 def _head_frame(poses):
@@ -287,7 +325,8 @@ def apply_poses(inst, poses, layout=None):
     ``calibration`` —, the coil type (the layout's, default QuSpin 8001), the device
     frame. ``info["dev_head_t"]`` and ``info["dig"]`` (nasion, LPA, RPA, HPI points) come
     from the poses' ``device_to_head`` and head coils. Channels of sensors that are not
-    "ok" are added to ``info["bads"]``.
+    "ok" are added to ``info["bads"]``; such a channel keeps its own ``loc`` when neither
+    the poses nor the layout give it a pose.
 
     With data (Raw, Epochs, Evoked) and estimated gains, each channel's data are divided
     by its gain, once: the data are then tesla along the calibrated axis. A marker in
@@ -324,7 +363,7 @@ def apply_poses(inst, poses, layout=None):
     from mne.io.constants import FIFF
 
     info, has_data = _info_of(inst)
-    doc = _load(poses)
+    doc = _load_poses(poses)
     chans = _channels(doc, layout, None)
     have = set(info["ch_names"])
     missing = [c[0] for c in chans if c[0] not in have]
@@ -337,6 +376,8 @@ def apply_poses(inst, poses, layout=None):
     for ch in info["chs"]:
         c = by_name.get(ch["ch_name"])
         if c is None:
+            continue
+        if np.isnan(c[1][:3]).any():  # not "ok" and no nominal pose: the recording's loc stays
             continue
         ch["loc"][:] = c[1]
         ch["coil_type"] = getattr(FIFF, COIL_TYPES[c[2]])
@@ -396,12 +437,10 @@ def demodulate(raw, layout, schedule, *, trigger=None, t0=None, allow_short_span
     --------
     >>> c = opmloc.mne.demodulate(raw, "layout.json", "schedule.json", trigger="STI101")  # doctest: +SKIP
     """
-    if trigger is None and t0 is None:
-        raise InputError("demodulate: give trigger= (a channel name) or t0= (seconds): where time 0 of the schedule is")
+    trig, zero = _time_zero("demodulate", raw, trigger, t0)
     data = np.ascontiguousarray(raw.get_data().T, dtype=float)
     doc, notes = _core.demodulate_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
-                                  _document(schedule, "schedule"), str(trigger or ""),
-                                  float("nan") if t0 is None else float(t0), float(raw.info.get("line_freq") or 0.0),
+                                  _document(schedule, "schedule"), trig, zero, float(raw.info.get("line_freq") or 0.0),
                                   bool(allow_short_spans))
     _warn_all(notes)
     return _couplings_arrays(json.loads(doc))
@@ -421,12 +460,10 @@ def clean(raw, layout, schedule, *, trigger=None, t0=None):
     seconds from the first sample."""
     import mne
 
-    if trigger is None and t0 is None:
-        raise InputError("clean: give trigger= (a channel name) or t0= (seconds): where time 0 of the schedule is")
+    trig, zero = _time_zero("clean", raw, trigger, t0)
     data = np.ascontiguousarray(raw.get_data().T, dtype=float)
     cleaned, doc = _core.clean_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
-                                      _document(schedule, "schedule"), str(trigger or ""),
-                                      float("nan") if t0 is None else float(t0),
+                                      _document(schedule, "schedule"), trig, zero,
                                       float(raw.info.get("line_freq") or 0.0))
     meta = json.loads(doc)
     out = raw.copy().load_data()

@@ -288,6 +288,10 @@ std::string schedule_(const std::string& layout, const std::string& protocol, co
   return schedule_to_json(S).dump();
 }
 
+// A poses document checked as `opmloc` reads one (InputError naming `name` and the key):
+// what opmloc.mne reads before it touches an Info.
+void check_poses_(const std::string& poses, const std::string& name) { parse_poses(parse(poses, name), name); }
+
 // Poses to FIL/BIDS, FieldTrip or SPM files (as `opmloc export`): the paths written.
 std::vector<std::string> export_(const std::string& poses, const std::string& layout, const std::string& format,
                                  const std::string& output) {
@@ -434,6 +438,7 @@ PYBIND11_MODULE(_core, m) {
   m.def("schedule", &schedule_);
   m.def("plan", &plan_);
   m.def("export_poses", &export_);
+  m.def("check_poses", &check_poses_);
   m.def("track", &track_);
   m.attr("version") = kVersion;
   m.attr("max_sample") = kMaxRecordedField;
