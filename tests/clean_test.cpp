@@ -11,6 +11,7 @@
 #include "acquisition/motion.h"
 #include "acquisition/recording_simulator.h"
 #include "io/helmet_presets.h"
+#include "planning/plan.h"
 #include "tracking/tracker.h"
 
 using namespace opmloc;
@@ -123,6 +124,30 @@ TEST(Clean, DrivesRemovedDownToTheNoiseAndTheBrainKept) {
     EXPECT_LE(m.residual, 0.35 * m.reference);
     EXPECT_LE(std::abs(m.brain_gain - 1), 0.01);
   }
+}
+
+// Cleaning with a schedule that is not the one that played (a plan of the same helmet,
+// on a recording of its fdm protocol) subtracts leakage, not the drives: a warning says
+// so; the right schedule gives none.
+TEST(Clean, AScheduleThatDidNotPlayIsNamedInAWarning) {
+  const Twins t = render(3, "shielded");
+  std::vector<double> y = t.with.samples;
+  const CleanReport right = clean_recording(t.with.info, &y);
+  for (const auto& w : right.warnings) EXPECT_EQ(w.find("does not seem to match"), std::string::npos) << w;
+  EXPECT_GT(right.significant_fits, right.drive_fits / 2);
+  PlanOptions po;
+  po.target_axis = 0.5 * kPi / 180;
+  RecordingSimOptions o;
+  o.program = plan_drives(helmet_preset("adult32"), po).schedule;
+  RecordingInfo wrong = t.with.info;
+  wrong.schedule = simulate_recording(helmet_preset("adult32"), o).info.schedule;
+  ASSERT_GT(wrong.schedule.size(), 10u);
+  y = t.with.samples;
+  const CleanReport bad = clean_recording(wrong, &y);
+  std::printf("[ clean ] a plan's schedule on an fdm recording: response %s\n", bad.response.c_str());
+  ASSERT_FALSE(bad.warnings.empty());
+  EXPECT_NE(bad.warnings.front().find("the schedule does not seem to match this recording"), std::string::npos)
+      << bad.warnings.front();
 }
 
 TEST(Clean, EveryEmitterIsAnnotatedOverItsSpans) {

@@ -684,6 +684,58 @@ std::vector<WindowFit> fit_windows(const RecordingInfo& info, const std::vector<
   return fits;
 }
 
+// Drive amplitudes standing above the noise (|I + jQ| > 5 sigma), of all the fitted
+// ones: where a schedule matches its recording, its near receivers read the drives at
+// hundreds of sigma; where it does not (another program, another time 0), nearly none do.
+std::pair<long, long> significant_fits(const std::vector<WindowFit>& fits) {
+  long above = 0, all = 0;
+  for (const WindowFit& f : fits)
+    for (int c = 0; c < static_cast<int>(f.ok.size()); ++c) {
+      if (!f.ok[c]) continue;
+      for (int j = 0; j < f.sigma.rows(); ++j) {
+        const double s = std::max(f.sigma(j, c), 1e-300);
+        above += std::hypot(f.coef(2 * j, c), f.coef(2 * j + 1, c)) > 5 * s;
+        ++all;
+      }
+    }
+  return {above, all};
+}
+
+// A schedule that does not match its recording (another program, another time 0): its
+// carriers catch only leakage of the real drives, whose phases then fit no low-pass plus
+// delay at most receivers, or fit one with a delay no acquisition chain has (a time 0
+// off by that much), or nearly no drive amplitude stands above the noise. Empty when
+// none holds.
+constexpr double kImplausibleDelay = 10e-3;  // s: OPM chains delay by 0.5-3 ms
+
+std::string mismatch_warning(const ResponseEstimate& resp, long above, long all) {
+  int misfit = 0, seen = 0;
+  std::vector<double> delays;
+  for (const auto& [id, r] : resp.receivers) {
+    if (r.frequencies < 2) continue;
+    ++seen;
+    misfit += !r.fits;
+    delays.push_back(std::abs(r.delay));
+  }
+  std::string why;
+  if (seen >= 4 && 2 * misfit > seen) {
+    why = strformat("the phases of %d of %d receivers fit no low-pass plus delay", misfit, seen);
+  } else if (seen >= 4) {
+    std::nth_element(delays.begin(), delays.begin() + delays.size() / 2, delays.end());
+    const double median = delays[delays.size() / 2];
+    if (median > kImplausibleDelay)
+      why = strformat("the receivers' phases say a delay of %.1f ms, where acquisition chains delay by a few ms: "
+                      "time 0 is off by about that much",
+                      median * 1e3);
+  }
+  if (why.empty() && all > 0 && above < 0.05 * static_cast<double>(all))
+    why = strformat("only %ld of %ld drive amplitudes stand above 5 sigma", above, all);
+  if (why.empty()) return {};
+  return "the schedule does not seem to match this recording (" + why +
+         "): what was subtracted is not the drives, and they stay; check that this is the program that played and "
+         "that time 0 (trigger or t0) is right";
+}
+
 }  // namespace
 
 CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samples, const CleanOptions& o) {
@@ -733,6 +785,10 @@ CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samp
   rep.removed_rms = count > 0 ? std::sqrt(removed2 / count) : 0.0;
   rep.response = resp.summary;
   rep.warnings = resp.warnings;
+  const auto [above, all] = significant_fits(fits);
+  rep.significant_fits = above;
+  rep.drive_fits = all;
+  if (const std::string w = mismatch_warning(resp, above, all); !w.empty()) rep.warnings.insert(rep.warnings.begin(), w);
   rep.response_estimate = std::move(resp);
   if (o.progress) o.progress(1.0);
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

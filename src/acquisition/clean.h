@@ -72,6 +72,10 @@ struct CleanAnnotation {
 struct CleanReport {
   int windows = 0;
   long channel_fits = 0, channel_fits_skipped = 0;
+  /// Fitted drive amplitudes (drive x channel x window) and those above 5 sigma; a
+  /// schedule that matches its recording has a good share above (a warning says when
+  /// fewer than 5 % are).
+  long drive_fits = 0, significant_fits = 0;
   double settle_s = 0;           ///< settling left out of the fits after every switch
   double removed_rms = 0;        ///< T, rms of what was subtracted (cleaned samples)
   double seconds = 0;
