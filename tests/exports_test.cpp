@@ -300,7 +300,9 @@ TEST(Export, ASensorWithoutAPoseTakesTheNominalOneOrTheExportIsRefused) {
   for (const char* format : {"fieldtrip", "fil", "spm"}) {
     const std::string out = d + "/m_" + format + (std::string(format) == "fieldtrip" ? ".mat" : "_positions.tsv");
     EXPECT_EQ(run_cli(std::string("export --poses ") + d + "/moved.json --format " + format + " --output " + out, &err), 2);
-    EXPECT_NE(err.find("sensors[2] (" + poses.sensors[2].id + "): moved, without a pose"), std::string::npos) << err;
+    EXPECT_NE(err.find(d + "/moved.json: sensors[2] (" + poses.sensors[2].id + "): moved, without a pose"),
+              std::string::npos)
+        << err;
     EXPECT_FALSE(exists(out));
   }
   const Layout L = read_layout(kNominal);

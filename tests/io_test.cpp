@@ -260,6 +260,27 @@ TEST(Cli, ContradictoryOptionsAreRefusedNotDropped) {
   }
 }
 
+// Errors name the flag or the file they come from, alone on their line: a sample rate
+// too low for the program (before anything is written), a poses value, a file of another
+// kind given as a layout (no warnings about its keys first).
+TEST(Cli, ErrorsNameTheirFlagOrFileAndComeAlone) {
+  const std::string d = test::workdir("cli_names_");
+  write_layout(d + "/l.json", helmet_preset("adult16"));
+  std::string err;
+  ASSERT_EQ(run_cli("plan --layout " + d + "/l.json --output " + d + "/p.json --target-axis-deg 0.5", &err), 0) << err;
+  EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --schedule " + d + "/p.json --sample-rate 150 --output " + d +
+                        "/rec",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--sample-rate: 150 Hz cannot play " + d + "/p.json"), std::string::npos) << err;
+  EXPECT_FALSE(std::filesystem::exists(d + "/rec"));
+  EXPECT_EQ(run_cli("localize --layout " + d + "/p.json --couplings " + d + "/p.json --output " + d + "/x.json", &err), 2);
+  EXPECT_NE(err.find("p.json: format: expected \"opmloc.layout/1\""), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  EXPECT_EQ(run_cli("plan --layout " + d + "/l.json --output " + d + "/q.json --target-position-um 1e5", &err), 2);
+  EXPECT_NE(err.find("--target-position-um: "), std::string::npos) << err;
+}
+
 // A new FIF file (a FIL recording cleaned): what the reader gets back is what was written
 // (names longer than the struct's 15 characters through the extended channel info,
 // float32 samples, calibration), and bad input is refused by name.

@@ -101,6 +101,13 @@ Command register_simulate(CLI::App& app) {
             if (!o->schedule.empty()) {
               if (!o->motion.empty()) throw InputError("--schedule: not with --motion (a program is played once)");
               s.program = read_schedule(o->schedule, L);
+              for (size_t i = 0; i < s.program->timed.size(); ++i)  // before anything is rendered or written
+                for (const auto& d : s.program->timed[i].drives)
+                  if (!(d.drive.frequency < 0.5 * s.sample_rate))
+                    throw InputError(strformat("--sample-rate: %g Hz cannot play %s: spans[%zu] drives a carrier at "
+                                               "%.4g Hz, above the Nyquist frequency (%g Hz)",
+                                               s.sample_rate, o->schedule.c_str(), i, d.drive.frequency,
+                                               0.5 * s.sample_rate));
             }
             s.delay = o->delay_ms * 1e-3;
             s.render_drives = !o->without_drives;

@@ -1,4 +1,6 @@
 // `opmloc report` and `opmloc export`.
+#include <algorithm>
+
 #include "cli/commands.h"
 #include "io/exports.h"
 #include "report/report.h"
@@ -55,7 +57,19 @@ Command register_export(CLI::App& app) {
             const PosesFile P = read_poses(o->poses);
             Layout L;
             if (!o->layout.empty()) L = read_layout_within_limits(o->layout);
-            const ExportResult r = export_poses(P, o->layout.empty() ? nullptr : &L, o->ex);
+            const ExportResult r = [&] {
+              try {
+                return export_poses(P, o->layout.empty() ? nullptr : &L, o->ex);
+              } catch (const InputError& e) {  // a value of the poses file: name it
+                if (std::string(e.what()).rfind("sensors[", 0) == 0) throw InputError(o->poses + ": " + e.what());
+                throw;
+              }
+            }();
+            const bool gains = std::any_of(P.sensors.begin(), P.sensors.end(),
+                                           [](const PoseEstimate& e) { return e.ok() && e.calibration; });
+            if (gains && (o->ex.format == "spm" || (o->ex.format == "fil" && !o->ex.update_channels)))
+              info("note: the estimated gains are not in these files (the positions table has no column for them): "
+                   "--update-channels (fil) writes them into _channels.tsv, the fieldtrip format into grad.tra\n");
             for (const auto& f : r.written) info("wrote %s\n", f.c_str());
             if (!r.kept_channels.empty())
               info("left %s as it was (the recording's; --update-channels writes opmloc's columns into it)\n",

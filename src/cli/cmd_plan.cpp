@@ -89,8 +89,10 @@ Command register_plan(CLI::App& app) {
             PlanOptions p = o->plan;
             if (range->count() == 0 && !L.sensors().empty() && L.sensors().front().model.linear_range)
               p.linear_range = *L.sensors().front().model.linear_range;
-            if (!(o->target_um > 0)) throw InputError("--target-position-um: must be positive");
-            if (!(o->target_deg > 0)) throw InputError("--target-axis-deg: must be positive");
+            if (!(o->target_um > 0) || o->target_um > 5e4)
+              throw InputError("--target-position-um: expected a positive target in um, up to 5e4 (5 cm)");
+            if (!(o->target_deg > 0) || o->target_deg > 28)
+              throw InputError("--target-axis-deg: expected a positive target in degrees, up to 28");
             p.target_position = o->target_um * 1e-6;
             p.target_axis = o->target_deg * kPi / 180;
             p.settle = o->settle_ms * 1e-3;

@@ -320,11 +320,11 @@ void warn_unknown_layout_keys(const Json& j, const std::string& file) {
 Layout parse_layout(const Json& j, const std::string& file) {
   const JsonCursor root(j, file);
   if (!j.is_object()) root.fail("expected a JSON object");
-  warn_unknown_layout_keys(j, file);
-  const std::string format = root.at("format").string();
+  const std::string format = root.at("format").string();  // another kind of file: one line, no warnings
   if (format != "opmloc.layout/1") {
     root.at("format").fail("expected \"opmloc.layout/1\", got \"" + format + "\"");
   }
+  warn_unknown_layout_keys(j, file);
   // "units": "SI" (as the contract's example files say); anything else would be misread.
   if (root.has("units") && root.at("units").string() != "SI")
     root.at("units").fail("opmloc reads SI units only (m, T, A, A m^2, s, rad), got \"" + root.at("units").string() + "\"");

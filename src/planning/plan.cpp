@@ -20,6 +20,13 @@ void PlanOptions::validate() const {
   };
   positive(target_position, "target_position");
   positive(target_axis, "target_axis");
+  // A unit slip (100 for 100 um, 0.1 for 0.1 deg) would plan for nothing: refused.
+  if (target_position > 0.05)
+    throw InputError(strformat("target_position: %g m is no localization target; expected metres (100e-6 for 100 um)",
+                               target_position));
+  if (target_axis > 0.5)
+    throw InputError(strformat("target_axis: %g rad is no sensing-axis target; expected radians (1.745e-3 for 0.1 deg)",
+                               target_axis));
   positive(noise_density, "noise_density");
   positive(sample_rate, "sample_rate");
   positive(linear_range, "linear_range");
