@@ -279,6 +279,10 @@ TEST(Cli, ErrorsNameTheirFlagOrFileAndComeAlone) {
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
   EXPECT_EQ(run_cli("plan --layout " + d + "/l.json --output " + d + "/q.json --target-position-um 1e5", &err), 2);
   EXPECT_NE(err.find("--target-position-um: "), std::string::npos) << err;
+  EXPECT_EQ(run_cli("clean x.fif --layout " + d + "/l.json --schedule " + d + "/p.json --t0 0 --output " + d + "/c.json",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--output: the cleaned recording is a FIF file"), std::string::npos) << err;
 }
 
 // A new FIF file (a FIL recording cleaned): what the reader gets back is what was written

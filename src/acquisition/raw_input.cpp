@@ -18,10 +18,6 @@ namespace opmloc {
 
 namespace {
 
-bool ends_with(const std::string& s, const std::string& t) {
-  return s.size() >= t.size() && s.compare(s.size() - t.size(), t.size(), t) == 0;
-}
-
 // Per channel, the runs of samples at or beyond the linear range ("nonlinear"), in one
 // sample-major pass; per channel in time order, as a per-channel scan gives them.
 std::vector<std::vector<SampleFlag>> flag_nonlinear(const std::vector<double>& y, long samples, size_t M, double range) {

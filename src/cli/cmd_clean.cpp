@@ -3,6 +3,7 @@
 
 #include "acquisition/clean.h"
 #include "cli/commands.h"
+#include "io/file_util.h"
 
 namespace opmloc::cli {
 
@@ -39,6 +40,9 @@ Command register_clean(CLI::App& app) {
               const std::string root = o->input.substr(0, o->input.size() - 8);
               inputs.insert(inputs.end(), {root + "_channels.tsv", root + "_meg.json"});
             }
+            if (!ends_with(o->output, ".fif") && !ends_with(o->output, ".fif.gz"))
+              throw InputError("--output: the cleaned recording is a FIF file: expected a name ending in .fif (e.g. "
+                               "sub-01_clean_raw.fif), got \"" + o->output + "\"");
             check_output(o->output, inputs);
             const auto ends = [&](const char* s) {
               const std::string t(s);

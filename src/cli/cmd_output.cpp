@@ -41,7 +41,8 @@ Command register_export(CLI::App& app) {
   auto o = std::make_shared<Opt>();
   auto* c = app.add_subcommand("export", "poses to FIL/BIDS (_positions.tsv beside the recording), FieldTrip (grad .mat) or SPM (positions .tsv)");
   c->add_option("--poses", o->poses, "poses file (opmloc.poses/1)")->required();
-  c->add_option("--format", o->ex.format, "fil, fieldtrip or spm")->required();
+  c->add_option("--format", o->ex.format, "fil, fieldtrip or spm (fil and spm tables in mm, as FIL's convention "
+                                          "is; fieldtrip in m and T)")->required();
   c->add_option("--output", o->output, "file to write (fil: ROOT_positions.tsv, fieldtrip: NAME.mat, spm: NAME.tsv)")->required();
   c->add_option("--layout", o->layout, "layout giving each sensor's measuring axes and channel names (default: tri-axial x, y, z)");
   c->add_option("--frame", o->frame, "fieldtrip: device (coordsys 'dewar', default) or head (the Neuromag head frame, 'neuromag'; needs device_to_head)");

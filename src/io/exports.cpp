@@ -32,10 +32,6 @@ bool is_special_file(const std::string& path) {
   return !ec && fs::exists(st) && !fs::is_regular_file(st) && !fs::is_directory(st);
 }
 
-bool ends_with(const std::string& s, const std::string& tail) {
-  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
-}
-
 std::string file_name(const std::string& path) { return fs::path(path).filename().string(); }
 
 // --- channels ---------------------------------------------------------------------------

@@ -440,6 +440,10 @@ std::filesystem::path canonical_name(const std::string& p, std::error_code& ec) 
 }
 }  // namespace
 
+bool ends_with(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
 bool same_path(const std::string& a, const std::string& b) {
   std::error_code ea, eb;
   const auto ca = canonical_name(a, ea), cb = canonical_name(b, eb);

@@ -54,6 +54,8 @@ void refuse_overwriting_inputs(const std::string& output, const std::vector<std:
 /// True when two names are one file: the same path once links and ".." are resolved (the
 /// file need not exist yet), or the same existing file.
 bool same_path(const std::string& a, const std::string& b);
+/// Whether s ends with tail (a file name's suffix).
+bool ends_with(const std::string& s, const std::string& tail);
 
 /// printf-style formatting into a std::string of whatever length it needs (no fixed
 /// buffers: a 1e308 printed with %f or a 256-character id is never cut).

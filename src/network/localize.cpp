@@ -107,10 +107,22 @@ void flag_uninformed(std::vector<PoseEstimate>* est, const std::string& exact) {
 // Evidence counted once: a measurement given several times with the same values (a copy,
 // not a new acquisition) is kept once; repeats with different values are independent
 // acquisitions and stay. Either way one diagnostic says so.
+// "A, B and C" or "A, B, C and 7 more sources".
+std::string short_list(const std::set<std::string>& ids) {
+  std::string out;
+  size_t k = 0;
+  for (const std::string& id : ids) {
+    if (k == 4 && ids.size() > 5) return out + " and " + std::to_string(ids.size() - 4) + " more sources";
+    out += (k == 0 ? "" : k + 1 == ids.size() ? " and " : ", ") + id;
+    ++k;
+  }
+  return (ids.size() == 1 ? "source " : "sources ") + out;
+}
+
 void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics) {
   std::map<std::pair<std::string, std::string>, std::vector<size_t>> seen;
   std::vector<Measurement> kept;
-  std::set<std::string> copied_rx, repeated_rx;
+  std::set<std::string> copied_rx, repeated_rx, repeated_src;
   int copies = 0, repeats = 0;
   auto equal = [](const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
     return a.rows() == b.rows() && a.cols() == b.cols() && (a.size() == 0 || a == b);
@@ -130,6 +142,7 @@ void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics)
     if (!prev.empty()) {
       ++repeats;
       repeated_rx.insert(m.receiver);
+      repeated_src.insert(m.source);
     }
     prev.push_back(kept.size());
     kept.push_back(std::move(m));
@@ -143,8 +156,10 @@ void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics)
   if (repeats > 0)
     diagnostics->push_back(Diagnostic{FaultKind::kRepeatedMeasurements, {repeated_rx.begin(), repeated_rx.end()}, -1, -1,
                                       static_cast<double>(repeats), 0.0,
-                                      std::to_string(repeats) + " measurements repeat a source and receiver with other "
-                                      "values: combined as independent acquisitions (their std shrinks accordingly)",
+                                      std::to_string(repeats) + " measurements of " + short_list(repeated_src) +
+                                          " repeat a source and receiver with other values (e.g. a source emitting "
+                                          "in several groups of a plan): combined as independent acquisitions (their "
+                                          "std shrinks accordingly)",
                                       false, ""});
 }
 
