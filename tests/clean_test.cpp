@@ -8,6 +8,7 @@
 #include <unsupported/Eigen/FFT>
 
 #include "acquisition/clean.h"
+#include "acquisition/demodulator.h"
 #include "acquisition/motion.h"
 #include "acquisition/recording_simulator.h"
 #include "io/helmet_presets.h"
@@ -129,7 +130,7 @@ TEST(Clean, DrivesRemovedDownToTheNoiseAndTheBrainKept) {
 // Cleaning with a schedule that is not the one that played (a plan of the same helmet,
 // on a recording of its fdm protocol) subtracts leakage, not the drives: a warning says
 // so; the right schedule gives none.
-TEST(Clean, AScheduleThatDidNotPlayIsNamedInAWarning) {
+TEST(Clean, AScheduleThatDidNotPlayIsNamedInAWarningByCleanAndDemodulate) {
   const Twins t = render(3, "shielded");
   std::vector<double> y = t.with.samples;
   const CleanReport right = clean_recording(t.with.info, &y);
@@ -147,7 +148,14 @@ TEST(Clean, AScheduleThatDidNotPlayIsNamedInAWarning) {
   std::printf("[ clean ] a plan's schedule on an fdm recording: response %s\n", bad.response.c_str());
   ASSERT_FALSE(bad.warnings.empty());
   EXPECT_NE(bad.warnings.front().find("the schedule does not seem to match this recording"), std::string::npos)
-      << bad.warnings.front();
+      << bad.warnings.front();  // demodulate says the same of the same pair, and nothing of the right one.
+  DemodReport dr;
+  demodulate(wrong, t.with.samples, DemodOptions{}, &dr);
+  ASSERT_FALSE(dr.warnings.empty());
+  EXPECT_NE(dr.warnings.front().find("the schedule does not seem to match this recording"), std::string::npos)
+      << dr.warnings.front();
+  demodulate(t.with.info, t.with.samples, DemodOptions{}, &dr);
+  for (const auto& w : dr.warnings) EXPECT_EQ(w.find("does not seem to match"), std::string::npos) << w;
 }
 
 TEST(Clean, EveryEmitterIsAnnotatedOverItsSpans) {

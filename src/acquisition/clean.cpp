@@ -701,39 +701,13 @@ std::pair<long, long> significant_fits(const std::vector<WindowFit>& fits) {
   return {above, all};
 }
 
-// A schedule that does not match its recording (another program, another time 0): its
-// carriers catch only leakage of the real drives, whose phases then fit no low-pass plus
-// delay at most receivers, or fit one with a delay no acquisition chain has (a time 0
-// off by that much), or nearly no drive amplitude stands above the noise. Empty when
-// none holds.
-constexpr double kImplausibleDelay = 10e-3;  // s: OPM chains delay by 0.5-3 ms
-
+// A schedule that does not match its recording, from the response's phases
+// (schedule_mismatch) or from the amplitudes: nearly none above the noise.
 std::string mismatch_warning(const ResponseEstimate& resp, long above, long all) {
-  int misfit = 0, seen = 0;
-  std::vector<double> delays;
-  for (const auto& [id, r] : resp.receivers) {
-    if (r.frequencies < 2) continue;
-    ++seen;
-    misfit += !r.fits;
-    delays.push_back(std::abs(r.delay));
-  }
-  std::string why;
-  if (seen >= 4 && 2 * misfit > seen) {
-    why = strformat("the phases of %d of %d receivers fit no low-pass plus delay", misfit, seen);
-  } else if (seen >= 4) {
-    std::nth_element(delays.begin(), delays.begin() + delays.size() / 2, delays.end());
-    const double median = delays[delays.size() / 2];
-    if (median > kImplausibleDelay)
-      why = strformat("the receivers' phases say a delay of %.1f ms, where acquisition chains delay by a few ms: "
-                      "time 0 is off by about that much",
-                      median * 1e3);
-  }
+  std::string why = schedule_mismatch(resp);
   if (why.empty() && all > 0 && above < 0.05 * static_cast<double>(all))
     why = strformat("only %ld of %ld drive amplitudes stand above 5 sigma", above, all);
-  if (why.empty()) return {};
-  return "the schedule does not seem to match this recording (" + why +
-         "): what was subtracted is not the drives, and they stay; check that this is the program that played and "
-         "that time 0 (trigger or t0) is right";
+  return why.empty() ? why : schedule_mismatch_warning(why);
 }
 
 }  // namespace

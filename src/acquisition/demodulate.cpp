@@ -130,6 +130,8 @@ CouplingSet demodulate(const RecordingInfo& recorded, const std::vector<double>&
     demod.set_response(estimate_response(phases, opt.delay_prior, info.sample_rate));
     rep.response = demod.response().summary;
     rep.warnings.insert(rep.warnings.end(), demod.response().warnings.begin(), demod.response().warnings.end());
+    if (const std::string why = schedule_mismatch(demod.response()); !why.empty())
+      rep.warnings.insert(rep.warnings.begin(), schedule_mismatch_warning(why));
   }
   CouplingSet out;
   out.measurements.resize(raws.size());

@@ -434,4 +434,30 @@ ResponseEstimate estimate_response(const std::map<std::string, std::map<double, 
   return out;
 }
 
+std::string schedule_mismatch(const ResponseEstimate& resp) {
+  int misfit = 0, seen = 0;
+  std::vector<double> delays;
+  for (const auto& [id, r] : resp.receivers) {
+    if (r.frequencies < 2) continue;
+    ++seen;
+    misfit += !r.fits;
+    delays.push_back(std::abs(r.delay));
+  }
+  if (seen < 4) return {};
+  if (2 * misfit > seen) return strformat("the phases of %d of %d receivers fit no low-pass plus delay", misfit, seen);
+  std::nth_element(delays.begin(), delays.begin() + delays.size() / 2, delays.end());
+  const double median = delays[delays.size() / 2];
+  if (median > kImplausibleDelay)
+    return strformat("the receivers' phases say a delay of %.1f ms, where acquisition chains delay by a few ms: time 0 "
+                     "is off by about that much",
+                     median * 1e3);
+  return {};
+}
+
+std::string schedule_mismatch_warning(const std::string& why) {
+  return "the schedule does not seem to match this recording (" + why +
+         "): what was fitted is not the drives; check that this is the program that played and that time 0 (trigger "
+         "or t0) is right";
+}
+
 }  // namespace opmloc

@@ -88,4 +88,14 @@ struct ResponseEstimate {
 ResponseEstimate estimate_response(const std::map<std::string, std::map<double, PhaseSums>>& data,
                                    double delay_prior, double sample_rate);
 
+/// Why the schedule does not seem to be the one that played, from the phases of the
+/// receivers it was estimated from (empty: nothing says so). Another program or another
+/// time 0 leaves the schedule's carriers only leakage of the real drives: then most
+/// receivers' phases fit no low-pass plus delay, or fit one with a median delay no
+/// acquisition chain has (beyond kImplausibleDelay: time 0 off by about that much).
+std::string schedule_mismatch(const ResponseEstimate& response);
+inline constexpr double kImplausibleDelay = 10e-3;  ///< s: OPM chains delay by 0.5-3 ms
+/// The warning for a mismatch `why` (schedule_mismatch or the caller's own reason).
+std::string schedule_mismatch_warning(const std::string& why);
+
 }  // namespace opmloc
