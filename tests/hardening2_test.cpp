@@ -165,6 +165,19 @@ TEST(Hardening2, AGlitchedTriggerGivesCouplingsLocalizeAcceptsOrExitTwo) {
   if (rc2 != 0) expect_input_error(rc2, err, "");
 }
 
+// A trigger named after one of the layout's sensor channels (a typo) is refused: its
+// drive's first swing would pass for time 0 and the delay would absorb the offset.
+TEST(Hardening2, ASensorChannelGivenAsTheTriggerIsRefused) {
+  const std::string d = workdir();
+  const std::string rec = simulate(d);
+  std::string name;
+  const std::string bin = to_fil(rec, d + "/sub-01", 0, [&](FilRaw* r) { name = r->names[0]; });
+  std::string err;
+  EXPECT_EQ(run_cli(demod_fil(bin, rec, d + "/c.json", "--trigger " + name), &err), 2);
+  EXPECT_NE(err.find("--trigger: \"" + name + "\" is one of the layout's sensor channels"), std::string::npos) << err;
+  EXPECT_FALSE(std::filesystem::exists(d + "/c.json"));
+}
+
 TEST(Hardening2, SamplesScaledByATinyCalibrationGiveNoPairsAndExitTwo) {
   const std::string d = workdir();
   const std::string rec = simulate(d);

@@ -448,3 +448,23 @@ TEST(RunSummary, KeysItCannotReadAreKeptWhenTheFileIsWrittenAgain) {
     EXPECT_EQ(run_summary_to_json(o), odd);
   }
 }
+
+// Python's json.dump writes NaN and Infinity, which JSON does not have: refused with the
+// reason, and only then (an ordinary typo gets no such hint).
+TEST(Json, NaNAndInfinityLiteralsAreRefusedWithTheReason) {
+  for (const char* text : {"{\"x\": NaN}", "{\"x\": [1, Infinity]}", "{\"x\": [1,-Infinity]}"}) {
+    try {
+      parse_json_text(text, "f.json");
+      ADD_FAILURE() << text;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("f.json: not valid JSON"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("JSON has no NaN or Infinity"), std::string::npos) << e.what();
+    }
+  }
+  try {
+    parse_json_text("{\"x\": nope}", "f.json");
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()).find("NaN"), std::string::npos) << e.what();
+  }
+}

@@ -731,7 +731,7 @@ def _warn_all(notes):
     """The demodulator's warnings (what the CLI prints as ``warning: ...``) as Python warnings."""
     import warnings
     for n in notes:
-        warnings.warn(n, RuntimeWarning, stacklevel=3)
+        warnings.warn(n, RuntimeWarning, stacklevel=4)  # _warn_all, the function, its wrapper, the caller
 
 
 @_input_errors

@@ -116,6 +116,10 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
                                const RawInputOptions& o, const std::string& what, const std::string& schedule_path,
                                std::vector<double>* samples) {
   const auto matched = match_channels(v, L, what, o.warnings);
+  for (const auto& m : matched)  // a typo naming a sensor's channel: its drive would pass for an edge
+    if (!o.trigger.empty() && !std::isfinite(o.t0) && v.names[m.second] == o.trigger)
+      throw InputError("trigger: \"" + o.trigger + "\" is one of the layout's sensor channels in " + what +
+                       ", not a trigger; name the trigger (stim) channel");
   const long t0 = time_zero(v, o, what);
   RecordingInfo info;
   info.sample_rate = v.sample_rate;

@@ -25,6 +25,12 @@ Json parse_json_text(const std::string& text, const std::string& path) {
     // nlohmann's message: "[json.exception.parse_error.101] parse error at line 1, ..."
     const auto pos = what.find("] ");
     if (pos != std::string::npos) what = what.substr(pos + 2);
+    // Python's json.dump writes NaN and Infinity, which JSON does not have.
+    const size_t at = e.byte > 0 ? e.byte - 1 : 0;
+    const size_t from = text.find_last_of(",:[ \t\r\n", at == 0 ? 0 : at);
+    const std::string token = text.substr(from == std::string::npos ? 0 : from + 1, 9);
+    for (const char* bad : {"NaN", "Infinity", "-Infinity"})
+      if (token.rfind(bad, 0) == 0) what += " (JSON has no NaN or Infinity: a value that is not a finite number is refused)";
     throw InputError(path + ": not valid JSON: " + what);
   }
 }
