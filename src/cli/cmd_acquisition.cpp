@@ -48,6 +48,35 @@ RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protoc
   return s;
 }
 
+// A drive program to play, its carriers checked against the sample rate before anything
+// is rendered or written.
+ScheduleFile read_program(const std::string& path, const Layout& L, double sample_rate) {
+  ScheduleFile program = read_schedule(path, L);
+  for (size_t i = 0; i < program.timed.size(); ++i)
+    for (const auto& d : program.timed[i].drives)
+      if (!(d.drive.frequency < 0.5 * sample_rate))
+        throw InputError(strformat("--sample-rate: %g Hz cannot play %s: spans[%zu] drives a carrier at %.4g Hz, above "
+                                   "the Nyquist frequency (%g Hz)",
+                                   sample_rate, path.c_str(), i, d.drive.frequency, 0.5 * sample_rate));
+  return program;
+}
+
+// The recording directory of a simulation (and the motion's truth), and its summary line.
+void write_simulation(const std::string& out, const Layout& L, const SimulatedRecording& R, const MotionSpec* motion) {
+  write_recording(out, R.info, R.samples);
+  write_schedule_checked(out + "/schedule.json", schedule_of(R.info), L);
+  if (motion) {
+    write_truth_track(out + "/truth_track.tsv", L, *motion, R.acquisition_time, 0.01);
+    const auto head = truth_head_positions(L, *motion, R.acquisition_time, 0.01);
+    if (!head.empty()) write_head_pos(out + "/truth_head.pos", head);
+  }
+  std::set<std::string> sources;
+  for (const Span& sp : R.info.schedule) sources.insert(sp.source);
+  info("%s: %zu spans of %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
+       R.info.protocol.c_str(), R.info.schedule.size(), sources.size(), R.info.channels.size(), R.info.samples,
+       R.info.sample_rate, R.acquisition_time, out.c_str());
+}
+
 }  // namespace
 
 Command register_simulate(CLI::App& app) {
@@ -100,14 +129,7 @@ Command register_simulate(CLI::App& app) {
             RecordingSimOptions s = protocol_of(o->sim, o->protocol, o->ambient, o->order, o->band);
             if (!o->schedule.empty()) {
               if (!o->motion.empty()) throw InputError("--schedule: not with --motion (a program is played once)");
-              s.program = read_schedule(o->schedule, L);
-              for (size_t i = 0; i < s.program->timed.size(); ++i)  // before anything is rendered or written
-                for (const auto& d : s.program->timed[i].drives)
-                  if (!(d.drive.frequency < 0.5 * s.sample_rate))
-                    throw InputError(strformat("--sample-rate: %g Hz cannot play %s: spans[%zu] drives a carrier at "
-                                               "%.4g Hz, above the Nyquist frequency (%g Hz)",
-                                               s.sample_rate, o->schedule.c_str(), i, d.drive.frequency,
-                                               0.5 * s.sample_rate));
+              s.program = read_program(o->schedule, L, s.sample_rate);
             }
             s.delay = o->delay_ms * 1e-3;
             s.render_drives = !o->without_drives;
@@ -123,19 +145,7 @@ Command register_simulate(CLI::App& app) {
               s.layout_at = [&](double t) { return moved_layout(L, motion, t); };
               s.continuous_fixed_sources = L.num_sources() > 0 || L.num_head_coils() > 0;
             }
-            const SimulatedRecording R = simulate_recording(L, s);
-            write_recording(o->output, R.info, R.samples);
-            write_schedule_checked(o->output + "/schedule.json", schedule_of(R.info), L);
-            if (!o->motion.empty()) {
-              write_truth_track(o->output + "/truth_track.tsv", L, motion, R.acquisition_time, 0.01);
-              const auto head = truth_head_positions(L, motion, R.acquisition_time, 0.01);
-              if (!head.empty()) write_head_pos(o->output + "/truth_head.pos", head);
-            }
-            std::set<std::string> sources;
-            for (const Span& sp : R.info.schedule) sources.insert(sp.source);
-            info("%s: %zu spans of %zu sources, %zu channels, %ld samples at %.0f Hz; total acquisition time %.2f s -> %s\n",
-                 to_string(s.protocol), R.info.schedule.size(), sources.size(), R.info.channels.size(), R.info.samples,
-                 R.info.sample_rate, R.acquisition_time, o->output.c_str());
+            write_simulation(o->output, L, simulate_recording(L, s), o->motion.empty() ? nullptr : &motion);
             return 0;
           }};
 }
