@@ -173,6 +173,10 @@ TEST(WeightedChiSquare, MatchesChiSquareForEqualWeightsAndOneWeight) {
   const WeightedChiSquare q(w);
   EXPECT_NEAR(q.quantile(0.95), chi2_quantile(0.95, 1) + 0.2, 0.15);
   EXPECT_NEAR(q.quantile(0.05), 0.2, 0.05);
+  w.push_back(std::nan(""));  // a covariance gone bad: no answer rather than a wrong one
+  const WeightedChiSquare bad(w);
+  EXPECT_TRUE(std::isnan(bad.quantile(0.5)));
+  EXPECT_TRUE(std::isnan(bad.cdf(1.0)));
 }
 
 TEST(Plan, BadOptionsAreInputErrorsNamingTheField) {
@@ -193,6 +197,21 @@ TEST(Plan, BadOptionsAreInputErrorsNamingTheField) {
   fails([](PlanOptions& o) { o.max_duration = 0.01; }, "max_duration");
   fails([](PlanOptions& o) { o.headroom = 2; }, "headroom");
   fails([](PlanOptions& o) { o.confidence = 1; }, "confidence");
+  fails([](PlanOptions& o) { o.confidence = 0.2; }, "confidence");
+  // A layout whose sensors are out of each other's zone (positions in the wrong unit):
+  // no program localizes any sensor, which is an error, not a bound of 0.
+  Layout far = helmet_preset("adult16");
+  for (int i = 0; i < far.num_sensors(); ++i) {
+    Pose p = far.sensors()[i].pose;
+    p.position *= 10.0;
+    far.set_pose(EmitterRef::of(SensorIndex(i)), p);
+  }
+  try {
+    plan_drives(far, PlanOptions{});
+    ADD_FAILURE() << "no error for a layout nothing localizes";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("no program localizes any sensor"), std::string::npos) << e.what();
+  }
 }
 
 // A program played by the simulator (a delay of the chain, 1/f noise, shielded), then

@@ -246,6 +246,7 @@ VendorSamples fil_vendor_samples(const FilRaw& B, const std::string& path, std::
 void RawInputOptions::validate() const {
   if (!(linear_range >= 0 && linear_range <= 1)) throw InputError("linear_range: expected 0 (the layout's) to 1 T");
   if (!std::isnan(t0) && !(t0 >= 0 && t0 <= 1e6)) throw InputError("t0: expected 0 to 1e6 s");
+  if (!std::isnan(t0) && !trigger.empty()) throw InputError("trigger: give a trigger channel or t0, not both");
 }
 
 RecordingInfo read_any_recording(const std::string& path, const RawInputOptions& o, std::vector<double>* samples) {

@@ -145,8 +145,18 @@ ScheduleFile read_schedule(const std::string& path, const Layout& L) { return pa
 
 void write_schedule(const std::string& path, const ScheduleFile& s) { write_json_file(path, schedule_to_json(s)); }
 
+void check_carriers(const ScheduleFile& s, double fs, const std::string& what) {
+  for (size_t i = 0; i < s.timed.size(); ++i)
+    for (const auto& d : s.timed[i].drives)
+      if (!(d.drive.frequency < 0.5 * fs))
+        throw InputError(strformat("sample_rate: %g Hz cannot play %s: spans[%zu] drives a carrier at %.4g Hz, above "
+                                   "the Nyquist frequency (%g Hz)",
+                                   fs, what.c_str(), i, d.drive.frequency, 0.5 * fs));
+}
+
 std::vector<Span> to_recording_schedule(const ScheduleFile& s, const Layout& L, double fs, double t0,
                                         long samples, const std::string& what) {
+  check_carriers(s, fs, what);
   std::vector<Span> out;
   auto at = [&](double t) { return std::clamp<long>(std::lround(t0 + t * fs), 0, samples); };
   for (size_t i = 0; i < s.timed.size(); ++i) {

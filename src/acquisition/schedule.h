@@ -46,6 +46,10 @@ void write_schedule(const std::string& path, const ScheduleFile& s);
 
 /// Spans in samples of a recording at `sample_rate` whose time 0 is at sample `t0`
 /// (spans beyond [0, samples) are clipped; a span entirely outside is an InputError).
+/// Every carrier of `s` below the Nyquist frequency of sample rate fs, or an InputError
+/// "sample_rate: ... cannot play <what>: spans[i] ..." (before anything is rendered).
+void check_carriers(const ScheduleFile& s, double fs, const std::string& what);
+
 std::vector<Span> to_recording_schedule(const ScheduleFile& s, const Layout& layout, double sample_rate,
                                         double t0_sample, long samples, const std::string& what);
 

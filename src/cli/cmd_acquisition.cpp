@@ -52,12 +52,7 @@ RecordingSimOptions protocol_of(RecordingSimOptions s, const std::string& protoc
 // is rendered or written.
 ScheduleFile read_program(const std::string& path, const Layout& L, double sample_rate) {
   ScheduleFile program = read_schedule(path, L);
-  for (size_t i = 0; i < program.timed.size(); ++i)
-    for (const auto& d : program.timed[i].drives)
-      if (!(d.drive.frequency < 0.5 * sample_rate))
-        throw InputError(strformat("--sample-rate: %g Hz cannot play %s: spans[%zu] drives a carrier at %.4g Hz, above "
-                                   "the Nyquist frequency (%g Hz)",
-                                   sample_rate, path.c_str(), i, d.drive.frequency, 0.5 * sample_rate));
+  check_carriers(program, sample_rate, path);
   return program;
 }
 

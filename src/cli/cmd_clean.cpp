@@ -36,18 +36,15 @@ Command register_clean(CLI::App& app) {
       ->check(CLI::Range(1, 256));
   return {c, [o] {
             std::vector<std::string> inputs{o->input, o->layout, o->schedule};
-            if (o->input.size() > 8 && o->input.compare(o->input.size() - 8, 8, "_meg.bin") == 0) {
+            if (o->input.size() > 8 && ends_with(o->input, "_meg.bin")) {
               const std::string root = o->input.substr(0, o->input.size() - 8);
               inputs.insert(inputs.end(), {root + "_channels.tsv", root + "_meg.json"});
             }
-            if (!ends_with(o->output, ".fif") && !ends_with(o->output, ".fif.gz"))
+            if (!ends_with(o->output, ".fif"))
               throw InputError("--output: the cleaned recording is a FIF file: expected a name ending in .fif (e.g. "
                                "sub-01_clean_raw.fif), got \"" + o->output + "\"");
             check_output(o->output, inputs);
-            const auto ends = [&](const char* s) {
-              const std::string t(s);
-              return o->input.size() >= t.size() && o->input.compare(o->input.size() - t.size(), t.size(), t) == 0;
-            };
+            const auto ends = [&](const char* s) { return ends_with(o->input, s); };
             const bool fil = ends("_meg.bin");
             if (!ends(".fif") && !fil)
               throw InputError(o->input + ": expected a .fif raw file or a FIL/BIDS recording's _meg.bin");

@@ -19,9 +19,12 @@ void print_summary(const Layout& L, const PlanResult& r, const PlanOptions& o, c
   info("plan: %d of %d sensors emit (%d coils each)%s in %d groups, carriers %.3g Hz apart, drives down to %.2f x "
        "nominal\n",
        c.emitters, L.num_sensors(), c.coils, with.c_str(), c.groups, r.carrier_spacing, r.min_amplitude);
-  info("predicted: position %.1f um RMS (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
-       c.rms_position * 1e6, o.target_position * 1e6, c.rms_sensing_axis * 180 / kPi, o.target_axis * 180 / kPi,
-       c.targets_met ? "targets met" : "targets NOT met");
+  const std::string held = o.confidence > 0 ? strformat(" (one acquisition at %.0f %%: %.1f um)", 100 * o.confidence,
+                                                        c.position_figure * 1e6)
+                                              : std::string();
+  info("predicted: position %.1f um RMS%s (target %.1f), sensing axis %.4f deg RMS (target %.4f): %s\n",
+       c.rms_position * 1e6, held.c_str(), o.target_position * 1e6, c.rms_sensing_axis * 180 / kPi,
+       o.target_axis * 180 / kPi, c.targets_met ? "targets met" : "targets NOT met");
   if (r.rms_position_scale_known > 0)
     info("of the position bound, %.1f um is the common scale of all gains and moments (one number for the whole "
          "array, fixed by the priors; %.1f um if it were known, e.g. with --scale-reference in localize)\n",
@@ -77,7 +80,7 @@ Command register_plan(CLI::App& app) {
   c->add_option("--zone", o->plan.zone_radius, "m, receivers demodulated for each emitter")->capture_default_str();
   c->add_option("--max-duration", o->plan.max_duration, "s: the best bound within this time instead");
   c->add_option("--confidence", o->plan.confidence,
-                "probability in (0, 1): the position target holds for ONE acquisition's RMS error with this "
+                "probability in [0.5, 1): the position target holds for ONE acquisition's RMS error with this "
                 "probability, not for the bound (calibrating, the common scale of gains and moments makes one "
                 "acquisition scatter); longer programs (docs/plan.md)");
   c->add_option("--waveforms", o->waveforms, "directory: each coil's drive current (A) as a .npy column, and waveforms.json");
@@ -91,8 +94,8 @@ Command register_plan(CLI::App& app) {
               p.linear_range = *L.sensors().front().model.linear_range;
             if (!(o->target_um > 0) || o->target_um > 5e4)
               throw InputError("--target-position-um: expected a positive target in um, up to 5e4 (5 cm)");
-            if (!(o->target_deg > 0) || o->target_deg > 28)
-              throw InputError("--target-axis-deg: expected a positive target in degrees, up to 28");
+            if (!(o->target_deg > 0) || o->target_deg > 28.6)
+              throw InputError("--target-axis-deg: expected a positive target in degrees, up to 28.6 (0.5 rad)");
             p.target_position = o->target_um * 1e-6;
             p.target_axis = o->target_deg * kPi / 180;
             p.settle = o->settle_ms * 1e-3;

@@ -63,8 +63,10 @@ Eigen::VectorXd position_modes(const std::vector<PoseEstimate>& sensors, const N
   std::vector<SensorIndex> ok;
   for (size_t i = 0; i < sensors.size(); ++i)
     if (sensors[i].ok()) ok.push_back(SensorIndex(static_cast<int>(i)));
+  if (ok.empty()) return {};
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov.positions(ok), Eigen::EigenvaluesOnly);
-  return eig.eigenvalues().reverse().cwiseMax(0.0);
+  if (eig.info() != Eigen::Success) return Eigen::VectorXd::Constant(3 * ok.size(), std::nan(""));
+  return eig.eigenvalues().reverse().cwiseMax(0.0);  // round-off below 0 (a finite value stays one)
 }
 
 }  // namespace

@@ -78,8 +78,9 @@ std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout*
     // A sensor without an estimate keeps its nominal pose, marked bad.
     const bool has_pose = e.ok() || (e.pose.position.allFinite() && e.pose.position.norm() > 0);
     if (!has_pose && !known)
-      throw InputError(key + " (" + e.id + "): " + e.status_string() +
-                       ", without a pose; give the nominal layout to export its nominal pose (marked bad)");
+      throw InputError(key + " (" + e.id + "): " + e.status_string() + ", without a pose; " +
+                       (layout ? std::string("the layout given has no such sensor to take its nominal pose from")
+                               : std::string("give the nominal layout to export its nominal pose (marked bad)")));
     const Pose p = has_pose ? e.pose : layout->sensor(si).pose;
     if (!Vec3d(p.position * 1e3).allFinite()) throw InputError(key + ".position: not finite (in mm)");
     if (!p.R.allFinite()) throw InputError(key + ".axes: not finite");

@@ -17,7 +17,7 @@ namespace {
 
 std::string root_of(const std::string& bin) {
   const std::string suffix = "_meg.bin";
-  if (bin.size() <= suffix.size() || bin.compare(bin.size() - suffix.size(), suffix.size(), suffix) != 0)
+  if (bin.size() <= suffix.size() || !ends_with(bin, suffix))
     throw InputError(bin + ": a FIL recording's samples file must end in _meg.bin");
   return bin.substr(0, bin.size() - suffix.size());
 }

@@ -108,6 +108,12 @@ double legendre(int k, double x) {
 }
 
 WeightedChiSquare::WeightedChiSquare(std::vector<double> w, int draws, std::uint64_t seed) {
+  for (double x : w)
+    if (!std::isfinite(x)) {  // no distribution: every quantile and probability NaN
+      draws_.assign(1, std::numeric_limits<double>::quiet_NaN());
+      mean_ = std::numeric_limits<double>::quiet_NaN();
+      return;
+    }
   for (double& x : w) x = std::max(0.0, x);
   std::sort(w.begin(), w.end(), std::greater<double>());
   const size_t exact = std::min<size_t>(32, w.size());
@@ -120,7 +126,7 @@ WeightedChiSquare::WeightedChiSquare(std::vector<double> w, int draws, std::uint
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> z;
   // Tail: c chi^2(nu), c = sum w^2 / sum w, nu = (sum w)^2 / sum w^2: a Gamma(nu / 2, 2 c).
-  std::gamma_distribution<double> rest(tail2 > 0 ? 0.5 * tail * tail / tail2 : 1.0, tail2 > 0 ? 2.0 * tail2 / tail : 0.0);
+  std::gamma_distribution<double> rest(tail2 > 0 ? 0.5 * tail * tail / tail2 : 1.0, tail2 > 0 ? 2.0 * tail2 / tail : 1.0);
   draws_.resize(std::max(1, draws));
   for (double& q : draws_) {
     q = tail2 > 0 ? rest(rng) : 0.0;
@@ -140,6 +146,7 @@ double WeightedChiSquare::quantile(double p) const {
 }
 
 double WeightedChiSquare::cdf(double q) const {
+  if (std::isnan(draws_.front())) return std::numeric_limits<double>::quiet_NaN();
   return static_cast<double>(std::upper_bound(draws_.begin(), draws_.end(), q) - draws_.begin()) /
          static_cast<double>(draws_.size());
 }

@@ -23,7 +23,9 @@ double normal_quantile(double p);
 /// the eigenvalues of the error covariance over the number of sensors. The 32 largest
 /// weights are drawn exactly, the rest as one scaled chi^2 of the same mean and variance
 /// (Satterthwaite; exact for equal weights); the quantiles and the CDF come from `draws`
-/// seeded draws, so they are deterministic and good to ~1 / sqrt(draws) in probability.
+/// seeded draws, so they are deterministic and good to ~1 / sqrt(draws) in probability
+/// (std::normal_distribution's draws differ between standard libraries: other platforms
+/// give other, equally good, figures). A non-finite weight makes every answer NaN.
 class WeightedChiSquare {
  public:
   explicit WeightedChiSquare(std::vector<double> weights, int draws = 100000, std::uint64_t seed = 1);

@@ -37,7 +37,8 @@ void PlanOptions::validate() const {
   if (!(headroom > 0) || headroom > 1) throw InputError("headroom: expected (0, 1]");
   if (!(bandwidth >= 0)) throw InputError("bandwidth: must be >= 0 (0: flat)");
   if (!(max_duration >= 0)) throw InputError("max_duration: must be >= 0 (0: none)");
-  if (!(confidence >= 0) || !(confidence < 1)) throw InputError("confidence: expected a probability in (0, 1) (0: the bound)");
+  if (!(confidence == 0 || (confidence >= 0.5 && confidence < 1)))
+    throw InputError("confidence: expected a probability in [0.5, 1) (0: the bound)");
   if (!(carrier_lo > 0) || !(carrier_hi > carrier_lo) || carrier_hi >= 0.5 * sample_rate)
     throw InputError("carrier_range: expected 0 < LO < HI < sample_rate / 2");
   if (!(band_lo >= 0) || !(band_hi >= band_lo)) throw InputError("band: expected 0 <= LO <= HI");
@@ -324,6 +325,12 @@ double position_bound_with_scale_known(const Layout& L, const PlanOptions& o, co
 void single_run_spread(const PlanOptions& o, const CrbResult& r, PlanCandidate* c) {
   int ok = 0;
   for (const auto& e : r.sensors) ok += e.ok();
+  if (ok == 0) {  // a program that localizes no sensor meets no target
+    c->rms_position = c->position_figure = c->rms_position_low = c->rms_position_high =
+        std::numeric_limits<double>::infinity();
+    c->position_target_probability = 0;
+    return;
+  }
   std::vector<double> w(r.position_modes.data(), r.position_modes.data() + r.position_modes.size());
   for (double& x : w) x /= std::max(1, ok);
   const WeightedChiSquare rms2(w);
@@ -512,6 +519,7 @@ Json plan_json(const PlanOptions& o, const PlanResult& r) {
          {"sequential_duration", r.sequential_duration},
          {"rms_position_scale_known", r.rms_position_scale_known},
          {"confidence", o.confidence},
+         {"rms_position_at_confidence", r.chosen.position_figure},
          {"model", "Cramer-Rao bound at the nominal layout (estimation/crb.h), Bayesian with the "
                    "tolerances when calibrating; per entry rho^2 (1 + fc/f) (1 + (f/fb)^2) / (T a^2)"}};
   j["rms_position_interval_90"] = Json::array({r.chosen.rms_position_low, r.chosen.rms_position_high});
@@ -527,6 +535,9 @@ PlanResult plan_drives(const Layout& L, const PlanOptions& o) {
   const std::vector<int> order = emitter_order(L);
   res.sequential_duration = 0.5 * (static_cast<double>(order.size()) + L.num_sources() + L.num_head_coils());
   const Trial t = o.max_duration > 0 ? search_within(L, o, order, &res) : search_fastest(L, o, order, &res);
+  if (!std::isfinite(t.c.rms_position))
+    throw InputError("layout: no program localizes any sensor (no receiver within the zone of an emitter, or no pair "
+                     "that fixes a pose): check the positions' unit (m) and the zone");
   Program p = make_program(L, o, order, t.c.emitters, t.c.coils, t.c.groups, t.stretch);
   complete(L, o, &p);
   res.chosen = t.c;
