@@ -372,6 +372,19 @@ class VendorFiles(unittest.TestCase):
         self.assertEqual(len(info["ch_names"]), 24)
         self.assertEqual(info["bads"], ["S003-X", "S003-Y", "S003-Z"])
 
+    def test_complex_and_non_finite_arrays_are_refused_naming_the_key(self):
+        c = opmloc.couplings(TRUE)
+        d = {k: v for k, v in c.items() if k != "document"}
+        z = dict(d, coupling=d["coupling"] + 1j * d["coupling"])  # the imaginary part would be dropped
+        with self.assertRaises(opmloc.InputError) as cm:
+            opmloc.localize(NOMINAL, z)
+        self.assertIn("complex", str(cm.exception))
+        x = d["coupling"].copy()
+        x[3, 0, 0] = np.nan
+        with self.assertRaises(opmloc.InputError) as cm:
+            opmloc.localize(NOMINAL, dict(d, coupling=x))
+        self.assertIn("measurements[3].coupling[0][0]: nan is not a finite number", str(cm.exception))
+
     def test_mne_reads_poses_as_the_command_line_does(self):
         p = opmloc.localize(NOMINAL, NOISY)["document"]
         for sfreq in (float("nan"), float("inf"), -5.0, 0.0, "abc"):

@@ -197,12 +197,38 @@ def _document(obj, what):
         except UnicodeDecodeError:
             raise InputError(f"{what}: {path}: not a text (JSON) file") from None
     if isinstance(obj, dict):
+        _check_numbers(obj, what, finite=False)  # the arrays form pads with NaN: finiteness once converted
         if what == "couplings" and "format" not in obj and "coupling" in obj:
             obj = _couplings_document(obj)
         elif "format" not in obj and isinstance(obj.get("document"), dict):
             obj = obj["document"]  # a localize() / crb() result
+        _check_numbers(obj, what)
         return json.dumps(obj, default=_np_default)
     raise InputError(f"{what}: expected a path or a dict, got {type(obj).__name__}")
+
+
+def _check_numbers(obj, path, finite=True):
+    """Every number of a document real (and finite), else InputError naming its key path
+    (JSON has no NaN, and a complex value's imaginary part would be dropped silently)."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _check_numbers(v, f"{path}.{k}", finite)
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            _check_numbers(v, f"{path}[{i}]", finite)
+    elif isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            raise InputError(f"{path}: complex values (expected real numbers)")
+        if finite and obj.dtype.kind == "f" and not np.isfinite(obj).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(obj))[0])
+            raise InputError(f"{path}{''.join(f'[{i}]' for i in bad)}: {obj[bad]} is not a finite number")
+        if obj.dtype == object:
+            for i, v in enumerate(obj.tolist()):
+                _check_numbers(v, f"{path}[{i}]", finite)
+    elif isinstance(obj, (complex, np.complexfloating)):
+        raise InputError(f"{path}: complex value {obj} (expected a real number)")
+    elif finite and isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
+        raise InputError(f"{path}: {obj} is not a finite number")
 
 
 def _np_default(x):

@@ -40,6 +40,10 @@ void RecordingSimOptions::validate() const {
   if (!(duration >= 0) || duration > 3600 * 24) throw InputError("duration: must be in [0, 86400] s");
   for (double f : fdm_frequencies)
     if (!(f > 0) || f >= 0.5 * sample_rate) throw InputError("fdm_frequencies: every carrier must be in (0, sample_rate / 2)");
+  for (size_t i = 0; i < fdm_frequencies.size(); ++i)  // two coils on one carrier cannot be told apart
+    for (size_t j = 0; j < i; ++j)
+      if (fdm_frequencies[i] == fdm_frequencies[j])
+        throw InputError(strformat("fdm_frequencies: the carriers must be distinct (%g Hz twice)", fdm_frequencies[i]));
   if (!(carrier >= 0) || carrier >= 0.5 * sample_rate) throw InputError("carrier: must be in [0, sample_rate / 2)");
   if (!(bandwidth_lo >= 0) || !(bandwidth_hi >= bandwidth_lo) || bandwidth_hi > 0.5 * sample_rate)
     throw InputError("bandwidth_hz: expected 0 <= LO <= HI <= sample_rate / 2");

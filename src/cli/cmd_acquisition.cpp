@@ -126,6 +126,8 @@ Command register_simulate(CLI::App& app) {
               if (!o->motion.empty()) throw InputError("--schedule: not with --motion (a program is played once)");
               s.program = read_program(o->schedule, L, s.sample_rate);
             }
+            if (!(o->delay_ms >= 0 && o->delay_ms <= 1000))
+              throw InputError("--delay-ms: expected a delay in [0, 1000] ms, got " + format_number(o->delay_ms, "%g"));
             s.delay = o->delay_ms * 1e-3;
             s.render_drives = !o->without_drives;
             parse_range(o->bandwidth, "--bandwidth-hz", &s.bandwidth_lo, &s.bandwidth_hi, true);

@@ -130,6 +130,9 @@ Command register_crb(CLI::App& app) {
             if (!o->reference.empty()) co.reference = L.sensor_index(o->reference, "--reference");
             apply_scale_references(L, o->scale, &co.trusted, &co.distances);
             const CrbResult r = layout_crb(L, co);
+            if (r.measurements == 0)
+              throw InputError("--max-distance: no pair of the layout is within " + format_number(co.max_distance, "%g") +
+                               " m: there is no coupling to bound anything with");
             std::printf("# Cramer-Rao bound: %d couplings, noise %.3g T/sqrt(Hz), window %.3g s, calibration %s, gauge %s\n",
                         r.measurements, co.noise_density, co.window, o->calibrate.c_str(), r.gauge.c_str());
             std::printf("id\tstatus\tpos_std_m\tori_std_rad%s\n", co.calibration != CalibrationLevel::kNone ? "\tgain_std\taxis_std_rad" : "");

@@ -27,11 +27,11 @@ Command register_track(CLI::App& app) {
   c->add_flag("--smooth", o->t.smooth, "Rauch-Tung-Striebel smoother (offline)");
   c->add_flag("--single-model", [o](std::int64_t) { o->t.multiple_model = false; },
               "follow each sensor with the moving model alone (default with fixed sources: a moving and a still model, mixed)");
-  c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
+  auto* qp = c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
   c->add_option("--jobs", o->t.demod.jobs, "threads over windows and sensor filters (default: OPMLOC_JOBS, else 2)")
       ->check(CLI::Range(1, 256));
-  c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
-  return {c, [o] {
+  auto* qr = c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
+  return {c, [o, qp, qr] {
             check_output_file(o->output, {o->layout, o->recording});
             if (!o->head_pos.empty()) check_output_file(o->head_pos, {o->layout, o->recording, o->output}, "--head-pos");
             const Layout L = read_layout_within_limits(o->layout);
@@ -43,7 +43,7 @@ Command register_track(CLI::App& app) {
               return read_any_recording(o->recording, ri, &samples);
             }();
             TrackerOptions t = o->t;
-            if (o->qp >= 0 || o->qr >= 0) {
+            if (qp->count() > 0 || qr->count() > 0) {  // given, whatever the value (a negative one is refused)
               if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)
                 throw InputError("--q-position/--q-rotation: give both, in [0, 1000]");
               t.custom_noise = true;

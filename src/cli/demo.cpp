@@ -154,7 +154,7 @@ void bounds(DemoRun* d) {
 void print_plan(const DemoRun& d) {
   const PlanCandidate& c = d.plan->chosen;
   std::printf("plan: %d emitters in %d groups emitting at once, %.2f s of acquisition instead of %.1f s one source at a "
-              "time (0.5 s each): %.1f s saved, %.0f x shorter; predicted %.1f um, %.4f deg (targets %.0f um, 0.1 deg%s)\n",
+              "time (0.5 s each): %.1f s saved, %.3g x shorter; predicted %.1f um, %.4f deg (targets %.0f um, 0.1 deg%s)\n",
               c.emitters, c.groups, c.duration, d.plan->sequential_duration, d.plan->sequential_duration - c.duration,
               d.plan->sequential_duration / c.duration, c.rms_position * 1e6, c.rms_sensing_axis * 180 / kPi,
               d.o.plan_target_um, c.targets_met ? ", met" : ", NOT met");
