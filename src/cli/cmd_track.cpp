@@ -6,6 +6,32 @@
 
 namespace opmloc::cli {
 
+namespace {
+
+// What a track file cannot say by itself: no sensor measured at all (only head coils
+// emitted: the sensors stay at the layout's poses, and a head position is relative to
+// them), or a sensor whose every update the gate rejected (its pose is the prior's).
+void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
+  if (R.updates.empty()) {
+    info("warning: no sensor was measured in any window (no fixed source, and no sensor emitted): every sensor "
+         "stays at the layout's pose%s; tracking the sensors needs fixed sources (docs/tracking.md)\n",
+         head_pos ? ", and the head positions are relative to those poses, not to where the sensors are" : "");
+    return;
+  }
+  std::vector<int> seen(L.num_sensors(), 0), kept(L.num_sensors(), 0);
+  for (const auto& u : R.updates) {
+    ++seen[u.receiver.value];
+    kept[u.receiver.value] += u.accepted;
+  }
+  for (int s = 0; s < L.num_sensors(); ++s)
+    if (seen[s] > 0 && kept[s] == 0)
+      info("warning: %s: all %d of its updates were rejected by the gate (a dead, reversed or clipped axis?): its "
+           "poses are the prior's; localize the acquisition to diagnose it\n",
+           L.sensors()[s].id.c_str(), seen[s]);
+}
+
+}  // namespace
+
 Command register_track(CLI::App& app) {
   struct Opt {
     std::string layout, recording, output, head_pos;
@@ -65,6 +91,7 @@ Command register_track(CLI::App& app) {
                  "%.2f s (demodulation %.2f s) for %.1f s of recording (%.0fx real time) -> %s\n",
                  L.num_sensors(), R.mode.c_str(), R.windows, R.updates.size(), rejected, R.seconds, R.demod_seconds,
                  R.duration, R.duration / std::max(R.seconds, 1e-9), o->output.c_str());
+            warn_unmeasured(L, R, !o->head_pos.empty());
             return 0;
           }};
 }
