@@ -10,6 +10,7 @@
 #include "physics/rotation.h"
 #include "tracking/pose_ekf.h"
 #include "tracking/tracker.h"
+#include "test_util.h"
 
 using namespace opmloc;
 
@@ -304,4 +305,24 @@ TEST(PoseEkf, OneSensorUpdateMatchesTheDenseUpdateOfTwoSensors) {
     EXPECT_GT(at_receiver, 4);
     EXPECT_GT(at_source, 4);
   }
+}
+
+// Head coils alone measure the head against the sensors, not the sensors: track says
+// that no sensor was measured instead of reporting head positions relative to the
+// layout's poses in silence.
+TEST(TrackCli, HeadCoilsAloneGiveAWarningThatNoSensorWasMeasured) {
+  const std::string d = test::workdir("track_hc_");
+  std::string err;
+  ASSERT_EQ(test::run_cli("layout --preset adult16 --head-coils 3 --output " + d + "/n.json --truth " + d + "/t.json", &err),
+            0)
+      << err;
+  ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion slip --duration 2 --output " + d + "/rec", &err), 0)
+      << err;
+  ASSERT_EQ(test::run_cli("track --layout " + d + "/n.json --recording " + d + "/rec --output " + d + "/t.tsv --head-pos " +
+                              d + "/h.pos",
+                          &err),
+            0)
+      << err;
+  EXPECT_NE(err.find("warning: no sensor was measured in any window"), std::string::npos) << err;
+  EXPECT_NE(err.find("relative to those poses"), std::string::npos) << err;
 }
