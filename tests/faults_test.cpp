@@ -290,4 +290,21 @@ TEST(Faults, NoRepairReportsTheSameFaultsUnrepaired) {
 }
 
 }  // namespace
+
+// sigma is optional per measurement: one measurement without it, among others with it,
+// takes their median sigma (the noise floor); it once took a weight of another scale and
+// made clean data show outliers (11 accused couplings on a 32-sensor helmet).
+TEST(Faults, OneMeasurementWithoutSigmaAccusesNoSensorOnCleanData) {
+  for (std::uint64_t seed : {1, 2, 3}) {
+    const Draw d = make_draw("adult32", 500 + seed, {});
+    CouplingSet C = simulate_couplings(d.truth, d.sim);
+    for (size_t k = seed; k < C.measurements.size(); k += 97) C.measurements[k].covariance.resize(0, 0);
+    const PosesFile P = localize(d.nominal, C);
+    int ok = 0;
+    for (const auto& e : P.sensors) ok += e.ok();
+    EXPECT_EQ(ok, 32) << seed;
+    for (const auto& g : P.diagnostics) EXPECT_NE(g.kind, FaultKind::kOutlier) << seed << ": " << g.evidence;
+  }
+}
+
 }  // namespace opmloc

@@ -1,5 +1,6 @@
 #include "estimation/measurement_graph.h"
 
+#include <algorithm>
 #include <cmath>
 #include <optional>
 
@@ -53,6 +54,23 @@ Edge MeasurementGraph::make_edge(const Layout& layout, const Measurement& m, con
   return e;
 }
 
+namespace {
+
+// Median over the measurements with a covariance of their RMS sigma (T; 0: none).
+double median_sigma(const CouplingSet& set) {
+  std::vector<double> r;
+  for (const auto& m : set.measurements) {
+    if (m.covariance.size() == 0) continue;
+    const double v = m.covariance.diagonal().mean();
+    if (v > 0 && std::isfinite(v)) r.push_back(std::sqrt(v));
+  }
+  if (r.empty()) return 0;
+  std::nth_element(r.begin(), r.begin() + r.size() / 2, r.end());
+  return r[r.size() / 2];
+}
+
+}  // namespace
+
 MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet& set,
                                          const EntryMask& mask, const std::vector<bool>& keep) {
   MeasurementGraph g;
@@ -69,6 +87,10 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
       cnt += m.coupling.size();
     }
   const double unit_sigma = cnt > 0 ? std::max(1e-300, kUnitWeightFraction * std::sqrt(ss / cnt)) : 1.0;
+  // Some with sigma, some without: those without get the median sigma of the others (the
+  // sensors' noise floor, the same in T for near and far pairs of an acquisition), not a
+  // weight of another scale that would make them outliers or drown the rest.
+  const double typical = median_sigma(set);
   // The curvature std the demodulator put into the couplings' variances, and the prior
   // of each receiver's curvature: that std, or the bound of a low-pass not detected.
   std::vector<double> included(layout.num_sensors(), 0.0);
@@ -84,7 +106,10 @@ MeasurementGraph MeasurementGraph::build(const Layout& layout, const CouplingSet
     if (!keep.empty() && !keep[k]) continue;
     Measurement m = set.measurements[k];
     const bool unit = m.covariance.size() == 0;
-    if (unit) m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (unit_sigma * unit_sigma);
+    if (unit) {
+      const double s = typical > 0 ? typical : unit_sigma;
+      m.covariance = Eigen::MatrixXd::Identity(m.coupling.size(), m.coupling.size()) * (s * s);
+    }
     remove_curvature_variance(&m, included, layout);
     Edge e = make_edge(layout, m, mask);
     e.measurement = static_cast<int>(k);
