@@ -19,6 +19,7 @@
 #include "io/helmet_presets.h"
 #include "math/statistics.h"
 #include "network/localize.h"
+#include "report/report.h"
 
 namespace opmloc {
 namespace {
@@ -305,6 +306,32 @@ TEST(Faults, OneMeasurementWithoutSigmaAccusesNoSensorOnCleanData) {
     EXPECT_EQ(ok, 32) << seed;
     for (const auto& g : P.diagnostics) EXPECT_NE(g.kind, FaultKind::kOutlier) << seed << ": " << g.evidence;
   }
+}
+
+}  // namespace opmloc
+
+namespace opmloc {
+
+// The report compares a repaired swap with the truth as the channels are labelled (the
+// poses put each channel where it really is): a 48-sensor swap once read 3e4 um RMS.
+// An id the layout does not have is refused, not shown against itself.
+TEST(Report, ASwapRepairedIsComparedWhereItsChannelsAreAndUnknownIdsAreRefused) {
+  const Draw d = make_draw("adult32", 77, {"swap:S003,S017"});
+  const PosesFile P = localize(d.nominal, simulate_couplings(d.truth, d.sim));
+  ASSERT_EQ(named(P), expected(d.faults));
+  ReportInput in;
+  in.nominal = &d.nominal;
+  in.poses = &P;
+  in.truth = &d.truth;
+  const std::string page = render_report(in);
+  const auto at = page.find("RMS position error (rigidly aligned)\",\"");
+  ASSERT_NE(at, std::string::npos);
+  const double um = std::stod(page.substr(at + 40));
+  EXPECT_LT(um, 100.0) << page.substr(at, 80);
+  PosesFile bad = P;
+  bad.sensors[0].id = "ZZZ";
+  in.poses = &bad;
+  EXPECT_THROW(render_report(in), InputError);
 }
 
 }  // namespace opmloc

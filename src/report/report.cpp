@@ -162,9 +162,35 @@ Json head_frame_json(const PosesFile& P) {
   return Json{{"origin", to_json(inv.t)}, {"axes", axes}};
 }
 
+// The truth as the channels are labelled: a repaired swap (the poses report each channel
+// where it really is) compares A's estimate with B's true pose, and B's with A's.
+Layout truth_as_labelled(const Layout& truth, const PosesFile& P) {
+  Layout out = truth;
+  for (const auto& d : P.diagnostics) {
+    if (d.kind != FaultKind::kSwapped || d.sensors.size() != 2) continue;
+    const auto a = truth.find(d.sensors[0]), b = truth.find(d.sensors[1]);
+    if (!a || !b || !a->is_sensor() || !b->is_sensor()) continue;
+    out.set_pose(*a, truth.element(*b).pose);
+    out.set_pose(*b, truth.element(*a).pose);
+  }
+  return out;
+}
+
 }  // namespace
 
-std::string render_report(const ReportInput& in) {
+std::string render_report(const ReportInput& given) {
+  for (size_t i = 0; i < given.poses->sensors.size(); ++i) {
+    const auto r = given.nominal->find(given.poses->sensors[i].id);
+    if (!r || !r->is_sensor())
+      throw InputError("poses: sensors[" + std::to_string(i) + "]: \"" + given.poses->sensors[i].id +
+                       "\" is not a sensor of the layout");
+  }
+  ReportInput in = given;
+  Layout labelled;
+  if (given.truth) {
+    labelled = truth_as_labelled(*given.truth, *given.poses);
+    in.truth = &labelled;
+  }
   const PosesFile& P = *in.poses;
   Json data;
   data["has_truth"] = in.truth != nullptr;
