@@ -54,9 +54,13 @@ raw = mne.io.read_raw_fif(fif)
 couplings = opmloc.mne.demodulate(raw, nominal, os.path.join(out, "schedule.json"), trigger="STI101")
 poses = opmloc.localize(nominal, couplings)
 p_true = np.array([s["position"] for s in truth["sensors"]])
-shape_err = np.linalg.norm((poses["position"] - poses["position"].mean(0)) - (p_true - p_true.mean(0)), axis=1)
+a, t = poses["position"] - poses["position"].mean(0), p_true - p_true.mean(0)  # a rigid fit (Kabsch) onto the truth
+U, _, Vt = np.linalg.svd(a.T @ t)
+R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+shape_err = np.linalg.norm(a @ R.T - t, axis=1)
 print(f"localized {poses['status'].count('ok')}/{len(poses['id'])} sensors from {len(couplings['source'])} "
-      f"couplings; head coils {poses['head_coils']['label']}; RMS shape error {np.sqrt(np.mean(shape_err ** 2)) * 1e3:.2f} mm")
+      f"couplings; head coils {poses['head_coils']['label']}; RMS shape error {np.sqrt(np.mean(shape_err ** 2)) * 1e6:.0f} um "
+      f"(rigidly aligned)")
 
 
 def poses_of_layout(layout):
