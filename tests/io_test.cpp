@@ -468,3 +468,20 @@ TEST(Json, NaNAndInfinityLiteralsAreRefusedWithTheReason) {
     EXPECT_EQ(std::string(e.what()).find("NaN"), std::string::npos) << e.what();
   }
 }
+
+// --quiet mutes progress and summaries, not what went wrong: a fault line survives it.
+TEST(Cli, QuietKeepsFaultAndWarningLines) {
+  const std::string d = test::workdir("cli_quiet_");
+  std::string err;
+  ASSERT_EQ(run_cli("layout --preset adult16 --output " + d + "/n.json --truth " + d + "/t.json", &err), 0) << err;
+  ASSERT_EQ(run_cli("-q simulate --layout " + d + "/t.json --ambient shielded --duration-per-source 0.2 --faults "
+                    "swap:S003,S009 --output " + d + "/rec",
+                    &err),
+            0)
+      << err;
+  ASSERT_EQ(run_cli("-q demodulate " + d + "/rec --output " + d + "/c.json", &err), 0) << err;
+  ASSERT_EQ(run_cli("-q localize --layout " + d + "/n.json --couplings " + d + "/c.json --output " + d + "/p.json", &err), 0)
+      << err;
+  EXPECT_NE(err.find("fault: swapped S003,S009"), std::string::npos) << err;
+  EXPECT_EQ(err.find("joint:"), std::string::npos) << err;  // the summary stays muted
+}

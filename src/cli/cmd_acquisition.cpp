@@ -191,7 +191,7 @@ Command register_demodulate(CLI::App& app) {
               StageTimer t("demodulate: read input");
               return read_any_recording(o->input, ri, &samples);
             }();
-            for (const auto& w : input_warnings) info("warning: %s\n", w.c_str());
+            for (const auto& w : input_warnings) warn("warning: %s\n", w.c_str());
             DemodReport rep;
             DemodOptions d = o->demod;
             d.progress = [](double f) { progress("demodulate", f); };
@@ -214,7 +214,7 @@ Command register_demodulate(CLI::App& app) {
             info("demodulated %d pairs (%d dropped: too few valid samples), %ld samples excluded; response: %s; "
                  "carrier variance inflation %.2f; %.3f s -> %s\n", rep.pairs, rep.pairs_dropped, rep.samples_excluded,
                  rep.response.c_str(), rep.carrier_inflation, rep.seconds, o->output.c_str());
-            for (const auto& w : rep.warnings) info("warning: %s\n", w.c_str());
+            for (const auto& w : rep.warnings) warn("warning: %s\n", w.c_str());
             return 0;
           }};
 }

@@ -57,12 +57,12 @@ Command register_clean(CLI::App& app) {
             std::vector<std::string> warnings;
             const CleanReport r = (fil ? clean_fil_file : clean_fif_file)(o->input, o->layout, o->schedule, ri, opt,
                                                                           o->output, &warnings);
-            for (const auto& w : warnings) info("warning: %s\n", w.c_str());
+            for (const auto& w : warnings) warn("warning: %s\n", w.c_str());
             info("cleaned %ld channel fits in %d windows (%ld skipped), %.3g T rms removed, %ld of %ld drive "
                  "amplitudes above 5 sigma; %zu annotations; response: %s; %.2f s -> %s\n",
                  r.channel_fits, r.windows, r.channel_fits_skipped, r.removed_rms, r.significant_fits, r.drive_fits,
                  r.annotations.size(), r.response.c_str(), r.seconds, o->output.c_str());
-            for (const auto& w : r.warnings) info("warning: %s\n", w.c_str());
+            for (const auto& w : r.warnings) warn("warning: %s\n", w.c_str());
             return 0;
           }};
 }

@@ -17,7 +17,7 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
   const RunSummary& S = P.summary;
   info("%s: %d/%d sensors ok, %.3f s -> %s\n", method.c_str(), S.sensors_ok.value_or(0), S.sensors_total.value_or(0),
        S.time_s.value_or(0.0), output.c_str());
-  for (const auto& w : S.warnings) info("warning: %s\n", w.c_str());
+  for (const auto& w : S.warnings) warn("warning: %s\n", w.c_str());
   for (const auto& d : P.diagnostics) {
     // The poses file has every id; the terminal line names a few of a long list.
     constexpr size_t kNamed = 6;
@@ -26,7 +26,8 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
     if (d.sensors.size() > kNamed) who += ",... (" + std::to_string(d.sensors.size()) + " sensors)";
     // Repeats (a program that returns to a source) are combined as they should be: a note.
     const char* label = d.kind == FaultKind::kRepeatedMeasurements ? "note" : "fault";
-    info("%s: %s %s%s%s%s: %s\n", label, d.kind_name().c_str(), who.c_str(),
+    (d.kind == FaultKind::kRepeatedMeasurements ? info : warn)(
+        "%s: %s %s%s%s%s: %s\n", label, d.kind_name().c_str(), who.c_str(),
          d.coil >= 0 ? (" coil " + std::to_string(d.coil)).c_str() : "", d.axis >= 0 ? (" axis " + std::to_string(d.axis)).c_str() : "",
          d.repaired ? " (repaired)" : "", d.evidence.c_str());
   }
@@ -37,7 +38,7 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
     const double per_dof = S.joint ? S.joint->chi2_per_dof : S.patent_fit->chi2_per_dof;
     const double inflation = S.joint ? S.joint->inflation : S.patent_fit->covariance_inflation;
     const std::string model_error = S.joint && !S.joint->model_error.empty() ? S.joint->model_error : "chi2";
-    info("model mismatch: chi2/dof %.3g is beyond its 99.9 %% quantile; the reported uncertainties are inflated "
+    warn("model mismatch: chi2/dof %.3g is beyond its 99.9 %% quantile; the reported uncertainties are inflated "
          "(x%.3g, %s). Worst sensors: %s.%s\n",
          per_dof, std::sqrt(inflation), model_error.c_str(), worst.empty() ? "-" : worst.c_str(),
          S.calibration.empty() || S.calibration == "none"

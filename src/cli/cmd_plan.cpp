@@ -37,7 +37,7 @@ void print_summary(const Layout& L, const PlanResult& r, const PlanOptions& o, c
   const std::string versus = ratio >= 1 ? strformat("%.0f x shorter", ratio) : strformat("%.1f x longer", 1 / ratio);
   info("duration %.3f s (one source at a time, 0.5 s each: %.1f s; %s) -> %s\n", c.duration, r.sequential_duration,
        versus.c_str(), output.c_str());
-  for (const auto& w : r.warnings) info("warning: %s\n", w.c_str());
+  for (const auto& w : r.warnings) warn("warning: %s\n", w.c_str());
 }
 
 }  // namespace

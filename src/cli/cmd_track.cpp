@@ -13,7 +13,7 @@ namespace {
 // them), or a sensor whose every update the gate rejected (its pose is the prior's).
 void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
   if (R.updates.empty()) {
-    info("warning: no sensor was measured in any window (no fixed source, and no sensor emitted): every sensor "
+    warn("warning: no sensor was measured in any window (no fixed source, and no sensor emitted): every sensor "
          "stays at the layout's pose%s; tracking the sensors needs fixed sources (docs/tracking.md)\n",
          head_pos ? ", and the head positions are relative to those poses, not to where the sensors are" : "");
     return;
@@ -25,7 +25,7 @@ void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
   }
   for (int s = 0; s < L.num_sensors(); ++s)
     if (seen[s] > 0 && kept[s] == 0)
-      info("warning: %s: all %d of its updates were rejected by the gate (a dead, reversed or clipped axis?): its "
+      warn("warning: %s: all %d of its updates were rejected by the gate (a dead, reversed or clipped axis?): its "
            "poses are the prior's; localize the acquisition to diagnose it\n",
            L.sensors()[s].id.c_str(), seen[s]);
 }

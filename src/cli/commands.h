@@ -36,6 +36,9 @@ bool progress_enabled();
 void progress(const std::string& stage, double fraction);
 /// Informational line on stderr (muted by --quiet).
 void info(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
+/// A warning or a fault line on stderr: printed even with --quiet (which mutes progress
+/// and informational lines only).
+void warn(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
 
 /// Throws InputError when the output is one of the inputs (or inside an input directory);
 /// `flag` names the option in the message.

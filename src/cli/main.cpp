@@ -57,6 +57,13 @@ void info(const char* fmt, ...) {
   va_end(ap);
 }
 
+void warn(const char* fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  std::vfprintf(stderr, fmt, ap);
+  va_end(ap);
+}
+
 // CLI11's "The following arguments were not expected: b a" lists them last first: in the
 // order they were typed.
 static std::string extras_in_order(const std::string& message, int argc, char** argv) {
@@ -290,7 +297,7 @@ int main(int argc, char** argv) {
       "(EP 3343240).\nFiles and APIs are in SI units (m, T, A, A m^2, s, rad); a few options take the unit their name says\n(--delay-ms, --target-position-um, --target-axis-deg, ...). Every command has --help."};
   app.require_subcommand(1);
   app.fallthrough();  // --quiet may follow the subcommand
-  app.add_flag("--quiet,-q", g_quiet, "no progress or informational messages on stderr");
+  app.add_flag("--quiet,-q", g_quiet, "no progress or informational messages on stderr (warnings and faults are still printed)");
   app.set_version_flag("--version", std::string(kVersion), "print the version and exit");
   app.add_flag("--verbose", g_verbose, "let the solver libraries log (Ceres/glog) on stderr");
   std::vector<Command> commands = {register_layout(app),   register_couplings(app), register_simulate(app),
