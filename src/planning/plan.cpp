@@ -322,31 +322,36 @@ double position_bound_with_scale_known(const Layout& L, const PlanOptions& o, co
 
 // One acquisition's RMS position error (PlanCandidate): the square root of a weighted
 // chi^2 over the bound's position modes.
-void single_run_spread(const PlanOptions& o, const CrbResult& r, PlanCandidate* c) {
-  int ok = 0;
-  for (const auto& e : r.sensors) ok += e.ok();
-  if (ok == 0) {  // a program that localizes no sensor meets no target
-    c->rms_position = c->position_figure = c->rms_position_low = c->rms_position_high =
-        std::numeric_limits<double>::infinity();
-    c->position_target_probability = 0;
-    return;
-  }
-  std::vector<double> w(r.position_modes.data(), r.position_modes.data() + r.position_modes.size());
-  for (double& x : w) x /= std::max(1, ok);
-  const WeightedChiSquare rms2(w);
+// weights: the bound's position modes over the number of ok sensors (evaluate()). The
+// draws (~0.1 s on 128 sensors) are taken for the chosen program, and for every candidate
+// only when a confidence needs its quantile.
+void single_run_spread(const PlanOptions& o, const std::vector<double>& weights, PlanCandidate* c) {
+  if (!std::isfinite(c->rms_position)) return;
+  const WeightedChiSquare rms2(weights);
   c->rms_position_low = std::sqrt(rms2.quantile(0.05));
   c->rms_position_high = std::sqrt(rms2.quantile(0.95));
   c->position_target_probability = rms2.cdf(o.target_position * o.target_position);
-  c->position_figure = o.confidence > 0 ? std::sqrt(rms2.quantile(o.confidence)) : r.rms_position;
+  c->position_figure = o.confidence > 0 ? std::sqrt(rms2.quantile(o.confidence)) : c->rms_position;
 }
 
-void evaluate(const Layout& L, const PlanOptions& o, const Program& p, PlanCandidate* c) {
+// The bound of a program; *weights: its position modes over the ok sensors (the spread).
+void evaluate(const Layout& L, const PlanOptions& o, const Program& p, PlanCandidate* c, std::vector<double>* weights) {
   const MeasurementGraph graph = MeasurementGraph::build(L, predicted_couplings(L, o, p));
   CrbOptions co = crb_options(o);
   co.position_modes = true;
   const CrbResult r = acquisition_crb(L, graph, co);
-  c->rms_position = r.rms_position;
-  single_run_spread(o, r, c);
+  int ok = 0;
+  for (const auto& e : r.sensors) ok += e.ok();
+  weights->assign(r.position_modes.data(), r.position_modes.data() + r.position_modes.size());
+  for (double& x : *weights) x /= std::max(1, ok);
+  c->rms_position = c->position_figure = r.rms_position;
+  if (ok == 0) {  // a program that localizes no sensor meets no target
+    c->rms_position = c->position_figure = c->rms_position_low = c->rms_position_high =
+        std::numeric_limits<double>::infinity();
+    c->position_target_probability = 0;
+  } else if (o.confidence > 0) {
+    single_run_spread(o, *weights, c);
+  }
   // Without the calibration the sensing axes turn with the sensor: two of the three
   // orientation components tilt an axis.
   c->rms_sensing_axis = o.calibration == CalibrationLevel::kFull ? r.rms_sensing_axis : r.rms_orientation * std::sqrt(2.0 / 3.0);
@@ -397,6 +402,7 @@ ScheduleFile to_schedule(const Layout& L, const PlanOptions& o, const Program& p
 struct Trial {
   PlanCandidate c;
   double stretch = 1;
+  std::vector<double> weights;  // the bound's position modes / N (evaluate())
   double excess() const {  // how far the bound is from the targets (<= 1: met)
     return std::max(c.position_figure / target_position, c.rms_sensing_axis / target_axis);
   }
@@ -442,7 +448,7 @@ Trial run_trial(const Layout& L, const PlanOptions& o, const std::vector<int>& o
   Program p = make_program(L, o, order, t.c.emitters, t.c.coils, t.c.groups, t.stretch);
   complete(L, o, &p);
   t.c.duration = p.duration(o.settle);
-  evaluate(L, o, p, &t.c);
+  evaluate(L, o, p, &t.c, &t.weights);
   log_trial(o, t);
   res->tried.push_back(t.c);
   return t;
@@ -541,6 +547,7 @@ PlanResult plan_drives(const Layout& L, const PlanOptions& o) {
   Program p = make_program(L, o, order, t.c.emitters, t.c.coils, t.c.groups, t.stretch);
   complete(L, o, &p);
   res.chosen = t.c;
+  if (o.confidence == 0) single_run_spread(o, t.weights, &res.chosen);  // the chosen program's spread
   res.carrier_spacing = std::numeric_limits<double>::infinity();
   for (const auto& g : p.groups) {
     res.carrier_spacing = std::min(res.carrier_spacing, 1.0 / g.window);
