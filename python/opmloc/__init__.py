@@ -197,19 +197,25 @@ def _document(obj, what):
         except UnicodeDecodeError:
             raise InputError(f"{what}: {path}: not a text (JSON) file") from None
     if isinstance(obj, dict):
-        _check_numbers(obj, what, finite=False)  # the arrays form pads with NaN: finiteness once converted
+        for k, v in obj.items():  # the arrays form is cast to float below: a complex array refused first
+            if isinstance(v, np.ndarray) and np.iscomplexobj(v):
+                raise InputError(f"{what}.{k}: complex values (expected real numbers)")
         if what == "couplings" and "format" not in obj and "coupling" in obj:
             obj = _couplings_document(obj)
         elif "format" not in obj and isinstance(obj.get("document"), dict):
             obj = obj["document"]  # a localize() / crb() result
-        _check_numbers(obj, what)
-        return json.dumps(obj, default=_np_default)
+        try:
+            return json.dumps(obj, default=_np_default, allow_nan=False)
+        except (ValueError, TypeError):  # a NaN, an infinity or a complex value: named, on this path only
+            _check_numbers(obj, what)
+            raise
     raise InputError(f"{what}: expected a path or a dict, got {type(obj).__name__}")
 
 
 def _check_numbers(obj, path, finite=True):
     """Every number of a document real (and finite), else InputError naming its key path
-    (JSON has no NaN, and a complex value's imaginary part would be dropped silently)."""
+    (JSON has no NaN, and a complex value's imaginary part would be dropped silently).
+    Walked only once json.dumps has refused the document."""
     if isinstance(obj, dict):
         for k, v in obj.items():
             _check_numbers(v, f"{path}.{k}", finite)
