@@ -146,7 +146,7 @@ add_library(opmloc_layouts STATIC src/io/helmet_presets.cpp)
 target_link_libraries(opmloc_layouts PUBLIC opmloc_io)
 
 # tracking: the extended Kalman filter and the streaming tracker.
-add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/model_pair.cpp src/tracking/head_tracker.cpp
+add_library(opmloc_tracking STATIC src/tracking/pose_ekf.cpp src/tracking/motion_models.cpp src/tracking/head_tracker.cpp
   src/tracking/tracker.cpp src/tracking/track_tsv.cpp)
 target_link_libraries(opmloc_tracking PUBLIC opmloc_network opmloc_acquisition)
 target_compile_definitions(opmloc_tracking PRIVATE OPMLOC_NO_JSON)

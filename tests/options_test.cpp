@@ -16,7 +16,7 @@
 #include "estimation/pair_estimator.h"
 #include "network/localize.h"
 #include "network/patent_method.h"
-#include "tracking/model_pair.h"
+#include "tracking/motion_models.h"
 #include "tracking/pose_ekf.h"
 #include "tracking/tracker.h"
 
@@ -66,7 +66,7 @@ TEST(Options, EveryValidateRefusesValuesOutsideTheirMeaningNamingTheField) {
   expect_refused<TrackerOptions>({}, [](auto* o) { o->evolution = "spline"; }, "evolution");
   expect_refused<ChannelHealthOptions>({}, [](auto* o) { o->dead_fraction = 2; }, "dead_fraction");
   expect_refused<ChannelHealthOptions>({}, [](auto* o) { o->min_flat_run = 1; }, "min_flat_run");
-  expect_refused<ModelPairOptions>({}, [](auto* o) { o->still_scale = 0; }, "still_scale");
+  expect_refused<MotionModelsOptions>({}, [](auto* o) { o->still_scale = 0; }, "still_scale");
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->diagnosis.systematic_fraction = 0; }, "systematic_fraction");
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->patent.refine_passes = -2; }, "refine_passes");
   expect_refused<LocalizeOptions>({}, [](auto* o) { o->init_zone_radius = 0; }, "init_zone_radius");

@@ -93,6 +93,49 @@ TEST(Tracking, NodWithThreeExternalSourcesIsTrackedWellWithinHalfAMillimetre) {
   EXPECT_LE(e.rms_o, 0.5 * kPi / 180);
 }
 
+// Position NEES per dof (e^T C_pp^-1 e / 3, averaged over rows after t0): 1 when the
+// reported std is honest.
+double position_nees(const Scenario& s, const TrackResult& r, double t0) {
+  double sum = 0;
+  int n = 0;
+  for (const auto& row : r.rows) {
+    if (row.time < t0 || row.status != Status::kOk) continue;
+    const Vec3d e = row.pose.position - moved_layout(s.truth, s.motion, row.time).sensor(row.sensor).pose.position;
+    sum += e.dot(row.covariance.topLeftCorner<3, 3>().ldlt().solve(e)) / 3;
+    ++n;
+  }
+  return sum / std::max(1, n);
+}
+
+// A head that drifts at ~1 mm/s: below one window's noise, so a model held at rest wins
+// window after window and lags by more than it believes (before the steady model, on
+// `opmloc track` of two such recordings: RMS error / reported std 2.9, median error
+// 0.19 mm). The steady model follows it, and the std says how well.
+TEST(Tracking, ASlowDriftIsFollowedWithAnHonestStd) {
+  const Scenario s = external_scenario("adult32", "drift", 10.0, 21);
+  const TrackResult r = track_recording(s.nominal, s.rec.info, s.rec.samples, TrackerOptions{});
+  const Errors e = errors_after(s, r, 1.0, true);
+  const double nees = position_nees(s, r, 1.0);
+  std::printf("[ track drift ] RMS %.1f um, max %.1f um, position NEES/dof %.2f\n", e.rms_p * 1e6, e.max_p * 1e6, nees);
+  EXPECT_EQ(e.not_ok, 0);
+  EXPECT_LE(e.rms_p, 150e-6);
+  EXPECT_GE(nees, 0.25);
+  EXPECT_LE(nees, 2.0);
+}
+
+// The head slips inside a helmet at rest: the sensors are still, and the still model keeps
+// its precision (a single constant-velocity model: RMS ~0.1 mm).
+TEST(Tracking, AHelmetAtRestKeepsTheStillModelsPrecision) {
+  const Scenario s = external_scenario("adult32", "slip", 10.0, 23);
+  const TrackResult r = track_recording(s.nominal, s.rec.info, s.rec.samples, TrackerOptions{});
+  const Errors e = errors_after(s, r, 1.0, true);
+  const double nees = position_nees(s, r, 1.0);
+  std::printf("[ track at rest ] RMS %.1f um, position NEES/dof %.2f\n", e.rms_p * 1e6, nees);
+  EXPECT_EQ(e.not_ok, 0);
+  EXPECT_LE(e.rms_p, 60e-6);
+  EXPECT_LE(nees, 2.0);
+}
+
 TEST(Tracking, ConvergesFromTheNominalPriorWithinTheFirstWindows) {
   const Scenario s = external_scenario("adult16", "nod", 1.0, 5);
   TrackerOptions o;

@@ -52,7 +52,7 @@ Command register_track(CLI::App& app) {
   c->add_option("--init", o->t.init, "nominal, batch (joint solve of the first window) or auto")->capture_default_str();
   c->add_flag("--smooth", o->t.smooth, "Rauch-Tung-Striebel smoother (offline)");
   c->add_flag("--single-model", [o](std::int64_t) { o->t.multiple_model = false; },
-              "follow each sensor with the moving model alone (default with fixed sources: a moving and a still model, mixed)");
+              "follow each sensor with the moving model alone (default with fixed sources: a moving, a steady and a still model, mixed)");
   auto* qp = c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
   c->add_option("--jobs", o->t.demod.jobs, "threads over windows and sensor filters (default: OPMLOC_JOBS, else 2)")
       ->check(CLI::Range(1, 256));

@@ -60,7 +60,7 @@ struct UpdateLog {
   int dof = 0;
   bool accepted = false;
   /// log N(nu; 0, S) of the innovation at the prior (before the gate): the measurement's
-  /// likelihood under this filter, for model probabilities (tracking/model_pair.h).
+  /// likelihood under this filter, for model probabilities (tracking/motion_models.h).
   double log_likelihood = 0;
 };
 

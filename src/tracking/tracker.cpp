@@ -17,7 +17,7 @@
 #include "math/stage_timer.h"
 #include "network/localize.h"
 #include "tracking/head_tracker.h"
-#include "tracking/model_pair.h"
+#include "tracking/motion_models.h"
 
 namespace opmloc {
 
@@ -123,37 +123,37 @@ void batch_start(const Layout& L, const RecordingInfo& info, const Demodulator& 
 
 struct Filters {
   std::vector<PoseEkf> f;
-  std::vector<ModelPair> pairs;  // instead of f: two motion models per sensor (model_pair.h)
+  std::vector<MotionModels> mixed;  // instead of f: three motion models per sensor (motion_models.h)
   std::vector<int> of;  // per sensor: its filter
   // History for the smoother.
   std::vector<std::vector<PoseEkf::State>> xf, xp;
   std::vector<std::vector<Eigen::MatrixXd>> Pf, Pp;
 
-  size_t size() const { return pairs.empty() ? f.size() : pairs.size(); }
-  Pose pose(int i) const { return pairs.empty() ? f[of[i]].pose(SensorIndex(i)) : pairs[of[i]].pose(SensorIndex(i)); }
+  size_t size() const { return mixed.empty() ? f.size() : mixed.size(); }
+  Pose pose(int i) const { return mixed.empty() ? f[of[i]].pose(SensorIndex(i)) : mixed[of[i]].pose(SensorIndex(i)); }
   Mat6d covariance(int i) const {
-    return pairs.empty() ? f[of[i]].covariance(SensorIndex(i)) : pairs[of[i]].covariance(SensorIndex(i));
+    return mixed.empty() ? f[of[i]].covariance(SensorIndex(i)) : mixed[of[i]].covariance(SensorIndex(i));
   }
   UpdateLog update(int i, const Edge& e, const std::vector<Pose>& poses) {
-    return pairs.empty() ? f[of[i]].update(e, poses) : pairs[of[i]].update(e, poses);
+    return mixed.empty() ? f[of[i]].update(e, poses) : mixed[of[i]].update(e, poses);
   }
   void predict(size_t k, double dt) {
-    if (pairs.empty()) f[k].predict(dt);
-    else pairs[k].predict(dt);
+    if (mixed.empty()) f[k].predict(dt);
+    else mixed[k].predict(dt);
   }
   void end_window() {
-    for (auto& p : pairs) p.end_window();
+    for (auto& p : mixed) p.end_window();
   }
 };
 
 Filters make_filters(const Layout& L, const std::vector<Pose>& poses, const std::vector<Mat6d>& prior_cov,
-                     const EkfOptions& eo, bool independent, bool two_models) {
+                     const EkfOptions& eo, bool independent, bool several_models) {
   Filters F;
   const int N = L.num_sensors();
   if (independent) {
     for (int i = 0; i < N; ++i) {
       F.of.push_back(static_cast<int>(F.size()));
-      if (two_models) F.pairs.emplace_back(L, std::vector<SensorIndex>{SensorIndex(i)}, poses, eo, ModelPairOptions{});
+      if (several_models) F.mixed.emplace_back(L, std::vector<SensorIndex>{SensorIndex(i)}, poses, eo, MotionModelsOptions{});
       else F.f.emplace_back(L, std::vector<SensorIndex>{SensorIndex(i)}, poses, eo);
     }
   } else {
@@ -164,8 +164,8 @@ Filters make_filters(const Layout& L, const std::vector<Pose>& poses, const std:
   }
   for (int i = 0; i < N && !prior_cov.empty(); ++i) {
     if (!(prior_cov[i].trace() > 0)) continue;
-    if (F.pairs.empty()) F.f[F.of[i]].set_prior(SensorIndex(i), prior_cov[i]);
-    else F.pairs[F.of[i]].set_prior(SensorIndex(i), prior_cov[i]);
+    if (F.mixed.empty()) F.f[F.of[i]].set_prior(SensorIndex(i), prior_cov[i]);
+    else F.mixed[F.of[i]].set_prior(SensorIndex(i), prior_cov[i]);
   }
   const size_t n = F.size();
   F.xf.resize(n);
@@ -356,8 +356,8 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   const EkfOptions eo = filter_options(o, fixed_only);
   // Fixed sources: every sensor followed by a moving and a still model (the smoother
   // runs on one model, the moving one).
-  const bool two_models = fixed_only && eo.constant_velocity && o.multiple_model && !o.smooth;
-  Filters F = make_filters(L, poses, prior_cov, eo, fixed_only, two_models);
+  const bool several_models = fixed_only && eo.constant_velocity && o.multiple_model && !o.smooth;
+  Filters F = make_filters(L, poses, prior_cov, eo, fixed_only, several_models);
   std::vector<double> dts;
   std::vector<bool> ever(N, false);
   HeadTracker head(L);

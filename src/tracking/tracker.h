@@ -40,8 +40,9 @@ struct TrackerOptions {
   }();
   bool smooth = false;  ///< Rauch–Tung–Striebel smoother over the whole recording
   /// With fixed sources and constant velocity (and no smoother): each sensor followed by
-  /// a moving and a still model, mixed by their probabilities (tracking/model_pair.h),
-  /// so that a helmet at rest is tracked with the precision of a static fit.
+  /// a moving, a steady and a still model, mixed by their probabilities
+  /// (tracking/motion_models.h): a helmet at rest is tracked with the precision of a
+  /// static fit, and a slow drift is followed with an honest std.
   bool multiple_model = true;
   /// nominal | batch | auto: nominal with fixed sources (the iterated EKF converges from
   /// it in one window), batch (joint solve of the first round) for a self-localizing network
