@@ -235,6 +235,7 @@ if(OPMLOC_BUILD_TESTS)
   # The tests of those suites that each take ~0.7 s or more (whole commands with a solve or
   # a signal): labelled slow, so that `ctest -L fast` stays under 10 s at -j2.
   set(OPMLOC_SLOW_IN_FAST_SUITES
+      Cli.OptionsThatWouldSilentlyDoNothingAreRefused
       Cli.QuietKeepsFaultAndWarningLines
       Plan.ConfidenceHoldsTheTargetForOneAcquisitionAndTakesLonger
       Cli.ErrorsNameTheirFlagOrFileAndComeAlone

@@ -260,6 +260,35 @@ TEST(Cli, ContradictoryOptionsAreRefusedNotDropped) {
   }
 }
 
+// Options that would silently do nothing, or something else than asked, are refused
+// naming the flag: a duration too short for every source to emit once, a move after the
+// recording's end, a negative seed (it wrapped to 2^64 - 1), a scale reference of a
+// sensor's calibration when nothing is calibrated.
+TEST(Cli, OptionsThatWouldSilentlyDoNothingAreRefused) {
+  const std::string d = test::workdir("cli_nothing_");
+  write_layout(d + "/l.json", helmet_preset("adult16"));
+  std::string err;
+  EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --duration 5 --output " + d + "/rec", &err), 2);
+  EXPECT_NE(err.find("--duration: 5 s holds the spans of 10 of the 16 sources"), std::string::npos) << err;
+  EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --faults move:S003/2mm@30 --output " + d + "/rec", &err), 2);
+  EXPECT_NE(err.find("--faults: move:S003 at 30 s: the recording ends at 8 s"), std::string::npos) << err;
+  EXPECT_FALSE(std::filesystem::exists(d + "/rec"));
+  EXPECT_EQ(run_cli("layout --preset adult16 --seed -1 --output " + d + "/x.json", &err), 2);
+  EXPECT_NE(err.find("--seed"), std::string::npos) << err;
+  ASSERT_EQ(run_cli("simulate --layout " + d + "/l.json --duration 9 --output " + d + "/rec", &err), 0) << err;
+  ASSERT_EQ(run_cli("demodulate " + d + "/rec --output " + d + "/c.json", &err), 0) << err;
+  EXPECT_EQ(run_cli("localize --layout " + d + "/l.json --couplings " + d + "/c.json --scale-reference S001 --output " +
+                        d + "/p.json",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--scale-reference: \"S001\" trusts that sensor's gains"), std::string::npos) << err;
+  EXPECT_EQ(run_cli("localize --layout " + d + "/l.json --couplings " + d + "/c.json --scale-reference S001,S002=0.03 "
+                        "--output " + d + "/p.json",
+                    &err),
+            0)
+      << err;
+}
+
 // Errors name the flag or the file they come from, alone on their line: a sample rate
 // too low for the program (before anything is written), a poses value, a file of another
 // kind given as a layout (no warnings about its keys first).

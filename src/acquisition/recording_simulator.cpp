@@ -134,10 +134,18 @@ class SampleLoop {
       }
     }
     for (auto& m : moves_ = o.faults.moves) {
-      if (m.time == FaultSpec::Move::kAfterEmission)  // right after its last emission
+      const bool after_emission = m.time == FaultSpec::Move::kAfterEmission;
+      if (after_emission)  // right after its last emission
         for (const Span& s : info_.schedule)
           if (s.source == m.id) m.time = std::max(m.time, s.stop / o.sample_rate);
       if (m.time < 0) m.time = 0.5 * info_.samples / o.sample_rate;
+      const double end = info_.samples / o.sample_rate;
+      if (m.time >= end)
+        throw InputError(strformat("faults: move:%s at %g s: the recording ends at %g s, so the sensor would never "
+                                   "move; %s",
+                                   m.id.c_str(), m.time, end,
+                                   after_emission ? "it emits last: give a time instead of @emitted"
+                                                  : "give a time before the end"));
     }
     std::vector<std::pair<std::string, int>> names;
     for (const RecChannel& c : info_.channels) names.emplace_back(c.sensor, c.axis);

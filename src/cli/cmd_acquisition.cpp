@@ -92,7 +92,7 @@ Command register_simulate(CLI::App& app) {
   auto* schedule = c->add_option("--schedule", o->schedule,
                                  "play this drive program (opmloc.schedule/1, e.g. from `opmloc plan`: sources may emit "
                                  "at once) instead of the protocol; time 0 is the first sample");
-  c->add_option("--seed", o->sim.seed, "random seed")->capture_default_str();
+  c->add_option("--seed", o->sim.seed, "random seed")->check(CLI::NonNegativeNumber)->capture_default_str();
   c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
   // What a program fixes itself: refused beside it rather than silently ignored.
   for (const char* name : {"--band", "--protocol", "--duration-per-source", "--zone", "--carrier", "--fdm-frequencies",

@@ -23,7 +23,7 @@ Command register_layout(CLI::App& app) {
   c->add_option("--truth", o->truth, "also write a perturbed layout: the helmet as it sits on a head");
   c->add_option("--flex-mm", o->flex, "mm, std of the sensor displacement along the normal")->capture_default_str();
   c->add_option("--tilt-deg", o->tilt, "degrees, std of the sensor tilt")->capture_default_str();
-  c->add_option("--seed", o->seed, "random seed of the perturbation")->capture_default_str();
+  c->add_option("--seed", o->seed, "random seed of the perturbation")->check(CLI::NonNegativeNumber)->capture_default_str();
   c->add_option("--external-sources", o->external, "add K fixed tri-axial coil sets around the head (loops of 2 cm, 20 turns, 1 mA)");
   c->add_option("--miscalibrate", o->miscalibrate,
                 "draw the true sensors within tolerances, e.g. gain=0.03,moment=0.03,axis_deg=2,coil_axis_deg=2 "
@@ -72,7 +72,7 @@ Command register_couplings(CLI::App& app) {
   c->add_option("--max-distance", o->sim.max_distance, "m, only pairs within this distance")->capture_default_str();
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz): add white noise sigma = RHO/sqrt(T) per entry");
   c->add_option("--window", o->sim.window, "s, acquisition window per coupling")->capture_default_str();
-  c->add_option("--seed", o->sim.seed, "random seed of the noise")->capture_default_str();
+  c->add_option("--seed", o->sim.seed, "random seed of the noise")->check(CLI::NonNegativeNumber)->capture_default_str();
   c->add_option("--faults", o->faults, "hardware faults to inject: swap:A,B polarity:A/k dead-axis:A/k dead-coil:A/k "
                 "move:A/Dmm (sources emit one after the other, a move happens half-way)");
   return {c, [o] {

@@ -256,7 +256,7 @@ Command register_demo(CLI::App& app) {
   c->add_option("--plan-target-um", o->plan_target_um, "um, the position target of the plan")->capture_default_str();
   c->add_option("--ambient", o->ambient, "unshielded, shielded or none")->capture_default_str();
   c->add_option("--duration-per-source", o->duration_per_source, "s of emission per source (tdm, fdm, cdm)")->capture_default_str();
-  c->add_option("--seed", o->seed, "random seed")->capture_default_str();
+  c->add_option("--seed", o->seed, "random seed")->check(CLI::NonNegativeNumber)->capture_default_str();
   c->add_flag("--miscalibrated", o->miscalibrated,
               "sensors off their model by 3 % gain, 3 % moment, 2 deg axes and coil axes: uncalibrated, calibrated "
               "(--calibrate full) and the bounds side by side");

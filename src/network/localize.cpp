@@ -257,6 +257,11 @@ void LocalizeOptions::validate() const {
   patent.validate();
   diagnosis.validate();
   check_range(init_zone_radius, 0.0, 10.0, "init_zone_radius", LowBound::kOpen);
+  for (const std::string& r : scale_references)
+    if (calibration == CalibrationLevel::kNone && r.find('=') == std::string::npos)
+      throw InputError("scale_reference: \"" + r + "\" trusts that sensor's gains and moments, which only a "
+                       "calibration (calibrate gains or full) estimates; without one every model is the layout's "
+                       "(a known distance ID1,ID2=DIST still counts)");
   if (method == "patent" && calibration != CalibrationLevel::kNone)
     throw InputError("calibrate: the patent method is uncalibrated; use the joint method");
 }
