@@ -106,6 +106,36 @@ long first_rising_edge(const std::vector<double>& d, long samples, size_t C, siz
   throw InputError(what + ": no rising edge (the channel never goes from below to above half its peak)");
 }
 
+namespace {
+
+// samples[n, k] = data[n, col[k]] (row by row: sample-major in and out, one pass over
+// memory). In place when the buffer is consumable: row n's picks go through a row of
+// scratch to row n of the compacted matrix, which ends before row n + 1 of the input
+// begins (M <= C), so no row is overwritten before it is read.
+void pick_columns(const VendorSamples& v, const std::vector<size_t>& col, std::vector<double>* samples) {
+  const size_t C = v.names.size(), M = col.size(), N = static_cast<size_t>(v.samples);
+  if (v.consumable && v.consumable == v.data && M <= C) {
+    std::vector<double>& d = *v.consumable;
+    std::vector<double> row(M);
+    for (size_t n = 0; n < N; ++n) {
+      const double* in = d.data() + n * C;
+      for (size_t k = 0; k < M; ++k) row[k] = in[col[k]];
+      std::copy(row.begin(), row.end(), d.data() + n * M);
+    }
+    d.resize(N * M);
+    *samples = std::move(d);
+    return;
+  }
+  resize_large(samples, N * M);
+  for (size_t n = 0; n < N; ++n) {
+    const double* in = v.data->data() + n * C;
+    double* out = samples->data() + n * M;
+    for (size_t k = 0; k < M; ++k) out[k] = in[col[k]];
+  }
+}
+
+}  // namespace
+
 RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const std::string& schedule_path,
                                const RawInputOptions& o, const std::string& what, std::vector<double>* samples) {
   if (schedule_path.empty()) throw InputError(what + ": schedule: a vendor file needs the drive program (opmloc.schedule/1)");
@@ -128,7 +158,7 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
   info.line_frequency = v.line_frequency;
   info.schedule = to_recording_schedule(sched, L, v.sample_rate, static_cast<double>(t0), v.samples, schedule_path);
   info.protocol = infer_protocol(info.schedule);
-  const size_t C = v.names.size(), M = matched.size();
+  const size_t M = matched.size();
   std::vector<size_t> col(M);
   for (size_t k = 0; k < M; ++k) {
     info.channels.push_back(matched[k].first);
@@ -136,12 +166,7 @@ RecordingInfo vendor_recording(const VendorSamples& v, const Layout& L, const Sc
   }
   // Row by row (sample-major in and out: one pass over memory, where a column at a time
   // strides through the whole file per channel; issue 25).
-  resize_large(samples, static_cast<size_t>(v.samples) * M);
-  for (long n = 0; n < v.samples; ++n) {
-    const double* in = v.data->data() + static_cast<size_t>(n) * C;
-    double* out = samples->data() + static_cast<size_t>(n) * M;
-    for (size_t k = 0; k < M; ++k) out[k] = in[col[k]];
-  }
+  pick_columns(v, col, samples);
   // At the range within float32's resolution (a vendor file's 4e-9 is 3.99999998e-9).
   const auto nonlinear = flag_nonlinear(*samples, v.samples, M, linear_range_of(L, o) * (1 - 1e-6));
   for (size_t k = 0; k < M; ++k) {
@@ -277,11 +302,12 @@ RecordingInfo read_any_recording(const std::string& path, const RawInputOptions&
     for (const auto& c : F.channels) v.names.push_back(c.name);
     v.sample_rate = F.sample_rate;
     v.samples = F.samples;
-    v.data = &F.data;
+    v.data = v.consumable = &F.data;
     v.gaps = F.skips;
   } else {
     B = read_fil_raw(path);
     v = fil_vendor_samples(B, path, o.warnings);
+    v.consumable = &B.data;
   }
   StageTimer t("read: schedule, channels, flags");
   return vendor_recording(v, L, o.schedule, o, path, samples);

@@ -48,6 +48,10 @@ struct VendorSamples {
   double sample_rate = 0, line_frequency = 0;
   long samples = 0;
   const std::vector<double>* data = nullptr;  ///< [samples, names], T for magnetometers
+  /// The same buffer when nothing else needs it afterwards: the picked channels are then
+  /// compacted in it and it becomes the recording's samples (no second copy of the
+  /// recording, whose fresh pages the kernel would zero; issue 25). Null: copied.
+  std::vector<double>* consumable = nullptr;
   std::vector<std::pair<long, long>> gaps;    ///< sample ranges with no data (FIF skips)
 };
 
