@@ -270,6 +270,9 @@ TEST(Cli, OptionsThatWouldSilentlyDoNothingAreRefused) {
   std::string err;
   EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --duration 5 --output " + d + "/rec", &err), 2);
   EXPECT_NE(err.find("--duration: 5 s holds the spans of 10 of the 16 sources"), std::string::npos) << err;
+  // Moving, the sources rotate for as long as asked (a network tracked through 2 s).
+  EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --motion drift --duration 2 --output " + d + "/mov", &err), 0)
+      << err;
   EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --faults move:S003/2mm@30 --output " + d + "/rec", &err), 2);
   EXPECT_NE(err.find("--faults: move:S003 at 30 s: the recording ends at 8 s"), std::string::npos) << err;
   EXPECT_FALSE(std::filesystem::exists(d + "/rec"));

@@ -178,7 +178,7 @@ SchedulePlan build_schedule(const Layout& L, const RecordingSimOptions& o) {
     }
   } while (total > 0 && cursor + Ns <= total);
   if (plan.spans.empty()) throw InputError("duration: shorter than one source span");
-  if (plan.spans.size() < order.size())
+  if (!o.layout_at && plan.spans.size() < order.size())  // moving: the rotation runs on for as long as asked
     throw InputError(strformat("duration: %g s holds the spans of %zu of the %zu sources (%g s each): the other %zu "
                                "would never emit; give at least %g s, or a shorter duration_per_source",
                                o.duration, plan.spans.size(), order.size(), o.duration_per_source,
