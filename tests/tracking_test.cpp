@@ -224,7 +224,7 @@ TEST(Tracking, SelfLocalizingNetworkFollowsASlowDrift) {
   const TrackResult r = track_recording(nominal, rec.info, rec.samples, to);
   EXPECT_EQ(r.mode, "joint");
   // Shape error per update time (the network's global motion is not observable).
-  double s2 = 0;
+  double s2 = 0, z2 = 0;
   int n = 0;
   for (size_t k = 0; k < r.rows.size(); k += 16) {
     if (r.rows[k].time < 4.0) continue;  // after one full round
@@ -236,13 +236,19 @@ TEST(Tracking, SelfLocalizingNetworkFollowsASlowDrift) {
     }
     const RigidTransform T = fit_rigid(from, to_);
     for (int i = 0; i < 16; ++i) {
-      s2 += (T.apply(from[i]) - to_[i]).squaredNorm();
+      const double e2 = (T.apply(from[i]) - to_[i]).squaredNorm();
+      s2 += e2;
+      z2 += e2 / r.rows[k + i].covariance.topLeftCorner<3, 3>().trace();
       ++n;
     }
   }
-  const double rms = std::sqrt(s2 / n);
-  std::printf("[ track network ] joint filter, 16 sensors, drift: RMS shape error %.3f mm\n", rms * 1e3);
+  const double rms = std::sqrt(s2 / n), rms_z = std::sqrt(z2 / n);
+  std::printf("[ track network ] joint filter, 16 sensors, drift: RMS shape error %.3f mm, RMS error / std %.2f\n",
+              rms * 1e3, rms_z);
   EXPECT_LE(rms, 0.3e-3);
+  // Honest: the error after the rigid fit within the reported std (before the flex's
+  // process noise was raised tenfold: 1.78 here, and 1.6-3.0 on `opmloc track` of 10 s drifts).
+  EXPECT_LE(rms_z, 1.3);
 }
 
 TEST(Tracking, ChiSquareQuantileIsAccurate) {

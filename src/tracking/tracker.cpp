@@ -76,8 +76,12 @@ EkfOptions filter_options(const TrackerOptions& o, bool fixed_only) {
     eo.q_position = 2.5e-3;  // m^2/s: (5 cm/s)^2 per s
     eo.q_rotation = 0.25;    // rad^2/s
   } else {
-    eo.q_position = 1e-9;  // m^2/s: slow flex, ~30 um per sqrt(s)
-    eo.q_rotation = 1e-7;  // rad^2/s
+    // m^2/s, rad^2/s: slow flex, ~100 um and 1 mrad per sqrt(s). A tenth of that (which
+    // was the default) lagged the flex of a drifting head by more than the filter
+    // believed: the error after a rigid fit was 1.6-3.0 x the reported std and 15-40 %
+    // larger (adult16/adult32 networks, drift and nod; docs/tracking.md).
+    eo.q_position = 1e-8;
+    eo.q_rotation = 1e-6;
   }
   return eo;
 }
