@@ -1,3 +1,5 @@
+#include <sstream>
+#include <fstream>
 #include <gtest/gtest.h>
 
 #include <random>
@@ -359,6 +361,54 @@ TEST(PoseEkf, OneSensorUpdateMatchesTheDenseUpdateOfTwoSensors) {
 // Head coils alone measure the head against the sensors, not the sensors: track says
 // that no sensor was measured instead of reporting head positions relative to the
 // layout's poses in silence.
+// The smoother of a self-localizing network: the prediction it runs backwards through is
+// the prediction alone (the gauge's pseudo-measurement is an update). Taken after the
+// pseudo-measurement, its covariance had a 1e-15 direction beside 1e-3 ones, the gain
+// came out ~1e8, and 381 rows of this case were NaN or metres away, labelled ok.
+TEST(TrackCli, NetworkSmootherGivesFiniteRowsThatImproveOnTheFilter) {
+  const std::string d = test::workdir("track_smooth_");
+  std::string err;
+  ASSERT_EQ(test::run_cli("layout --preset adult32 --seed 3 --output " + d + "/n.json --truth " + d + "/t.json", &err), 0)
+      << err;
+  ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion slip --duration 10 --seed 5 --output " + d + "/rec",
+                          &err),
+            0)
+      << err;
+  for (const char* extra : {"", " --smooth"})
+    ASSERT_EQ(test::run_cli("track --layout " + d + "/n.json --recording " + d + "/rec --output " + d + "/t" +
+                                (*extra ? "s" : "f") + ".tsv" + extra,
+                            &err),
+              0)
+        << err;
+  auto read_rows = [&](const std::string& path) {
+    std::ifstream in(path);
+    std::string line;
+    std::getline(in, line);
+    std::vector<std::pair<std::string, double>> rows;  // status, pos_std
+    while (std::getline(in, line)) {
+      std::vector<std::string> f;
+      std::stringstream ss(line);
+      for (std::string x; std::getline(ss, x, '\t');) f.push_back(x);
+      rows.emplace_back(f.at(14), std::strtod(f.at(15).c_str(), nullptr));
+    }
+    return rows;
+  };
+  const auto filtered = read_rows(d + "/tf.tsv"), smoothed = read_rows(d + "/ts.tsv");
+  ASSERT_EQ(filtered.size(), smoothed.size());
+  int bad = 0;
+  double sum_f = 0, sum_s = 0;
+  for (size_t k = 0; k < smoothed.size(); ++k) {
+    bad += !(std::isfinite(smoothed[k].second) && smoothed[k].second < 0.01);
+    sum_f += filtered[k].second;
+    sum_s += smoothed[k].second;
+  }
+  std::printf("[ track network smoother ] %d non-finite or absurd rows of %zu; mean pos_std %.1f um filtered, %.1f um "
+              "smoothed\n",
+              bad, smoothed.size(), 1e6 * sum_f / filtered.size(), 1e6 * sum_s / smoothed.size());
+  EXPECT_EQ(bad, 0);
+  EXPECT_LT(sum_s, sum_f);  // the smoother uses the future too
+}
+
 TEST(TrackCli, HeadCoilsAloneGiveAWarningThatNoSensorWasMeasured) {
   const std::string d = test::workdir("track_hc_");
   std::string err;

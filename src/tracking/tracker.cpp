@@ -125,6 +125,16 @@ void batch_start(const Layout& L, const RecordingInfo& info, const Demodulator& 
   }
 }
 
+// A row's status: never measured, a pose or covariance that is not finite, a position
+// std beyond the reporting limit, else ok.
+Status row_status(bool measured, const TrackRowOut& r) {
+  if (!measured) return Status::kNoMeasurement;
+  if (!r.covariance.allFinite() || !r.pose.position.allFinite() || !r.pose.R.allFinite() ||
+      !(r.covariance.diagonal().minCoeff() >= 0))
+    return Status::kNonFinite;
+  return std::sqrt(r.covariance.block<3, 3>(0, 0).trace()) > kTrackUncertainStd ? Status::kUncertain : Status::kOk;
+}
+
 struct Filters {
   std::vector<PoseEkf> f;
   std::vector<MotionModels> mixed;  // instead of f: three motion models per sensor (motion_models.h)
@@ -261,8 +271,7 @@ void fuse_window(const Layout& L, std::vector<Measurement> ms, double t, const T
     r.nis_dof = dof[i];
     r.accepted = acc[i];
     r.rejected = rej[i];
-    const double sp = std::sqrt(r.covariance.block<3, 3>(0, 0).trace());
-    r.status = !(*ever)[i] ? Status::kNoMeasurement : sp > kTrackUncertainStd ? Status::kUncertain : Status::kOk;
+    r.status = row_status((*ever)[i], r);
     out->rows.push_back(r);
   }
 }
@@ -299,6 +308,7 @@ void smooth(const Layout& L, Filters* F, const std::vector<double>& dts, TrackRe
         TrackRowOut& r = out->rows[k * N + i];
         r.pose = F->f[f].pose(SensorIndex(i));
         r.covariance = F->f[f].covariance(SensorIndex(i));
+        if (r.status != Status::kNoMeasurement) r.status = row_status(true, r);
       }
     }
   }
@@ -377,11 +387,11 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
     t_prev = t;
     for (size_t f = 0; f < F.size(); ++f) {
       F.predict(f, dts.back());
-      if (!fixed_only) F.f[f].anchor_rigid_motion();
-      if (o.smooth) {
+      if (o.smooth) {  // the prediction alone: the gauge's pseudo-measurement is an update
         F.xp[f].push_back(F.f[f].state());
         F.Pp[f].push_back(F.f[f].P());
       }
+      if (!fixed_only) F.f[f].anchor_rigid_motion();
     }
     fuse_window(L, std::move(window_ms[wi]), t, o, independent, &F, &poses, &ever, &head, &out);
     if (o.smooth)
