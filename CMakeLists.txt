@@ -276,7 +276,10 @@ if(OPMLOC_BUILD_TESTS)
              COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/examples/fif_to_dipole.py)
     add_test(NAME Python.CleanFifAgainstDriveFreeAndNotch
              COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/tests/clean_test.py)
+    add_test(NAME Python.TrackAFifLikeItsDirectory
+             COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/tests/track_vendor_test.py)
     set_tests_properties(Python.CalibratedPosesExplainTheDataInMne
+                         Python.TrackAFifLikeItsDirectory
                          Python.ApiTracksSchedulesExportsAndValidatesLikeTheCli
                          Example.FifRecordingToDipoleFitWithOpmlocPoses
                          Python.CleanFifAgainstDriveFreeAndNotch PROPERTIES

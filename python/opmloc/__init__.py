@@ -806,8 +806,19 @@ def read_raw(path, *, verbose=None):
 
 
 @_input_errors
-def track(layout, recording, *, window=0.2, hop=0.1, evolution="auto", smooth=False, output=None, head_pos=None,
-          verbose=None):
+def _track_options(window, hop, evolution, smooth, single_model, gate, init, q_position, q_rotation, jobs):
+    """The tracker's options for _core (q None: the mode's default; jobs None: OPMLOC_JOBS, else 2)."""
+    if isinstance(smooth, (str, bytes)) or isinstance(single_model, (str, bytes)):
+        raise InputError("smooth, single_model: expected True or False")
+    q = [float("nan") if v is None else _number(v, n) for v, n in ((q_position, "q_position"), (q_rotation, "q_rotation"))]
+    return {"window": _number(window, "window"), "hop": _number(hop, "hop"), "evolution": _text(evolution, "evolution"),
+            "smooth": bool(smooth), "single_model": bool(single_model), "gate": _number(gate, "gate"),
+            "init": _text(init, "init"), "q_position": q[0], "q_rotation": q[1],
+            "jobs": 0 if jobs is None else int(_number(jobs, "jobs"))}
+
+
+def track(layout, recording, *, window=0.2, hop=0.1, evolution="auto", smooth=False, single_model=False, gate=0.9999,
+          init="auto", q_position=None, q_rotation=None, jobs=None, output=None, head_pos=None, verbose=None):
     """Track moving sensors (and the head, with head coils) through a recording (``opmloc track``).
 
     Parameters
@@ -816,13 +827,26 @@ def track(layout, recording, *, window=0.2, hop=0.1, evolution="auto", smooth=Fa
         The nominal opmloc.layout/1 (the prior; fixed sources anchor the frame).
     recording : str | os.PathLike | tuple
         A recording directory (``opmloc simulate --output``), or ``(samples, info)`` as
-        ``simulate()`` returns.
+        ``simulate()`` returns. For a FIF or FIL file (any mne.io.Raw) use
+        ``opmloc.mne.track(raw, layout, schedule, trigger=...)``.
     window, hop : float
         Sliding demodulation window and the step between windows (s).
     evolution : str
         ``"cv"`` (constant velocity), ``"identity"`` (random walk) or ``"auto"``.
     smooth : bool
         Rauch-Tung-Striebel smoother over the whole recording (offline).
+    single_model : bool
+        Follow each sensor with the moving model alone (default with fixed sources: a
+        moving, a steady and a still model, mixed; docs/tracking.md).
+    gate : float
+        Chi-square gate probability of the innovation, in (0, 1] (1: no gate).
+    init : str
+        ``"nominal"``, ``"batch"`` (joint solve of the first window) or ``"auto"``.
+    q_position, q_rotation : float | None
+        Process noise, both or neither: m^2/s^3 and rad^2/s^3 (cv) or m^2/s and
+        rad^2/s (identity). None: the mode's default.
+    jobs : int | None
+        Threads over windows and sensor filters (None: OPMLOC_JOBS, else 2).
     output : str or os.PathLike or None
         Also write the track file (TSV) there.
     head_pos : str or os.PathLike or None
@@ -861,9 +885,10 @@ def track(layout, recording, *, window=0.2, hop=0.1, evolution="auto", smooth=Fa
     else:
         path = _path(recording, "recording")
     with _Progress("track", verbose) as bar:
-        return _core.track(_document(layout, "layout"), path, x, info, _number(window, "window"), _number(hop, "hop"),
-                           _text(evolution, "evolution"), bool(smooth), _optional_path(output, "output"),
-                           _optional_path(head_pos, "head_pos"), bar.callback())
+        return _core.track(_document(layout, "layout"), path, x, info,
+                           _track_options(window, hop, evolution, smooth, single_model, gate, init, q_position,
+                                          q_rotation, jobs),
+                           _optional_path(output, "output"), _optional_path(head_pos, "head_pos"), bar.callback())
 
 
 @_input_errors

@@ -19,10 +19,10 @@ import os
 
 import numpy as np
 
-from . import InputError, _couplings_arrays, _document, _input_errors, _warn_all
+from . import InputError, _Progress, _couplings_arrays, _document, _input_errors, _optional_path, _track_options, _warn_all
 from . import _core
 
-__all__ = ["make_info", "apply_poses", "demodulate", "COIL_TYPES", "InputError", "clean"]
+__all__ = ["make_info", "apply_poses", "demodulate", "track", "COIL_TYPES", "InputError", "clean"]
 
 # MNE's OPM coil types (mne.io.constants.FIFF).
 COIL_TYPES = {
@@ -444,6 +444,60 @@ def demodulate(raw, layout, schedule, *, trigger=None, t0=None, allow_short_span
                                   bool(allow_short_spans))
     _warn_all(notes)
     return _couplings_arrays(json.loads(doc))
+
+
+@_input_errors
+def track(raw, layout, schedule, *, trigger=None, t0=None, window=0.2, hop=0.1, evolution="auto", smooth=False,
+          single_model=False, gate=0.9999, init="auto", q_position=None, q_rotation=None, jobs=None, output=None,
+          head_pos=None, verbose=None):
+    """Track moving sensors (and the head) through any mne.io.Raw recorded while the
+    schedule played (``opmloc track RAW.fif --schedule ... --trigger ...``).
+
+    The layout's channels are picked by name and time 0 placed as in `demodulate`; the
+    tracking options and the returned dict are those of `opmloc.track` (docs/tracking.md).
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        The recording (data in T).
+    layout : str | path-like | dict
+        opmloc.layout/1 with each sensor's vendor ``channels`` (the prior; fixed sources
+        anchor the frame).
+    schedule : str | path-like | dict
+        opmloc.schedule/1, the drive program that played (continuous for tracking).
+    trigger : str | None
+        Name of the trigger channel (e.g. ``"STI101"``).
+    t0 : float | None
+        Time 0 in seconds after the first sample, instead of a trigger.
+    window, hop, evolution, smooth, single_model, gate, init, q_position, q_rotation, jobs, output, head_pos, verbose
+        As in `opmloc.track`.
+
+    Returns
+    -------
+    dict
+        As `opmloc.track`: ``time`` (W,) s, ``id``, ``position`` (W, N, 3) m, ``axes``
+        (W, N, 3, 3), ``covariance`` (W, N, 6, 6) in m and rad, ``status``, ``nis``,
+        ``nis_dof``, ``head_pos`` (H, 10), ``mode``, ``seconds``, ``duration``.
+
+    Raises
+    ------
+    opmloc.InputError
+        For a missing trigger/t0, unknown channels, a malformed layout or schedule, or a
+        bad option.
+
+    Examples
+    --------
+    >>> t = opmloc.mne.track(raw, "layout.json", "schedule.json", trigger="STI101")  # doctest: +SKIP
+    >>> t["position"].shape          # (windows, sensors, 3)  # doctest: +SKIP
+    """
+    trig, zero = _time_zero("track", raw, trigger, t0)
+    options = _track_options(window, hop, evolution, smooth, single_model, gate, init, q_position, q_rotation, jobs)
+    data = np.ascontiguousarray(raw.get_data().T, dtype=float)
+    with _Progress("track", verbose) as bar:
+        return _core.track_vendor(data, list(raw.ch_names), float(raw.info["sfreq"]), _document(layout, "layout"),
+                                  _document(schedule, "schedule"), trig, zero, float(raw.info.get("line_freq") or 0.0),
+                                  options, _optional_path(output, "output"), _optional_path(head_pos, "head_pos"),
+                                  bar.callback())
 
 
 @_input_errors

@@ -149,9 +149,8 @@ Command register_simulate(CLI::App& app) {
 
 Command register_demodulate(CLI::App& app) {
   struct Opt {
-    std::string input, output, layout, schedule, trigger;
-    double t0 = std::numeric_limits<double>::quiet_NaN();
-    double linear_range = 0;
+    std::string input, output, layout, schedule;
+    RawInputOptions ri;
     DemodOptions demod;
   };
   auto o = std::make_shared<Opt>();
@@ -163,10 +162,7 @@ Command register_demodulate(CLI::App& app) {
                 "which localize reads ~10x faster (OPMLOC_NO_COUPLINGS_BIN=1: not written)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names (needed for .fif and .bin)");
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1; needed for .fif and .bin)");
-  auto* trigger = c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
-  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)")
-      ->excludes(trigger);
-  c->add_option("--linear-range", o->linear_range, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
+  add_vendor_input_options(c, &o->ri, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
   c->add_option("--poly-degree", o->demod.poly_degree, "drift polynomial degree per span")->capture_default_str();
   c->add_option("--harmonics", o->demod.harmonics, "line-frequency harmonics rejected")->capture_default_str();
   c->add_option("--line-frequency", o->demod.line_frequency, "Hz (default: from the recording, else 50)");
@@ -178,12 +174,9 @@ Command register_demodulate(CLI::App& app) {
   c->add_option("--jobs", o->demod.jobs, "threads over spans and pairs (default: OPMLOC_JOBS, else 2)")->check(CLI::Range(1, 256));
   return {c, [o] {
             check_output_file(o->output, {o->input, o->layout, o->schedule});
-            RawInputOptions ri;
+            RawInputOptions ri = o->ri;
             ri.layout = o->layout;
             ri.schedule = o->schedule;
-            ri.trigger = o->trigger;
-            ri.t0 = o->t0;
-            ri.linear_range = o->linear_range;
             std::vector<std::string> input_warnings;
             ri.warnings = &input_warnings;
             std::vector<double> samples;
@@ -248,6 +241,13 @@ Command register_schedule(CLI::App& app) {
                  o->output.c_str());
             return 0;
           }};
+}
+
+void add_vendor_input_options(CLI::App* c, RawInputOptions* ri, const std::string& linear_range_help) {
+  auto* trigger = c->add_option("--trigger", ri->trigger, "channel whose first rising edge is time 0 of the schedule");
+  c->add_option("--t0", ri->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)")
+      ->excludes(trigger);
+  c->add_option("--linear-range", ri->linear_range, linear_range_help);
 }
 
 void parse_range(const std::string& text, const char* flag, double* lo, double* hi, bool equal_ok) {

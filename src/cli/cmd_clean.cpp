@@ -9,9 +9,8 @@ namespace opmloc::cli {
 
 Command register_clean(CLI::App& app) {
   struct Opt {
-    std::string input, output, layout, schedule, trigger;
-    double t0 = std::numeric_limits<double>::quiet_NaN();
-    double linear_range = 0;
+    std::string input, output, layout, schedule;
+    RawInputOptions ri;
     CleanOptions clean;
   };
   auto o = std::make_shared<Opt>();
@@ -24,11 +23,8 @@ Command register_clean(CLI::App& app) {
                 "the annotations; a FIL input: a new FIF, float32, loc from the layout)")->required();
   c->add_option("--layout", o->layout, "layout with each sensor's channel names")->required();
   c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1)")->required();
-  auto* trigger = c->add_option("--trigger", o->trigger, "channel whose first rising edge is time 0 of the schedule");
-  c->add_option("--t0", o->t0, "s from the file's first sample to time 0 of the schedule (instead of --trigger)")
-      ->excludes(trigger);
-  c->add_option("--linear-range", o->linear_range, "T: samples at or beyond it are left out of the fits and marked "
-                "(default: the layout's, else 4e-9)");
+  add_vendor_input_options(c, &o->ri, "T: samples at or beyond it are left out of the fits and marked (default: the "
+                           "layout's, else 4e-9)");
   c->add_option("--line-frequency", o->clean.line_frequency, "Hz, for the nuisance model (default 50)");
   c->add_option("--slice", o->clean.slice, "s: longer emissions (continuous head tracking) are fitted in slices "
                 "at least this long, each drive's amplitude a polynomial over the slice")->capture_default_str();
@@ -48,10 +44,7 @@ Command register_clean(CLI::App& app) {
             const bool fil = ends("_meg.bin");
             if (!ends(".fif") && !fil)
               throw InputError(o->input + ": expected a .fif raw file or a FIL/BIDS recording's _meg.bin");
-            RawInputOptions ri;
-            ri.trigger = o->trigger;
-            ri.t0 = o->t0;
-            ri.linear_range = o->linear_range;
+            const RawInputOptions ri = o->ri;
             CleanOptions opt = o->clean;
             opt.progress = [](double f) { progress("clean", f); };
             std::vector<std::string> warnings;

@@ -34,14 +34,19 @@ void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
 
 Command register_track(CLI::App& app) {
   struct Opt {
-    std::string layout, recording, output, head_pos;
+    std::string layout, recording, output, head_pos, schedule;
+    RawInputOptions ri;
     double gate = 0.9999, qp = -1, qr = -1;
     TrackerOptions t;
   };
   auto o = std::make_shared<Opt>();
   auto* c = app.add_subcommand("track", "track moving sensors (and the head, with head coils) through a recording (extended Kalman filter)");
   c->add_option("--layout", o->layout, "layout (nominal poses: the prior; fixed sources anchor the frame)")->required();
-  c->add_option("--recording", o->recording, "recording directory")->required();
+  c->add_option("--recording", o->recording, "recording directory, a .fif raw file, or a FIL/BIDS _meg.bin (give the "
+                "layout's channel names, --schedule and --trigger or --t0 with a vendor file)")->required();
+  c->add_option("--schedule", o->schedule, "drive program (opmloc.schedule/1) of a .fif or .bin recording: the coils "
+                "that emitted, on which carriers, when");
+  add_vendor_input_options(c, &o->ri, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
   c->add_option("--output", o->output, "track file to write (TSV)")->required();
   c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion relative to the helmet in MNE's .pos format");
   c->add_option("--window", o->t.window, "s, sliding demodulation window")->capture_default_str();
@@ -58,16 +63,21 @@ Command register_track(CLI::App& app) {
       ->check(CLI::Range(1, 256));
   auto* qr = c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
   return {c, [o, qp, qr] {
-            check_output_file(o->output, {o->layout, o->recording});
-            if (!o->head_pos.empty()) check_output_file(o->head_pos, {o->layout, o->recording, o->output}, "--head-pos");
+            check_output_file(o->output, {o->layout, o->recording, o->schedule});
+            if (!o->head_pos.empty())
+              check_output_file(o->head_pos, {o->layout, o->recording, o->schedule, o->output}, "--head-pos");
             const Layout L = read_layout_within_limits(o->layout);
             std::vector<double> samples;
-            RawInputOptions ri;
+            RawInputOptions ri = o->ri;
             ri.layout = o->layout;
+            ri.schedule = o->schedule;
+            std::vector<std::string> input_warnings;
+            ri.warnings = &input_warnings;
             const RecordingInfo rec = [&] {
               StageTimer timer("track: read recording");
               return read_any_recording(o->recording, ri, &samples);
             }();
+            for (const auto& w : input_warnings) warn("warning: %s\n", w.c_str());
             TrackerOptions t = o->t;
             if (qp->count() > 0 || qr->count() > 0) {  // given, whatever the value (a negative one is refused)
               if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "acquisition/raw_input.h"
 #include "acquisition/schedule.h"
 #include "io/couplings_io.h"
 #include "io/layout_json.h"
@@ -70,6 +71,11 @@ Loss parse_loss(const std::string& s);
 /// "LO,HI" (Hz) into two numbers, 0 <= LO < HI (LO <= HI when `equal_ok`); empty text
 /// leaves them unchanged. Throws InputError "FLAG: expected LO,HI in Hz, got ...".
 void parse_range(const std::string& text, const char* flag, double* lo, double* hi, bool equal_ok = false);
+
+/// A vendor recording's time zero and linear range, shared by `demodulate`, `clean` and
+/// `track`: --trigger and --t0 (each excludes the other) and --linear-range, into `ri`
+/// (its layout and schedule are the command's own options).
+void add_vendor_input_options(CLI::App* c, RawInputOptions* ri, const std::string& linear_range_help);
 
 Command register_layout(CLI::App& app);
 Command register_couplings(CLI::App& app);

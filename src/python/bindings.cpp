@@ -360,10 +360,51 @@ py::dict track_arrays(const Layout& L, const TrackResult& R) {
 }
 
 // `opmloc track` on a recording directory (path) or on samples with their info.
+// The tracker's options as the Python API names them (NaN q: the mode's default; both or
+// neither, as on the CLI; jobs 0: OPMLOC_JOBS, else 2).
+TrackerOptions tracker_options(const py::dict& o) {
+  TrackerOptions t;
+  t.window = o["window"].cast<double>();
+  t.hop = o["hop"].cast<double>();
+  t.evolution = o["evolution"].cast<std::string>();
+  t.smooth = o["smooth"].cast<bool>();
+  t.multiple_model = !o["single_model"].cast<bool>();
+  t.init = o["init"].cast<std::string>();
+  t.ekf.gate_probability = o["gate"].cast<double>();
+  if (!(t.ekf.gate_probability > 0 && t.ekf.gate_probability <= 1)) throw InputError("gate: must be in (0, 1]");
+  const double qp = o["q_position"].cast<double>(), qr = o["q_rotation"].cast<double>();
+  if (!std::isnan(qp) || !std::isnan(qr)) {
+    if (!(qp >= 0 && qr >= 0 && qp <= 1e3 && qr <= 1e3))
+      throw InputError("q_position/q_rotation: give both, in [0, 1000]");
+    t.custom_noise = true;
+    t.ekf.q_position = qp;
+    t.ekf.q_rotation = qr;
+  }
+  const int jobs = o["jobs"].cast<int>();
+  if (jobs < 0 || jobs > 256) throw InputError("jobs: expected 1 to 256 threads");
+  if (jobs > 0) t.demod.jobs = jobs;
+  return t;
+}
+
+py::dict track_of(const Layout& L, const RecordingInfo& rec, const std::vector<double>& y, const py::dict& options,
+                  const std::string& output, const std::string& head_pos, const py::object& progress) {
+  validate_recording(rec, L, "recording");
+  TrackerOptions t = tracker_options(options);
+  t.progress = progress_of(progress);
+  TrackResult R;
+  {
+    py::gil_scoped_release release;
+    R = track_recording(L, rec, y, t);
+  }
+  if (!output.empty()) write_track(output, L, R);
+  if (!head_pos.empty()) write_head_pos(head_pos, R.head, "head_pos");
+  return track_arrays(L, R);
+}
+
 py::dict track_(const std::string& layout, const std::string& path,
                 py::array_t<double, py::array::c_style | py::array::forcecast> samples, const std::string& info_json,
-                double window, double hop, const std::string& evolution, bool smooth, const std::string& output,
-                const std::string& head_pos, const py::object& progress) {
+                const py::dict& options, const std::string& output, const std::string& head_pos,
+                const py::object& progress) {
   const Layout L = layout_of(layout);
   std::vector<double> y;
   RecordingInfo rec;
@@ -377,21 +418,20 @@ py::dict track_(const std::string& layout, const std::string& path,
                        std::to_string(rec.channels.size()) + ")");
     y.assign(samples.data(), samples.data() + samples.size());
   }
-  validate_recording(rec, L, "recording");
-  TrackerOptions t;
-  t.window = window;
-  t.hop = hop;
-  t.evolution = evolution;
-  t.smooth = smooth;
-  t.progress = progress_of(progress);
-  TrackResult R;
-  {
-    py::gil_scoped_release release;
-    R = track_recording(L, rec, y, t);
-  }
-  if (!output.empty()) write_track(output, L, R);
-  if (!head_pos.empty()) write_head_pos(head_pos, R.head, "head_pos");
-  return track_arrays(L, R);
+  return track_of(L, rec, y, options, output, head_pos, progress);
+}
+
+// Any vendor's samples (an mne.io.Raw's) tracked: the layout's channels picked by name,
+// the schedule placed at time 0 (trigger or t0), as `opmloc track` does with a FIF.
+py::dict track_vendor_(py::array_t<double, py::array::c_style | py::array::forcecast> samples,
+                       const std::vector<std::string>& names, double sample_rate, const std::string& layout,
+                       const std::string& schedule, const std::string& trigger, double t0, double line_frequency,
+                       const py::dict& options, const std::string& output, const std::string& head_pos,
+                       const py::object& progress) {
+  const VendorInput in(samples, names, sample_rate, layout, schedule, trigger, t0, line_frequency);
+  std::vector<double> y;
+  const RecordingInfo rec = vendor_recording(in.v, in.L, in.S, in.o, "raw", "schedule", &y);
+  return track_of(in.L, rec, y, options, output, head_pos, progress);
 }
 
 // The drives out of any vendor's samples: (cleaned samples, same shape; JSON with the
@@ -440,6 +480,7 @@ PYBIND11_MODULE(_core, m) {
   m.def("export_poses", &export_);
   m.def("check_poses", &check_poses_);
   m.def("track", &track_);
+  m.def("track_vendor", &track_vendor_);
   m.attr("version") = kVersion;
   m.attr("max_sample") = kMaxRecordedField;
   m.def("clean_vendor", &clean_vendor_);
