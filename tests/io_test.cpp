@@ -270,6 +270,15 @@ TEST(Cli, OptionsThatWouldSilentlyDoNothingAreRefused) {
   std::string err;
   EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --duration 5 --output " + d + "/rec", &err), 2);
   EXPECT_NE(err.find("--duration: 5 s holds the spans of 10 of the 16 sources"), std::string::npos) << err;
+  // Fixed sources emit continuously with --motion: no protocol to set.
+  ASSERT_EQ(run_cli("layout --preset adult16 --external-sources 3 --output " + d + "/x.json --truth " + d + "/xt.json",
+                    &err),
+            0)
+      << err;
+  EXPECT_EQ(run_cli("simulate --layout " + d + "/xt.json --motion nod --duration 1 --protocol tdm --output " + d + "/rec",
+                    &err),
+            2);
+  EXPECT_NE(err.find("--protocol: with --motion, the layout's fixed sources"), std::string::npos) << err;
   // Moving, the sources rotate for as long as asked (a network tracked through 2 s).
   EXPECT_EQ(run_cli("simulate --layout " + d + "/l.json --motion drift --duration 2 --output " + d + "/mov", &err), 0)
       << err;

@@ -137,6 +137,12 @@ class Commands(unittest.TestCase):
         self.assertTrue(any("short" in str(w.message) or "cycle" in str(w.message) for w in caught),
                         [str(w.message) for w in caught])
 
+    def test_duration_without_motion_fills_or_is_refused_as_on_the_cli(self):
+        x, info = opmloc.simulate(TRUE, duration_per_source=0.1, duration=3.2, seed=3)
+        self.assertEqual(x.shape[0], round(3.2 * info["sample_rate"]))  # four rotations of the 8 sources
+        with self.assertRaisesRegex(opmloc.InputError, "duration: 0.5 s holds the spans of 5 of the 8 sources"):
+            opmloc.simulate(TRUE, duration_per_source=0.1, duration=0.5)
+
     def test_schedule_plays_one_span_per_source_and_writes_its_files(self):
         out = os.path.join(self.tmp, "s.json")
         s = opmloc.schedule(NOMINAL, protocol="tdm", duration_per_source=0.3, output=out,

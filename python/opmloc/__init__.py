@@ -561,7 +561,8 @@ def simulate(layout, *, protocol="fdm", ambient="unshielded", duration_per_sourc
         ``"nod"``, ``"shake"``, ``"drift"`` or ``"slip"``: the sensors (or the head) move;
         fixed sources and head coils then emit continuously.
     duration : float or None
-        Total duration (s) with `motion` (default 10 s).
+        Total duration (s): with `motion` default 10 s; without, the sources' rotation is
+        repeated to fill it (default: one rotation; shorter than one is refused).
     allow_short_spans : bool
         Record spans too short for their carriers (refused by default), as a recording
         made by another tool may hold them; ``demodulate`` then refuses them unless told

@@ -74,6 +74,11 @@ void write_simulation(const std::string& out, const Layout& L, const SimulatedRe
 
 }  // namespace
 
+// What a program or continuous emission fixes itself: refused beside them rather than
+// silently ignored.
+constexpr const char* kProtocolFlags[] = {"--band", "--protocol", "--duration-per-source", "--zone", "--carrier",
+                                          "--fdm-frequencies", "--source-order"};
+
 Command register_simulate(CLI::App& app) {
   struct Opt {
     std::string layout, output, protocol = "fdm", ambient = "unshielded", order, motion, bandwidth, band, schedule;
@@ -94,10 +99,7 @@ Command register_simulate(CLI::App& app) {
                                  "at once) instead of the protocol; time 0 is the first sample");
   c->add_option("--seed", o->sim.seed, "random seed")->check(CLI::NonNegativeNumber)->capture_default_str();
   c->add_option("--source-order", o->order, "comma-separated source ids (default: layout order)");
-  // What a program fixes itself: refused beside it rather than silently ignored.
-  for (const char* name : {"--band", "--protocol", "--duration-per-source", "--zone", "--carrier", "--fdm-frequencies",
-                           "--source-order"})
-    c->get_option(name)->excludes(schedule);
+  for (const char* name : kProtocolFlags) c->get_option(name)->excludes(schedule);
   c->add_option("--noise-density", o->sim.noise_density, "T/sqrt(Hz), white noise per axis")->capture_default_str();
   c->add_option("--corner-frequency", o->sim.corner_frequency, "Hz, 1/f noise corner (0: none)")->capture_default_str();
   c->add_option("--linear-range", o->sim.linear_range, "T, linear response range")->capture_default_str();
@@ -115,7 +117,7 @@ Command register_simulate(CLI::App& app) {
               "without any drive: the reference to measure `opmloc clean` against");
   c->add_flag("--allow-short-spans", o->sim.allow_short_spans, "record spans too short for their carriers (refused "
               "by default; `demodulate` refuses them), as a recording made by another tool may hold them");
-  return {c, [o, duration] {
+  return {c, [o, duration, c] {
             check_output(o->output, {o->layout, o->schedule});
             if (!o->motion.empty() && duration->count() > 0 && !(o->sim.duration > 0))
               throw InputError("--duration: with --motion, expected a positive duration in s, got " +
@@ -141,6 +143,12 @@ Command register_simulate(CLI::App& app) {
               if (duration->count() == 0) s.duration = 10.0;
               s.layout_at = [&](double t) { return moved_layout(L, motion, t); };
               s.continuous_fixed_sources = L.num_sources() > 0 || L.num_head_coils() > 0;
+              if (s.continuous_fixed_sources)  // they emit continuously, each on its own carriers
+                for (const char* name : kProtocolFlags)
+                  if (std::string(name) != "--band" && c->get_option(name)->count() > 0)  // the band is kept clear
+                    throw InputError(std::string(name) + ": with --motion, the layout's fixed sources and head coils "
+                                     "emit continuously on their own carriers (docs/tracking.md), so there is no "
+                                     "protocol to set; it applies to a network of sensors emitting in turn");
             }
             write_simulation(o->output, L, simulate_recording(L, s), o->motion.empty() ? nullptr : &motion);
             return 0;

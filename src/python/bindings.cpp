@@ -125,6 +125,8 @@ py::tuple simulate_(const std::string& layout, const std::string& protocol,
     o.duration = duration > 0 ? duration : 10.0;
     o.layout_at = [&L, &m](double t) { return moved_layout(L, m, t); };
     o.continuous_fixed_sources = L.num_sources() > 0 || L.num_head_coils() > 0;
+  } else if (duration > 0) {
+    o.duration = duration;  // as `opmloc simulate --duration`: the rotation repeated or cut
   }
   SimulatedRecording r;
   {
