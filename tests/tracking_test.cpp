@@ -1,3 +1,4 @@
+#include <map>
 #include <sstream>
 #include <fstream>
 #include <gtest/gtest.h>
@@ -407,6 +408,49 @@ TEST(TrackCli, NetworkSmootherGivesFiniteRowsThatImproveOnTheFilter) {
               bad, smoothed.size(), 1e6 * sum_f / filtered.size(), 1e6 * sum_s / smoothed.size());
   EXPECT_EQ(bad, 0);
   EXPECT_LT(sum_s, sum_f);  // the smoother uses the future too
+}
+
+// A sensor moved by --faults move: during a motion moves in the truth track too (it was
+// the motion's alone, and the 2 mm jump showed up as a 2 mm tracking "error").
+TEST(TrackCli, AMovedSensorsTruthTrackMovesWithIt) {
+  const std::string d = test::workdir("track_move_");
+  std::string err;
+  ASSERT_EQ(test::run_cli("layout --preset adult16 --external-sources 3 --seed 2 --output " + d + "/n.json --truth " + d +
+                              "/t.json",
+                          &err),
+            0)
+      << err;
+  for (const char* f : {"", " --faults move:S003/2mm@1.5"})
+    ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion nod --duration 3 --output " + d + "/r" +
+                                (*f ? "m" : "0") + f,
+                            &err),
+              0)
+        << err;
+  auto s003 = [&](const std::string& path) {
+    std::ifstream in(path);
+    std::string line;
+    std::getline(in, line);
+    std::map<double, Vec3d> out;
+    while (std::getline(in, line)) {
+      std::stringstream ss(line);
+      double t;
+      std::string id;
+      Vec3d p;
+      ss >> t >> id >> p(0) >> p(1) >> p(2);
+      if (id == "S003") out[t] = p;
+    }
+    return out;
+  };
+  const auto moved = s003(d + "/rm/truth_track.tsv"), still = s003(d + "/r0/truth_track.tsv");
+  ASSERT_EQ(moved.size(), still.size());
+  double before = 0, after = 1;
+  for (const auto& [t, p] : moved) {
+    const double dd = (p - still.at(t)).norm();
+    if (t < 1.49) before = std::max(before, dd);
+    if (t > 1.51) after = std::min(after, dd);
+  }
+  EXPECT_LT(before, 1e-9);
+  EXPECT_NEAR(after, 2e-3, 1e-6);
 }
 
 TEST(TrackCli, HeadCoilsAloneGiveAWarningThatNoSensorWasMeasured) {

@@ -79,13 +79,18 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t) {
 
 void write_truth_track(const std::string& path, const Layout& start, const MotionSpec& m,
                        double duration, double step) {
+  write_truth_track(path, [&](double t) { return moved_layout(start, m, t); }, duration, step);
+}
+
+void write_truth_track(const std::string& path, const std::function<Layout(double)>& layout_at, double duration,
+                       double step) {
   std::ostringstream out;
   out << "time\tid\tpx\tpy\tpz\texx\texy\texz\teyx\teyy\teyz\tezx\tezy\tezz\n";
   std::string buf;
   const long n = std::lround(duration / step);
   for (long k = 0; k <= n; ++k) {
     const double t = k * step;
-    const Layout L = moved_layout(start, m, t);
+    const Layout L = layout_at(t);
     for (const auto& e : L.sensors()) {
       const Mat3d& R = e.pose.R;
       buf = strformat("\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\t%.9f\n",

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,9 @@ Layout moved_layout(const Layout& start, const MotionSpec& m, double t);
 /// header line) every `step` seconds from 0 to duration for every sensor.
 void write_truth_track(const std::string& path, const Layout& start, const MotionSpec& m,
                        double duration, double step);
+/// The same of any layout in time (e.g. the motion with the sensors' own moves, faults.h).
+void write_truth_track(const std::string& path, const std::function<Layout(double)>& layout_at, double duration,
+                       double step);
 
 /// The true head position (device -> head, from the moved nasion, LPA and RPA head
 /// coils) every `step` seconds; empty without those three coils.

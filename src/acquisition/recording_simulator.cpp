@@ -371,6 +371,8 @@ SimulatedRecording simulate_recording(const Layout& truth, const RecordingSimOpt
   loop.write_flags();
   const AmbientModel amb = ambient_preset(o.ambient);
   info.simulation = simulation_json(o, amb, loop, truth, out.acquisition_time).dump();
+  out.moves = loop.moves();
+  out.move_seed = o.seed;
   info.linear_range = o.linear_range;
   info.line_frequency = amb.line_frequency;
   return out;

@@ -123,6 +123,11 @@ struct SimulatedRecording {
   RecordingInfo info;
   std::vector<double> samples;  ///< [samples, channels], T
   double acquisition_time = 0;  ///< s
+  /// The sensors' own moves as played (faults.h: each move's time resolved) and the seed
+  /// of their directions: apply_faults(layout at t, {moves}, t, move_seed) is where the
+  /// moved sensors were (the truth of a track).
+  std::vector<FaultSpec::Move> moves;
+  std::uint64_t move_seed = 0;
 };
 
 /// Throws InputError for bad options (unknown protocol, m > 3 for cdm, ...).

@@ -61,7 +61,12 @@ void write_simulation(const std::string& out, const Layout& L, const SimulatedRe
   write_recording(out, R.info, R.samples);
   write_schedule_checked(out + "/schedule.json", schedule_of(R.info), L);
   if (motion) {
-    write_truth_track(out + "/truth_track.tsv", L, *motion, R.acquisition_time, 0.01);
+    FaultSpec moves;  // a sensor moved by --faults move: moves in the truth too
+    moves.moves = R.moves;
+    write_truth_track(
+        out + "/truth_track.tsv",
+        [&](double t) { return moves.empty() ? moved_layout(L, *motion, t) : apply_faults(moved_layout(L, *motion, t), moves, t, R.move_seed); },
+        R.acquisition_time, 0.01);
     const auto head = truth_head_positions(L, *motion, R.acquisition_time, 0.01);
     if (!head.empty()) write_head_pos(out + "/truth_head.pos", head);
   }
