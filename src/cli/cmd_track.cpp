@@ -48,7 +48,8 @@ Command register_track(CLI::App& app) {
                 "that emitted, on which carriers, when");
   add_vendor_input_options(c, &o->ri, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
   c->add_option("--output", o->output, "track file to write (TSV)")->required();
-  c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion relative to the helmet in MNE's .pos format");
+  c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion in MNE's .pos format, in the frame of the sensor poses of the track (the "
+                "layout's: the fixed sources' when external coils emit; docs/head_coils.md)");
   c->add_option("--window", o->t.window, "s, sliding demodulation window")->capture_default_str();
   c->add_option("--hop", o->t.hop, "s between windows")->capture_default_str();
   c->add_option("--evolution", o->t.evolution, "cv (constant velocity), identity (the patent's random walk) or auto "

@@ -76,7 +76,8 @@ struct TrackResult {
   double demod_seconds = 0;  ///< of which demodulating the windows
   double duration = 0;  ///< s of recording
   std::string mode;     ///< "independent" (fixed sources) or "joint"
-  /// With nasion, LPA and RPA head coils: the head relative to the helmet per window
+  /// With nasion, LPA and RPA head coils: the head per window, in the frame of the sensor
+  /// poses (the layout frame; docs/head_coils.md)
   /// (tracking/head_tracker.h), for io/head_pos_io.h's write_head_pos.
   std::vector<HeadPositionRow> head;
 };
