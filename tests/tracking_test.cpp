@@ -453,6 +453,44 @@ TEST(TrackCli, AMovedSensorsTruthTrackMovesWithIt) {
   EXPECT_NEAR(after, 2e-3, 1e-6);
 }
 
+// What would pass silently: a window longer than the recording (refused), a hop longer
+// than the window (samples never used), a recording that does not match its description
+// (here its sample rate halved: 46 % of the updates rejected, exit 0 and a count only).
+TEST(TrackCli, WindowsThatWasteTheDataAndAMismatchedRecordingAreNamed) {
+  const std::string d = test::workdir("track_odd_");
+  std::string err;
+  ASSERT_EQ(test::run_cli("layout --preset adult16 --external-sources 3 --seed 2 --output " + d + "/n.json --truth " + d +
+                              "/t.json",
+                          &err),
+            0)
+      << err;
+  ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion nod --duration 3 --output " + d + "/rec", &err), 0)
+      << err;
+  const std::string track = "track --layout " + d + "/n.json --output " + d + "/t.tsv --recording " + d + "/rec";
+  EXPECT_EQ(test::run_cli(track + " --window 100", &err), 2);
+  EXPECT_NE(err.find("--window: 100 s is longer than the recording (3 s)"), std::string::npos) << err;
+  ASSERT_EQ(test::run_cli(track + " --hop 0.5", &err), 0) << err;
+  EXPECT_NE(err.find("warning: --hop 0.5 s is longer than --window 0.2 s: 60 % of the samples are never used"),
+            std::string::npos)
+      << err;
+  ASSERT_EQ(test::run_cli(track, &err), 0) << err;
+  EXPECT_EQ(err.find("rejected by the gate: the recording does not seem to match"), std::string::npos) << err;
+  {  // the description says 1000 Hz: every carrier is demodulated at half its frequency
+    std::ifstream in(d + "/rec/recording.json");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    std::string j = ss.str();
+    const auto at = j.find("\"sample_rate\": 2000");
+    ASSERT_NE(at, std::string::npos) << j.substr(0, 200);
+    j.replace(at, std::string("\"sample_rate\": 2000").size(), "\"sample_rate\": 1000");
+    std::ofstream(d + "/rec/recording.json") << j;
+  }
+  ASSERT_EQ(test::run_cli(track, &err), 0) << err;
+  EXPECT_NE(err.find("rejected by the gate: the recording does not seem to match the layout and its schedule"),
+            std::string::npos)
+      << err;
+}
+
 TEST(TrackCli, HeadCoilsAloneGiveAWarningThatNoSensorWasMeasured) {
   const std::string d = test::workdir("track_hc_");
   std::string err;

@@ -5,9 +5,11 @@ file path, as the parsed JSON document (dict), or as the dict an opmloc function
 returned (``couplings()``, ``localize()``). Bad input raises `opmloc.InputError`, a
 subclass of ValueError, whose message names the Python argument.
 
-Functions: `layout`, `couplings`, `simulate`, `schedule`, `demodulate`, `read_raw`,
-`localize`, `crb`, `track`, `export`; `opmloc.mne` brings the poses into MNE-Python.
-Every function takes ``verbose=`` as MNE does (None, bool or a level name): at INFO
+Functions: `layout`, `couplings`, `simulate`, `schedule`, `plan`, `demodulate`,
+`read_raw`, `localize`, `crb`, `track`, `export`; `opmloc.mne` brings the poses into
+MNE-Python and works on any mne.io.Raw (`demodulate`, `clean`, `track`).
+Every function of this module (and `opmloc.mne.track`) takes ``verbose=`` as MNE does
+(None, bool or a level name): at INFO
 (the default) long work shows its progress on stderr when stderr is a terminal (a tqdm
 bar when tqdm is installed); DEBUG shows it anywhere; WARNING or False mutes it.
 
@@ -860,7 +862,8 @@ def track(layout, recording, *, window=0.2, hop=0.1, evolution="auto", smooth=Fa
     dict
         ``time`` (W,) s; ``id`` (N sensor ids); ``position`` (W, N, 3) m; ``axes``
         (W, N, 3, 3) with ``axes[w, i, k]`` sensor i's k-th axis; ``covariance``
-        (W, N, 6, 6); ``status`` (W lists of N str); ``nis`` (W, N) and ``nis_dof``
+        (W, N, 6, 6) of (px, py, pz, rx, ry, rz) in m^2, m rad and rad^2, rotations about
+        the layout frame's axes; ``status`` (W lists of N str); ``nis`` (W, N) and ``nis_dof``
         (W, N): the normalized innovation squared and its degrees of freedom;
         ``head_pos`` (H, 10): MNE's head-position rows (time, q1-q3, translation,
         goodness, error, velocity; what ``mne.chpi.read_head_pos`` returns), empty
@@ -901,8 +904,9 @@ def export(poses, format, output, *, layout=None, verbose=None):
     poses : str | os.PathLike | dict
         opmloc.poses/1 (path or document) or what ``localize()`` returns.
     format : str
-        ``"fil"`` (``NAME_positions.tsv``, ``NAME_channels.tsv`` and, with head coils,
-        ``NAME_coordsystem.json``), ``"fieldtrip"`` (``grad`` in a .mat file) or
+        ``"fil"`` (``NAME_positions.tsv`` with its ``NAME_positions.json`` sidecar and,
+        with head coils, ``NAME_coordsystem.json``; the recording's ``NAME_channels.tsv``
+        is never touched), ``"fieldtrip"`` (``grad`` in a .mat file) or
         ``"spm"`` (the positions table).
     output : str or os.PathLike
         The file to write (fil: ``NAME`` or ``NAME_positions.tsv``; fieldtrip: ``NAME.mat``).

@@ -1,4 +1,6 @@
 // `opmloc track`.
+#include <numeric>
+
 #include "acquisition/raw_input.h"
 #include "cli/commands.h"
 #include "math/stage_timer.h"
@@ -23,6 +25,14 @@ void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
     ++seen[u.receiver.value];
     kept[u.receiver.value] += u.accepted;
   }
+  const long rejected = static_cast<long>(R.updates.size()) - std::accumulate(kept.begin(), kept.end(), 0L);
+  // The gate rejects ~1e-4 of a recording that matches its description (0.01-0.05 % on
+  // nods, drifts and slips of 32 and 128 sensors).
+  if (10 * rejected > static_cast<long>(R.updates.size()))
+    warn("warning: %ld of %zu updates were rejected by the gate: the recording does not seem to match the layout "
+         "and its schedule (sample rate, time 0, channel names, the sources' carriers?); those poses are the "
+         "prior's\n",
+         rejected, R.updates.size());
   for (int s = 0; s < L.num_sensors(); ++s)
     if (seen[s] > 0 && kept[s] == 0)
       warn("warning: %s: all %d of its updates were rejected by the gate (a dead, reversed or clipped axis?): its "
@@ -59,10 +69,12 @@ Command register_track(CLI::App& app) {
   c->add_flag("--smooth", o->t.smooth, "Rauch-Tung-Striebel smoother (offline)");
   c->add_flag("--single-model", [o](std::int64_t) { o->t.multiple_model = false; },
               "follow each sensor with the moving model alone (default with fixed sources: a moving, a steady and a still model, mixed)");
-  auto* qp = c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity)");
+  auto* qp = c->add_option("--q-position", o->qp, "process noise of position: m^2/s^3 (cv) or m^2/s (identity); "
+                           "with --q-rotation (both or neither)");
   c->add_option("--jobs", o->t.demod.jobs, "threads over windows and sensor filters (default: OPMLOC_JOBS, else 2)")
       ->check(CLI::Range(1, 256));
-  auto* qr = c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity)");
+  auto* qr = c->add_option("--q-rotation", o->qr, "process noise of rotation: rad^2/s^3 (cv) or rad^2/s (identity); "
+                           "with --q-position");
   return {c, [o, qp, qr] {
             check_output_file(o->output, {o->layout, o->recording, o->schedule});
             if (!o->head_pos.empty())
@@ -88,6 +100,9 @@ Command register_track(CLI::App& app) {
               t.ekf.q_rotation = o->qr;
             }
             if (!(o->gate > 0 && o->gate <= 1)) throw InputError("--gate: must be in (0, 1]");
+            if (t.hop > t.window)
+              warn("warning: --hop %g s is longer than --window %g s: %.0f %% of the samples are never used\n", t.hop,
+                   t.window, 100.0 * (1.0 - t.window / t.hop));
             t.ekf.gate_probability = o->gate;
             t.progress = [](double f) { progress("track", f); };
             const TrackResult R = track_recording(L, rec, samples, t);

@@ -45,6 +45,11 @@ struct Window {
 void validate(const Layout& L, const RecordingInfo& info, const TrackerOptions& o) {
   o.validate();
   validate_recording(info, L, "recording");
+  const double duration = info.samples / info.sample_rate;
+  if (o.window > duration)
+    throw InputError(strformat("window: %g s is longer than the recording (%g s): one window would hold all of it; "
+                               "give a window of a fraction of the motion's time scale (default 0.2 s)",
+                               o.window, duration));
 }
 
 // Windows in time order: sliding inside each group of simultaneous spans.
