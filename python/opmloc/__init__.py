@@ -252,6 +252,14 @@ def _couplings_document(c):
     """opmloc.couplings/1 from a couplings() dict: each measurement's block is
     coupling[k, :rows, :cols] with (rows, cols) = shape[k] (the whole block without it)."""
     keys = [k for k in ("source", "receiver", "coupling", "sigma", "shape") if c.get(k) is not None]
+    for k in ("source", "receiver", "coupling"):
+        if k not in keys:
+            raise InputError(f"couplings: {k}: missing (a couplings dict has source, receiver and coupling, "
+                             "one entry per measurement; sigma and shape optional)")
+    for k in keys:
+        if isinstance(c[k], (str, bytes)) or not hasattr(c[k], "__len__"):
+            raise InputError(f"couplings: {k}: expected one entry per measurement (a list or an array), "
+                             f"got {type(c[k]).__name__}")
     lengths = {k: len(c[k]) for k in keys}
     if len(set(lengths.values())) > 1:
         raise InputError("couplings: source, receiver, coupling, sigma and shape must have one entry per "

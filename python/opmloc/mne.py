@@ -128,6 +128,8 @@ def _channels(poses, layout, coil_type):
         names = s.get("channels") or names
         if coil_type is not None:
             coil = int(coil_type)
+            if coil not in COIL_TYPES:
+                raise InputError(f"coil_type: {coil_type!r} is not an OPM coil type ({', '.join(map(str, COIL_TYPES))})")
         for k, a in enumerate(axes):
             F = _coil_frame(R, a, None if cal_axes is None else cal_axes[k])
             loc = np.concatenate([p, F[:, 0], F[:, 1], F[:, 2]])
