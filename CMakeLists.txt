@@ -231,7 +231,7 @@ if(OPMLOC_BUILD_TESTS)
       HeadFrame HeadPos CouplingsCommand FifWriter ParallelFor CouplingsCheck LayoutParser Messages Localize
       PairEstimator SpanCheck SE3 CouplingsText LoopField Demodulator FlagDiagnostics Recording ChannelHealth
       Plan Cli Hardening2 NetworkProblem Options CouplingsCompanion NoiseModel Gauge CouplingsReceivers
-      RunSummary Chart)
+      RunSummary Chart MeasurementGraph)
   # The tests of those suites that each take ~0.7 s or more (whole commands with a solve or
   # a signal): labelled slow, so that `ctest -L fast` stays under 10 s at -j2.
   set(OPMLOC_SLOW_IN_FAST_SUITES

@@ -9,6 +9,7 @@
 #include "acquisition/coupling_simulator.h"
 #include "estimation/covariance.h"
 #include "estimation/joint_solver.h"
+#include "diagnosis/polarity.h"
 #include "estimation/network_problem.h"
 #include "io/helmet_presets.h"
 #include "test_util.h"
@@ -386,4 +387,58 @@ TEST(NetworkProblem, GraphSubsetEqualsABuildWithTheSameKeep) {
   }
   EXPECT_TRUE(full.unit_weights());
   EXPECT_FALSE(full.subset(std::vector<bool>(c.couplings.measurements.size(), false)).unit_weights());
+}
+
+// The repairs of the graph are new graphs built by build()'s rules: masking a built graph
+// equals building with the mask, and measurements negated inside the graph (reversals
+// undone) equal a build of the negated couplings (covariance D Sigma D).
+void expect_same_edges(const MeasurementGraph& a, const MeasurementGraph& b) {
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(a.unit_weights(), b.unit_weights());
+  EXPECT_EQ(a.frequencies(), b.frequencies());
+  EXPECT_EQ(a.receiver_curvature_prior(), b.receiver_curvature_prior());
+  for (int e = 0; e < a.size(); ++e) {
+    const Edge &x = a.edges()[e], &y = b.edges()[e];
+    EXPECT_EQ(x.measurement, y.measurement);
+    EXPECT_EQ(x.measured, y.measured);
+    EXPECT_EQ(x.noise.whitener(), y.noise.whitener());
+    EXPECT_EQ(x.unit_weight, y.unit_weight);
+  }
+}
+
+TEST(MeasurementGraph, RepairsAreBuildsOfTheRepairedData) {
+  Case c = calibrated_case(47);
+  for (size_t k = 0; k < c.couplings.measurements.size(); k += 5) c.couplings.measurements[k].covariance.resize(0, 0);
+  EntryMask mask;
+  mask.dead_axis.assign(c.nominal.num_sensors(), {});
+  mask.dead_axis[3] = {true, false, false};
+  mask.dead_coil.assign(c.nominal.num_sensors(), {});
+  mask.dead_coil[1] = {true, true, true};
+  const MeasurementGraph raw = MeasurementGraph::build(c.nominal, c.couplings);
+  expect_same_edges(raw.masked(mask), MeasurementGraph::build(c.nominal, c.couplings, mask));
+  EXPECT_EQ(raw.measurement(raw.edges()[4]).coupling, c.couplings.measurements[4].coupling);
+  // Coil 2 of sensor 6 reversed.
+  Diagnostic d;
+  d.kind = FaultKind::kCoilPolarity;
+  d.sensors = {c.nominal.sensors()[6].id};
+  d.coil = 2;
+  MeasurementGraph rewired = raw.masked(mask);
+  undo_reversals({d}, c.nominal, &rewired);
+  CouplingSet negated = c.couplings;
+  int hit = 0;
+  for (Measurement& m : negated.measurements) {
+    if (!(m.source_ref == EmitterRef::of(SensorIndex(6)))) continue;
+    ++hit;
+    m.coupling.col(2) *= -1.0;
+    if (m.covariance.size() == 0) continue;
+    const int M = static_cast<int>(m.coupling.cols());
+    for (int r = 0; r < m.covariance.rows(); ++r)
+      if (r % M == 2) {
+        m.covariance.row(r) *= -1.0;
+        m.covariance.col(r) *= -1.0;
+      }
+  }
+  ASSERT_GT(hit, 0);
+  expect_same_edges(rewired, MeasurementGraph::build(c.nominal, negated, mask));
+  EXPECT_EQ(rewired.mask().dead_axis[3][0], true);
 }

@@ -133,11 +133,12 @@ namespace {
 
 // Per label pair (i, k): the measured distance (dipole closed form; averaged over both
 // directions), or NaN.
-Eigen::MatrixXd pair_distances(const Layout& L, const CouplingSet& C, const EntryMask& mask) {
+Eigen::MatrixXd pair_distances(const Layout& L, const MeasurementGraph& G, const EntryMask& mask) {
   const int N = L.num_sensors();
   Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(N, N), cnt = Eigen::MatrixXd::Zero(N, N);
-  for (const Measurement& m : C.measurements) {
-    if (!m.source_ref.is_sensor()) continue;
+  for (const Edge& e : G.edges()) {
+    if (!e.source.is_sensor()) continue;
+    const Measurement& m = G.measurement(e);
     const LiveEntries live = live_entries(L, m, mask);
     if (live.rows.size() != 3 || live.cols.size() != 3) continue;
     const PairProblem P = pair_problem(L, m);
@@ -180,7 +181,7 @@ Eigen::MatrixXd profile_costs(const Layout& L, const Eigen::MatrixXd& d, double 
 
 }  // namespace
 
-Swaps find_swaps_from_distances(const Layout& L, const CouplingSet& C, const EntryMask& mask,
+Swaps find_swaps_from_distances(const Layout& L, const MeasurementGraph& C, const EntryMask& mask,
                                 const DiagnosisOptions& o) {
   const int N = L.num_sensors();
   Swaps out;

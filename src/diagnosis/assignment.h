@@ -42,7 +42,7 @@ Swaps find_swaps(const Layout& layout, const std::vector<PoseEstimate>& estimate
 /// |d_ik - D_ik| exceeds min_swap_distance and its assigned place halves it. What the
 /// robust start needs: the layout the patent method and the joint solve then start from
 /// has each label at the place it was found to occupy.
-Swaps find_swaps_from_distances(const Layout& layout, const CouplingSet& couplings, const EntryMask& mask,
+Swaps find_swaps_from_distances(const Layout& layout, const MeasurementGraph& graph, const EntryMask& mask,
                                 const DiagnosisOptions& options);
 
 /// The layout with each sensor's nominal pose replaced by that of place[i].

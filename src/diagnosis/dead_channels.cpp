@@ -21,13 +21,14 @@ struct Energies {
   bool unit_weights = false;
 };
 
-Energies channel_energies(const Layout& L, const CouplingSet& C) {
+Energies channel_energies(const Layout& L, const MeasurementGraph& G) {
   Energies E;
   for (const auto& s : L.sensors()) {
     E.axis.emplace_back(s.model.n());
     E.coil.emplace_back(s.model.m());
   }
-  for (const Measurement& m : C.measurements) {
+  for (const Edge& edge : G.edges()) {
+    const Measurement& m = G.measurement(edge);
     const Element& src = L.element(m.source_ref);
     const Element& rcv = L.sensor(m.receiver_ref);
     const CouplingMatrix<double> h =
@@ -76,8 +77,8 @@ bool dead(const Energy& e, bool unit, const DiagnosisOptions& o, Diagnostic* d) 
 
 }  // namespace
 
-DeadChannels find_dead_channels(const Layout& L, const CouplingSet& C, const DiagnosisOptions& o) {
-  const Energies E = channel_energies(L, C);
+DeadChannels find_dead_channels(const Layout& L, const MeasurementGraph& G, const DiagnosisOptions& o) {
+  const Energies E = channel_energies(L, G);
   DeadChannels out;
   out.mask.dead_axis.resize(L.num_sensors());
   out.mask.dead_coil.resize(L.num_sensors());

@@ -14,18 +14,17 @@
 
 #include "diagnosis/options.h"
 #include "estimation/measurement_graph.h"
-#include "io/coupling_set.h"
 #include "io/layout.h"
 #include "io/poses.h"
 
 namespace opmloc {
 
 struct DeadChannels {
-  EntryMask mask;                  ///< the dead axes and coils, for MeasurementGraph::build
+  EntryMask mask;                  ///< the dead axes and coils, for MeasurementGraph::masked
   std::vector<Diagnostic> found;   ///< one per dead channel
 };
 
-/// `couplings` resolved against `layout` (whose poses are the nominal geometry).
-DeadChannels find_dead_channels(const Layout& layout, const CouplingSet& couplings, const DiagnosisOptions& options);
+/// The measurements of `graph` (as given) against `layout`'s nominal geometry.
+DeadChannels find_dead_channels(const Layout& layout, const MeasurementGraph& graph, const DiagnosisOptions& options);
 
 }  // namespace opmloc

@@ -67,18 +67,18 @@ struct Neighbourhood {
   std::vector<std::vector<int>> as_source, as_receiver;
 };
 
-Neighbourhood neighbourhoods(const Layout& L, const CouplingSet& C, int k) {
+// Indices into the graph's edges.
+Neighbourhood neighbourhoods(const Layout& L, const MeasurementGraph& G, int k) {
   Neighbourhood nb;
   nb.as_source.resize(L.num_sensors());
   nb.as_receiver.resize(L.num_sensors());
-  for (int i = 0; i < static_cast<int>(C.measurements.size()); ++i) {
-    const Measurement& m = C.measurements[i];
-    nb.as_receiver[m.receiver_ref.value].push_back(i);
-    if (m.source_ref.is_sensor()) nb.as_source[m.source_ref.index].push_back(i);
+  const std::vector<Edge>& edges = G.edges();
+  for (int i = 0; i < static_cast<int>(edges.size()); ++i) {
+    nb.as_receiver[edges[i].receiver.value].push_back(i);
+    if (edges[i].source.is_sensor()) nb.as_source[edges[i].source.index].push_back(i);
   }
   auto dist = [&](int i) {
-    const Measurement& m = C.measurements[i];
-    return (L.element(m.source_ref).pose.position - L.sensor(m.receiver_ref).pose.position).norm();
+    return (L.element(edges[i].source).pose.position - L.sensor(edges[i].receiver).pose.position).norm();
   };
   for (auto* lists : {&nb.as_source, &nb.as_receiver})
     for (auto& v : *lists) {
@@ -101,11 +101,12 @@ Eigen::MatrixXd sign_matrix(const Measurement& m, unsigned pattern, bool columns
 
 // Median chi2/dof and median distance from the prior of a sensor's pairs under a sign
 // pattern of its coils (columns) or axes (rows).
-PairFit pattern_fit(const Layout& L, const CouplingSet& C, const EntryMask& mask, const std::vector<int>& edges,
+PairFit pattern_fit(const Layout& L, const MeasurementGraph& G, const EntryMask& mask, const std::vector<int>& edges,
                     unsigned pattern, bool columns) {
   std::vector<double> chi2, dist;
   for (int i : edges) {
-    const PairFit f = pair_fit(L, C.measurements[i], mask, sign_matrix(C.measurements[i], pattern, columns));
+    const Measurement& m = G.measurement(G.edges()[i]);
+    const PairFit f = pair_fit(L, m, mask, sign_matrix(m, pattern, columns));
     chi2.push_back(f.chi2);
     if (f.chi2 >= 0) dist.push_back(f.from_prior);
   }
@@ -116,7 +117,7 @@ PairFit pattern_fit(const Layout& L, const CouplingSet& C, const EntryMask& mask
 // patterns that differ by a rotation of pi about one coil axis (two coils flipped) fit
 // the pairs equally well, each with the partners turned about the sensor: the one whose
 // pair positions lie nearest the nominal geometry is the wiring.
-void test_sensor(const Layout& L, const CouplingSet& C, const EntryMask& mask, const std::vector<int>& edges,
+void test_sensor(const Layout& L, const MeasurementGraph& C, const EntryMask& mask, const std::vector<int>& edges,
                  bool columns, int sensor, double before, const DiagnosisOptions& o, std::vector<Diagnostic>* out) {
   const Element& e = L.sensors()[sensor];
   const int channels = columns ? e.model.m() : e.model.n();
@@ -149,7 +150,7 @@ void test_sensor(const Layout& L, const CouplingSet& C, const EntryMask& mask, c
 
 }  // namespace
 
-ReversedChannels find_reversed_channels(const Layout& L, const CouplingSet& C, const EntryMask& mask,
+ReversedChannels find_reversed_channels(const Layout& L, const MeasurementGraph& C, const EntryMask& mask,
                                         const DiagnosisOptions& o) {
   const Neighbourhood nb = neighbourhoods(L, C, o.pairs_per_sensor);
   ReversedChannels out;
@@ -171,11 +172,13 @@ ReversedChannels find_reversed_channels(const Layout& L, const CouplingSet& C, c
   return out;
 }
 
-void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& L, CouplingSet* C) {
+void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& L, MeasurementGraph* G) {
+  if (reversed.empty()) return;
+  std::vector<Measurement> ms = G->measurements();
   for (const Diagnostic& d : reversed) {
     const EmitterRef who = L.ref(d.sensors.at(0));
     const bool coil = d.kind == FaultKind::kCoilPolarity;
-    for (Measurement& m : C->measurements) {
+    for (Measurement& m : ms) {
       const bool hit = coil ? m.source_ref == who : (who.is_sensor() && m.receiver_ref == who.sensor());
       if (!hit) continue;
       const Eigen::MatrixXd s = sign_matrix(m, 1u << (coil ? d.coil : d.axis), coil);
@@ -187,6 +190,7 @@ void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& L, Co
       }
     }
   }
+  *G = G->with_measurements(std::move(ms), G->mask());
 }
 
 }  // namespace opmloc

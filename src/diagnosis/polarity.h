@@ -15,7 +15,6 @@
 
 #include "diagnosis/options.h"
 #include "estimation/measurement_graph.h"
-#include "io/coupling_set.h"
 #include "io/layout.h"
 #include "io/poses.h"
 
@@ -25,11 +24,13 @@ struct ReversedChannels {
   std::vector<Diagnostic> found;  ///< coil_polarity (sensors[0], coil) or axis_polarity (axis)
 };
 
-ReversedChannels find_reversed_channels(const Layout& layout, const CouplingSet& couplings, const EntryMask& mask,
+/// The measurements of `graph` (as given) against `layout`'s nominal geometry.
+ReversedChannels find_reversed_channels(const Layout& layout, const MeasurementGraph& graph, const EntryMask& mask,
                                         const DiagnosisOptions& options);
 
-/// Negates, in every measurement, the columns of the reversed coils and the rows of the
-/// reversed axes: the data as if wired right.
-void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& layout, CouplingSet* couplings);
+/// Negates, in every measurement of the graph, the columns of the reversed coils and the
+/// rows of the reversed axes (the data as if wired right), and builds its edges again
+/// (with its mask).
+void undo_reversals(const std::vector<Diagnostic>& reversed, const Layout& layout, MeasurementGraph* graph);
 
 }  // namespace opmloc

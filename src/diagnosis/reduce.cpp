@@ -61,15 +61,10 @@ Layout reduced_layout(const Layout& L, const EntryMask& mask) {
   return R;
 }
 
-CouplingSet reduced_couplings(const Layout& L, const CouplingSet& C, const EntryMask& mask) {
-  CouplingSet out;
-  out.receivers = C.receivers;
-  for (const Measurement& m : C.measurements) {
-    const LiveEntries live = live_entries(L, m, mask);
-    if (live.rows.empty() || live.cols.empty()) continue;
-    out.measurements.push_back(restrict_measurement(m, live));
-  }
-  return out;
+MeasurementGraph reduced_graph(const Layout& L, const MeasurementGraph& G, const EntryMask& mask) {
+  std::vector<Measurement> ms = G.measurements();
+  for (Measurement& m : ms) m = restrict_measurement(m, live_entries(L, m, mask));  // none live: no edge
+  return G.with_measurements(std::move(ms), EntryMask{});
 }
 
 }  // namespace opmloc

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <memory>
 #include <vector>
 
 #include "estimation/noise_model.h"
@@ -47,6 +48,12 @@ struct EntryMask {
 /// The whitened residuals of these edges, in all.
 int residual_rows(const std::vector<const Edge*>& edges);
 
+/// The graph is the one input of every estimator and test after the couplings are read:
+/// the diagnosis (diagnosis/*.h), the patent method, the joint solver, the fault loop and
+/// the filter. Besides its edges it holds the measurements they came from, as given
+/// (`measurement(edge)`: ids resolved, the covariance before the graph's unit weights and
+/// curvature share), which the diagnosis and the patent method read; repairs make a new
+/// graph (`masked`, `with_measurements`) whose edges are built by the same rules.
 class MeasurementGraph {
  public:
   /// Resolves ids (measurements not yet resolved are resolved through the layout; an
@@ -60,6 +67,22 @@ class MeasurementGraph {
   MeasurementGraph subset(const std::vector<bool>& keep) const;
   /// One edge from one resolved measurement.
   static Edge make_edge(const Layout& layout, const Measurement& m, const EntryMask& mask = {});
+
+  /// The measurement edge `e` came from, as given (e.measurement >= 0: a built edge).
+  const Measurement& measurement(const Edge& e) const { return (*measurements_)[e.measurement]; }
+  /// The measurements of the CouplingSet the graph was built from (resolved; also those
+  /// no edge holds), in its order.
+  const std::vector<Measurement>& measurements() const { return *measurements_; }
+  int measurement_count() const { return measurements_ ? static_cast<int>(measurements_->size()) : 0; }
+  /// The entries left out of every edge.
+  const EntryMask& mask() const { return mask_; }
+  /// The same graph with `mask`'s entries left out (instead of its own mask): every edge's
+  /// noise built again; an edge left with no entry is dropped.
+  MeasurementGraph masked(const EntryMask& mask) const;
+  /// The measurements replaced (same count and order: e.g. reversed channels negated
+  /// back, or restricted to their live entries), each edge the graph holds built again
+  /// from its new measurement with `mask` (an edge left with no entry is dropped).
+  MeasurementGraph with_measurements(std::vector<Measurement> measurements, const EntryMask& mask) const;
 
   const std::vector<Edge>& edges() const { return edges_; }
   std::vector<Edge>& mutable_edges() { return edges_; }
@@ -82,10 +105,19 @@ class MeasurementGraph {
   int frequency_index(double f);  ///< adds it when new
 
  private:
+  /// The edge of measurement k under mask (unit weights and curvature share as at build).
+  Edge edge_of(size_t k, const EntryMask& mask) const;
+  /// A graph of the same measurements and build rules, without edges.
+  MeasurementGraph empty_like() const;
+
   std::vector<Edge> edges_;
   std::vector<double> frequencies_;
   std::vector<double> curvature_prior_;
   bool unit_weights_ = false;
+  std::shared_ptr<const std::vector<Measurement>> measurements_;
+  EntryMask mask_;
+  double unit_sigma_ = 1.0;         // T: the sigma of a measurement given without one
+  std::vector<double> included_;    // per sensor: the curvature std counted in the variances
 };
 
 }  // namespace opmloc

@@ -17,22 +17,23 @@
 
 namespace opmloc {
 
-ChannelRepair repair_channels(const Layout& L, const CouplingSet& C, const DiagnosisOptions& o) {
+ChannelRepair repair_channels(const Layout& L, const MeasurementGraph& G, const DiagnosisOptions& o) {
   ChannelRepair r;
-  DeadChannels dead = [&] { StageTimer t("repair: dead channels"); return find_dead_channels(L, C, o); }();
+  DeadChannels dead = [&] { StageTimer t("repair: dead channels"); return find_dead_channels(L, G, o); }();
   r.mask = std::move(dead.mask);
   r.diagnostics = dead.found;
-  ReversedChannels rev = [&] { StageTimer t("repair: reversed channels"); return find_reversed_channels(L, C, r.mask, o); }();
+  ReversedChannels rev = [&] { StageTimer t("repair: reversed channels"); return find_reversed_channels(L, G, r.mask, o); }();
   for (auto& d : r.diagnostics) d.repaired = true;  // left out
   for (auto& d : rev.found) d.repaired = true;      // negated back
-  r.couplings = C;
-  undo_reversals(rev.found, L, &r.couplings);
+  MeasurementGraph rewired = G;
+  undo_reversals(rev.found, L, &rewired);
   r.diagnostics.insert(r.diagnostics.end(), rev.found.begin(), rev.found.end());
-  Swaps sw = [&] { StageTimer t("repair: swaps"); return find_swaps_from_distances(L, r.couplings, r.mask, o); }();
+  Swaps sw = [&] { StageTimer t("repair: swaps"); return find_swaps_from_distances(L, rewired, r.mask, o); }();
   for (auto& d : sw.found) d.repaired = true;
   r.place = std::move(sw.place);
   r.start = with_places(L, r.place);
   r.diagnostics.insert(r.diagnostics.end(), sw.found.begin(), sw.found.end());
+  r.graph = [&] { StageTimer t("repair: masked graph"); return rewired.masked(r.mask); }();
   return r;
 }
 
@@ -41,10 +42,9 @@ PatentResult patent_start(const ChannelRepair& r, const PatentOptions& po) {
                                   [](const auto& v) { return std::find(v.begin(), v.end(), true) != v.end(); }) ||
                       std::any_of(r.mask.dead_coil.begin(), r.mask.dead_coil.end(),
                                   [](const auto& v) { return std::find(v.begin(), v.end(), true) != v.end(); });
-  if (!masked) return localize_patent(r.start, r.couplings, po);
+  if (!masked) return localize_patent(r.start, r.graph, po);
   const Layout reduced = reduced_layout(r.start, r.mask);
-  CouplingSet c = reduced_couplings(r.start, r.couplings, r.mask);
-  return localize_patent(reduced, c, po);
+  return localize_patent(reduced, reduced_graph(r.start, r.graph, r.mask), po);
 }
 
 namespace {
@@ -246,22 +246,21 @@ void repair_swaps(const Layout& L, const DiagnosisOptions& o, JointResult* j, st
 
 }  // namespace
 
-JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, const MeasurementGraph& graph,
-                                 JointOptions jo, const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
-  Work w{repair.start, repair, graph, std::vector<bool>(repair.couplings.measurements.size(), true), {}, {}, {}};
+JointResult solve_with_diagnosis(const Layout& L, const ChannelRepair& repair, JointOptions jo,
+                                 const DiagnosisOptions& o, std::vector<Diagnostic>* diags) {
+  Work w{repair.start, repair, repair.graph, std::vector<bool>(repair.graph.measurement_count(), true), {}, {}, {}};
   JointResult j = [&] { StageTimer t("faults: first solve"); return solve(w, jo, nullptr); }();
   // Reversals the calibration absorbed (a coil turned by 180 degrees against a prior of
   // a few): undone, and everything solved again on the rewired data.
   if (std::vector<Diagnostic> rev = absorbed_reversals(repair.start, j.state, jo.calibration, o); !rev.empty()) {
     ChannelRepair rewired = repair;
-    undo_reversals(rev, repair.start, &rewired.couplings);
+    undo_reversals(rev, repair.start, &rewired.graph);
     for (auto& d : rev) d.repaired = true;
     rewired.diagnostics.insert(rewired.diagnostics.end(), rev.begin(), rev.end());
     diags->insert(diags->end(), rev.begin(), rev.end());
     DiagnosisOptions once = o;
     once.absorbed_sigmas = HUGE_VAL;  // decided: never a second time
-    const MeasurementGraph G = MeasurementGraph::build(rewired.start, rewired.couplings, rewired.mask);
-    return solve_with_diagnosis(L, rewired, G, jo, once, diags);
+    return solve_with_diagnosis(L, rewired, jo, once, diags);
   }
   { StageTimer t("faults: remove_moved"); remove_moved(w, jo, o, &j, diags); }
   { StageTimer t("faults: remove_outliers"); remove_outliers(w, jo, o, &j, diags); }

@@ -26,7 +26,6 @@
 #include "diagnosis/options.h"
 #include "estimation/joint_solver.h"
 #include "estimation/measurement_graph.h"
-#include "io/coupling_set.h"
 #include "io/layout.h"
 #include "io/poses.h"
 #include "network/patent_method.h"
@@ -35,23 +34,22 @@ namespace opmloc {
 
 /// What steps 1–3 found, and the data with them undone.
 struct ChannelRepair {
-  CouplingSet couplings;  ///< reversals undone
-  EntryMask mask;         ///< dead channels
-  std::vector<int> place; ///< per sensor: the nominal place it occupies
-  Layout start;           ///< the layout with each sensor at that place
+  MeasurementGraph graph;  ///< reversals undone, dead channels masked (graph.mask())
+  EntryMask mask;          ///< dead channels
+  std::vector<int> place;  ///< per sensor: the nominal place it occupies
+  Layout start;            ///< the layout with each sensor at that place
   std::vector<Diagnostic> diagnostics;
 };
-ChannelRepair repair_channels(const Layout& layout, const CouplingSet& couplings, const DiagnosisOptions& options);
+/// From the graph of the couplings as read (MeasurementGraph::build(layout, couplings)).
+ChannelRepair repair_channels(const Layout& layout, const MeasurementGraph& graph, const DiagnosisOptions& options);
 
 /// The patent method on the repaired data (dead channels removed).
 PatentResult patent_start(const ChannelRepair& repair, const PatentOptions& options);
 
 /// Steps 4–7 from a start (`options` built on repair.start): the joint result (output
-/// frame, statuses of moved and dead sensors set) and the diagnostics appended. `graph`:
-/// of the repaired data (MeasurementGraph::build(repair.start, repair.couplings,
-/// repair.mask)); every solve and test of the loop runs on subsets of it.
-JointResult solve_with_diagnosis(const Layout& layout, const ChannelRepair& repair, const MeasurementGraph& graph,
-                                 JointOptions options, const DiagnosisOptions& dopt,
-                                 std::vector<Diagnostic>* diagnostics);
+/// frame, statuses of moved and dead sensors set) and the diagnostics appended. Every
+/// solve and test of the loop runs on subsets of repair.graph.
+JointResult solve_with_diagnosis(const Layout& layout, const ChannelRepair& repair, JointOptions options,
+                                 const DiagnosisOptions& dopt, std::vector<Diagnostic>* diagnostics);
 
 }  // namespace opmloc

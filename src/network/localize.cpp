@@ -166,9 +166,8 @@ void count_evidence_once(CouplingSet* set, std::vector<Diagnostic>* diagnostics)
 // The patent estimate is not a least-squares fit: its chi^2 exceeds the fit's by its
 // inefficiency. Its covariances are inflated by chi^2 / dof when above 1, and a model
 // mismatch is reported only beyond kPatentMismatchFactor times the fit's quantile.
-void patent_consistency(const Layout& L, const CouplingSet& couplings, const Loss& loss, PosesFile* out) {
+void patent_consistency(const Layout& L, const MeasurementGraph& g, const Loss& loss, PosesFile* out) {
   constexpr double kPatentMismatchFactor = 2.0;
-  const MeasurementGraph g = MeasurementGraph::build(L, couplings);
   NetworkState x = NetworkState::nominal(L);
   std::vector<bool> active(L.num_sensors(), false);
   for (int i = 0; i < L.num_sensors(); ++i)
@@ -208,11 +207,10 @@ JointOptions joint_start(const Layout& L, const MeasurementGraph& graph, const P
 
 // The joint estimate with its faults found (network/faults.h); repaired unless
 // opt.repair is off, then the raw data's estimate with the same diagnostics.
-JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const ChannelRepair& repair,
+JointResult joint_estimate(const Layout& L, const MeasurementGraph& raw, const ChannelRepair& repair,
                            const PatentResult& patent, const LocalizeOptions& opt, std::vector<Diagnostic>* diags) {
-  const MeasurementGraph graph = [&] { StageTimer t("localize: graph build"); return MeasurementGraph::build(repair.start, repair.couplings, repair.mask); }();
   JointResult j =
-      solve_with_diagnosis(L, repair, graph, joint_start(repair.start, graph, patent, opt), opt.diagnosis, diags);
+      solve_with_diagnosis(L, repair, joint_start(repair.start, repair.graph, patent, opt), opt.diagnosis, diags);
   if (opt.repair) return j;
   for (auto& d : *diags) d.repaired = false;
   PatentOptions po = opt.patent;
@@ -221,8 +219,7 @@ JointResult joint_estimate(const Layout& L, const CouplingSet& raw, const Channe
   po.reference = opt.reference;
   if (po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   const PatentResult p0 = localize_patent(L, raw, po);
-  const MeasurementGraph g0 = MeasurementGraph::build(L, raw);
-  return solve_joint(L, g0, joint_start(L, g0, p0, opt));
+  return solve_joint(L, raw, joint_start(L, raw, p0, opt));
 }
 
 }  // namespace
@@ -290,7 +287,10 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   if (opt.method == "patent" && po.propagation_draws <= 0) po.propagation_draws = kPatentPropagationDraws;
   if (opt.progress) opt.progress("patent", 0.0);
   const DiagnosisOptions dopt = opt.diagnosis;
-  const ChannelRepair repair = [&] { StageTimer t("localize: repair_channels"); return repair_channels(layout, couplings, dopt); }();
+  // The one input of everything below: the diagnosis, the patent method, the joint solve,
+  // the fault loop (each repair a new graph by the same rules).
+  const MeasurementGraph graph = [&] { StageTimer t("localize: graph build"); return MeasurementGraph::build(layout, couplings); }();
+  const ChannelRepair repair = [&] { StageTimer t("localize: repair_channels"); return repair_channels(layout, graph, dopt); }();
   const PatentResult patent = [&] { StageTimer t("localize: patent start"); return patent_start(repair, po); }();
   out.diagnostics.insert(out.diagnostics.end(), couplings.diagnostics.begin(), couplings.diagnostics.end());  // what the acquisition saw
   out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
@@ -299,10 +299,10 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     out.summary.method = "patent";
     out.summary.patent = patent.summary;
     out.summary.time_s = patent.summary.seconds;
-    patent_consistency(layout, couplings, opt.loss, &out);
+    patent_consistency(layout, graph, opt.loss, &out);
   } else {
     StageTimer tj("localize: joint_estimate");
-    const JointResult j = joint_estimate(layout, couplings, repair, patent, opt, &out.diagnostics);
+    const JointResult j = joint_estimate(layout, graph, repair, patent, opt, &out.diagnostics);
     out.sensors = j.sensors;
     out.head_coils = j.head_coils;
     out.device_to_head = device_to_head(out.head_coils);

@@ -99,13 +99,15 @@ PairResult solve_in_source_frame(const Layout& L, const Measurement& m, const Pa
 
 // Step 1: every receiver in the source's zone localized in the source's frame. The
 // pairs are independent: solved on OPMLOC_JOBS threads (else 2), gathered in file order.
-Frames pair_estimates(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt,
+Frames pair_estimates(const Layout& L, const MeasurementGraph& graph, const PatentOptions& opt,
                       PatentSummary* sum) {
   std::vector<std::vector<bool>> zone;
   if (opt.zone_hops > 0) zone = hop_zones(L, opt.zone_hops);
   std::vector<const Measurement*> todo;
-  for (const auto& m : couplings.measurements)
+  for (const Edge& e : graph.edges()) {
+    const Measurement& m = graph.measurement(e);
     if (!m.source_ref.is_head_coil() && in_zone(L, opt, zone, m)) todo.push_back(&m);
+  }
   std::vector<PairResult> results(todo.size());
   parallel_for(todo.size(), 0, [&](size_t k) { results[k] = solve_in_source_frame(L, *todo[k], opt); });
   Frames frames;
@@ -200,7 +202,7 @@ struct Chain {
 };
 
 // Step 2: frame b (fixed sources, the reference, or the anchor sensor).
-EmitterRef choose_frame_b(const Layout& L, const CouplingSet& couplings, const Frames& frames,
+EmitterRef choose_frame_b(const Layout& L, const MeasurementGraph& graph, const Frames& frames,
                           const PatentOptions& opt, Chain* c) {
   for (const auto& [fi, obs] : frames)
     if (fi.is_fixed()) c->T_b[fi] = SE3::from_pose(L.source(SourceIndex(fi.index)).pose);
@@ -209,7 +211,7 @@ EmitterRef choose_frame_b(const Layout& L, const CouplingSet& couplings, const F
   if (!opt.reference.empty()) {
     ref = L.sensor_index(opt.reference, "reference");
   } else {
-    ref = anchor_sensor(L, MeasurementGraph::build(L, couplings));
+    ref = anchor_sensor(L, graph);
     if (!ref.valid() || !frames.count(EmitterRef::of(ref))) {  // no usable frame there
       size_t best = 0;
       for (const auto& [fi, obs] : frames)
@@ -291,11 +293,11 @@ Obs drawn(const Obs& o, std::mt19937_64& rng) {
 }
 
 // The whole chain (frame b, chaining, refinement, layout frame) from pair estimates.
-std::vector<PoseEstimate> run_chain(const Layout& L, const CouplingSet& couplings, const Frames& frames,
+std::vector<PoseEstimate> run_chain(const Layout& L, const MeasurementGraph& graph, const Frames& frames,
                                     const PatentOptions& opt, EmitterRef* b_out, int* placed) {
   const int N = L.num_sensors();
   Chain c(frames, N);
-  const EmitterRef b = choose_frame_b(L, couplings, frames, opt, &c);
+  const EmitterRef b = choose_frame_b(L, graph, frames, opt, &c);
   chain_frames(&c, b, opt.refine_passes);
   for (int s = 0; s < N; ++s) {
     c.est[s].id = L.sensors()[s].id;
@@ -309,7 +311,7 @@ std::vector<PoseEstimate> run_chain(const Layout& L, const CouplingSet& coupling
 }
 
 // The covariance of every estimate propagated through the chain by Monte-Carlo (header).
-void propagate_covariance(const Layout& L, const CouplingSet& couplings, const Frames& frames,
+void propagate_covariance(const Layout& L, const MeasurementGraph& graph, const Frames& frames,
                           const PatentOptions& opt, std::vector<PoseEstimate>* est) {
   const int N = L.num_sensors(), K = opt.propagation_draws;
   std::mt19937_64 rng(opt.seed);
@@ -320,7 +322,7 @@ void propagate_covariance(const Layout& L, const CouplingSet& couplings, const F
     for (auto& [fi, obs] : fk)
       for (auto& o : obs)
         if (!(fi.is_sensor() && o.sensor == fi.index)) o = drawn(o, rng);  // a frame's own sensor is exact
-    const std::vector<PoseEstimate> ek = run_chain(L, couplings, fk, opt, nullptr, nullptr);
+    const std::vector<PoseEstimate> ek = run_chain(L, graph, fk, opt, nullptr, nullptr);
     for (int s = 0; s < N; ++s) {
       if (!ek[s].ok() || !(*est)[s].ok()) continue;
       Vec6d d;
@@ -336,15 +338,15 @@ void propagate_covariance(const Layout& L, const CouplingSet& couplings, const F
 
 }  // namespace
 
-PatentResult localize_patent(const Layout& L, const CouplingSet& couplings, const PatentOptions& opt) {
+PatentResult localize_patent(const Layout& L, const MeasurementGraph& graph, const PatentOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
   opt.validate();
   PatentResult out;
-  const Frames frames = pair_estimates(L, couplings, opt, &out.summary);
+  const Frames frames = pair_estimates(L, graph, opt, &out.summary);
   EmitterRef b;
-  out.sensors = run_chain(L, couplings, frames, opt, &b, &out.summary.frames_placed);
+  out.sensors = run_chain(L, graph, frames, opt, &b, &out.summary.frames_placed);
   out.summary.reference = b.is_fixed() ? "fixed_sources" : (b.index >= 0 ? L.sensor(b.sensor()).id : "");
-  if (opt.propagation_draws > 0) propagate_covariance(L, couplings, frames, opt, &out.sensors);
+  if (opt.propagation_draws > 0) propagate_covariance(L, graph, frames, opt, &out.sensors);
   out.summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }

@@ -21,7 +21,7 @@
 #include <vector>
 
 #include "estimation/loss.h"
-#include "io/coupling_set.h"
+#include "estimation/measurement_graph.h"
 #include "io/layout.h"
 #include "io/poses.h"
 #include "io/run_summary.h"
@@ -51,9 +51,8 @@ struct PatentResult {
   PatentSummary summary;
 };
 
-/// `couplings` must be resolved against `layout` (parse_couplings or resolve()).
-PatentResult localize_patent(const Layout& layout, const CouplingSet& couplings,
-                             const PatentOptions& options = {});
+/// The measurements of `graph` (as given, MeasurementGraph::measurement) against `layout`.
+PatentResult localize_patent(const Layout& layout, const MeasurementGraph& graph, const PatentOptions& options = {});
 
 /// Emission zones by hops: zone[s][r] is true when sensor r is within k hops of sensor s
 /// in the nominal nearest-neighbour graph.
