@@ -34,6 +34,13 @@ struct Obs {
   int sensor;
   Pose pose;  // in the frame of the source
   Mat6d cov;
+  // Its inverses, once: a frame's transform rotates them (the adjoint is blockdiag(R, R),
+  // orthogonal), so the averages that chaining repeats for every frame placed need no
+  // inversion (they were most of --method patent's time on 128 sensors).
+  Mat6d info;
+  Mat3d info_pp;  // of the position block
+  Obs(int s, const Pose& p, const Mat6d& c)
+      : sensor(s), pose(p), cov(c), info(c.inverse()), info_pp(c.topLeftCorner<3, 3>().inverse()) {}
 };
 
 using Frames = std::map<EmitterRef, std::vector<Obs>>;
@@ -161,13 +168,12 @@ struct Chain {
       const SE3& T = placed->second;
       const Obs& o = *op;
       const Pose q = T.apply(o.pose);
-      const Mat6d cov = T.transform_covariance(o.cov);
-      info += cov.inverse();
-      const Mat3d Ipk = cov.block<3, 3>(0, 0).inverse();
+      info += T.transform_covariance(o.info);  // (A C A^T)^-1 = A C^-1 A^T for A orthogonal
+      const Mat3d Ipk = T.R * o.info_pp * T.R.transpose();
       Ipp += Ipk;
       acc += Ipk * q.position;
       Rs.push_back(q.R);
-      wr.push_back(1.0 / std::max(cov.block<3, 3>(3, 3).trace(), 1e-30));
+      wr.push_back(1.0 / std::max(o.cov.block<3, 3>(3, 3).trace(), 1e-30));  // a trace is rotation-invariant
     }
     if (Rs.empty()) return;
     est[s].pose.position = Ipp.inverse() * acc;
