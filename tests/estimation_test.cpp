@@ -204,7 +204,7 @@ HelmetRun run_helmet(const std::string& preset, int draws, bool patent, std::uin
     out.nees += mean_nees(P.sensors, truth, nominal, true) / draws;
     if (patent) {
       LocalizeOptions lo;
-      lo.method = "patent";
+      lo.method = LocalizeMethod::kPatent;
       const ShapeError pe = shape_error(localize(nominal, C, lo).sensors, truth);
       pp += std::pow(pe.rms_position / crb.rms_position, 2);
       po += std::pow(pe.rms_orientation / crb.rms_orientation, 2);
@@ -304,9 +304,9 @@ TEST(Localize, RejectsUnknownMethodAndReference) {
   const Layout nominal = helmet_preset("adult8");
   const CouplingSet C = simulate_couplings(nominal, CouplingSimOptions{});
   LocalizeOptions lo;
-  lo.method = "magic";
-  EXPECT_THROW(localize(nominal, C, lo), InputError);
-  lo.method = "joint";
+  EXPECT_THROW(localize_method("magic", "method"), InputError);
+  EXPECT_EQ(localize_method("patent", "method"), LocalizeMethod::kPatent);
+  EXPECT_STREQ(to_string(LocalizeMethod::kPatent), "patent");
   lo.reference = "nope";
   EXPECT_THROW(localize(nominal, C, lo), InputError);
 }

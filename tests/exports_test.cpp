@@ -146,7 +146,7 @@ TEST(Export, FieldTripChanoriAndTraCarryTheCalibration) {
   EXPECT_GT(std::sqrt(u2 / d2), 3 * std::sqrt(r2 / d2));
   // The .mat is written from these channels (its content in Octave: check_fieldtrip.sh).
   const std::string d = workdir();
-  ExportOptions o{"fieldtrip", d + "/grad.mat"};
+  ExportOptions o{ExportFormat::kFieldTrip, d + "/grad.mat"};
   EXPECT_EQ(export_poses(P, &nominal, o).written, std::vector<std::string>{d + "/grad.mat"});
   // The sensing axes' std is the calibration's (well below the 1 deg prior), and the
   // command exports the same from the poses file (its reader keeps every calibration key).
@@ -371,7 +371,7 @@ TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
   Layout nominal;
   const PosesFile P = with_head_coils(7, &nominal);
   ASSERT_TRUE(P.device_to_head.has_value());
-  ExportOptions o{"fil", d + "/s_positions.tsv"};
+  ExportOptions o{ExportFormat::kFil, d + "/s_positions.tsv"};
   const ExportResult r = export_poses(P, &nominal, o);
   ASSERT_EQ(r.written.back(), d + "/s_coordsystem.json");
   const Json cs = read_json_file(d + "/s_coordsystem.json");
@@ -384,7 +384,7 @@ TEST(Export, HeadCoilsGiveTheCoordsystemAndTheNeuromagFrame) {
   headless.device_to_head.reset();
   export_poses(headless, &nominal, o);
   EXPECT_FALSE(exists(d + "/s_coordsystem.json"));
-  ExportOptions h{"fieldtrip", d + "/g.mat"};
+  ExportOptions h{ExportFormat::kFieldTrip, d + "/g.mat"};
   h.head_frame = true;
   EXPECT_EQ(export_poses(P, &nominal, h).written.size(), 1u);
 }

@@ -263,7 +263,7 @@ TEST(Hardening, PatentOnAWeakFourSensorHelmetIsNeverOkFarOutside) {
     sim.window = 0.5;
     sim.seed = seed;
     LocalizeOptions o;
-    o.method = "patent";
+    o.method = LocalizeMethod::kPatent;
     const PosesFile P = localize(nominal, simulate_couplings(truth, sim), o);
     for (const auto& e : P.sensors) {
       if (!e.ok()) continue;

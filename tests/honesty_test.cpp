@@ -117,7 +117,7 @@ TEST(PatentMethod, ReportedStdIsTheActualErrorAndAboveTheBound) {
   co.window = o.window;
   const double bound = layout_crb(truth, co).rms_position;
   LocalizeOptions lo;
-  lo.method = "patent";
+  lo.method = LocalizeMethod::kPatent;
   double err2 = 0, std2 = 0;
   const int draws = 6;
   for (int k = 0; k < draws; ++k) {

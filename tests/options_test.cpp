@@ -63,7 +63,9 @@ TEST(Options, EveryValidateRefusesValuesOutsideTheirMeaningNamingTheField) {
   expect_refused<PairOptions>({}, [](auto* o) { o->max_iterations = 0; }, "max_iterations");
   expect_refused<TrackerOptions>({}, [](auto* o) { o->hop = kNaN; }, "hop");
   expect_refused<TrackerOptions>({}, [](auto* o) { o->ekf.max_iterations = 0; }, "max_iterations");
-  expect_refused<TrackerOptions>({}, [](auto* o) { o->evolution = "spline"; }, "evolution");
+  expect_refused<TrackerOptions>({}, [](auto* o) { o->window = 0; }, "window");
+  EXPECT_THROW(evolution_from_string("spline", "evolution"), InputError);
+  EXPECT_THROW(track_init_from_string("warm", "init"), InputError);
   expect_refused<ChannelHealthOptions>({}, [](auto* o) { o->dead_fraction = 2; }, "dead_fraction");
   expect_refused<ChannelHealthOptions>({}, [](auto* o) { o->min_flat_run = 1; }, "min_flat_run");
   expect_refused<MotionModelsOptions>({}, [](auto* o) { o->still_scale = 0; }, "still_scale");
@@ -75,7 +77,8 @@ TEST(Options, EveryValidateRefusesValuesOutsideTheirMeaningNamingTheField) {
   expect_refused<RawInputOptions>({}, [](auto* o) { o->t0 = -1; }, "t0");
   expect_refused<RawInputOptions>({}, [](auto* o) { o->linear_range = 2; }, "linear_range");
   ExportOptions fil;
-  fil.format = "fil";
-  expect_refused<ExportOptions>(fil, [](auto* o) { o->format = "bids"; }, "format");
+  fil.format = ExportFormat::kFil;
+  EXPECT_THROW(export_format("bids", "format"), InputError);
+  EXPECT_EQ(export_format("spm", "format"), ExportFormat::kSpm);
   expect_refused<ExportOptions>(fil, [](auto* o) { o->head_frame = true; }, "frame");
 }

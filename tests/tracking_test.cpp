@@ -142,7 +142,7 @@ TEST(Tracking, AHelmetAtRestKeepsTheStillModelsPrecision) {
 TEST(Tracking, ConvergesFromTheNominalPriorWithinTheFirstWindows) {
   const Scenario s = external_scenario("adult16", "nod", 1.0, 5);
   TrackerOptions o;
-  o.init = "nominal";
+  o.init = TrackInit::kNominal;
   const TrackResult r = track_recording(s.nominal, s.rec.info, s.rec.samples, o);
   // The prior is 4 mm / 8 deg off; after the first window the error is measurement-level.
   const Errors e = errors_after(s, r, 0.2, true);

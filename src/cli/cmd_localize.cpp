@@ -54,7 +54,8 @@ void print_summary(const std::string& method, const PosesFile& P, const std::str
 
 Command register_localize(CLI::App& app) {
   struct Opt {
-    std::string layout, couplings, output, model = "exact", calibrate = "none", write_layout, loss = "none";
+    std::string layout, couplings, output, model = "exact", calibrate = "none", write_layout, loss = "none",
+        method = "joint";
     bool no_repair = false;
     LocalizeOptions lo;
   };
@@ -65,7 +66,7 @@ Command register_localize(CLI::App& app) {
                 "FILE.bin is read instead of parsing the JSON when it was written for exactly this file's bytes "
                 "(OPMLOC_NO_COUPLINGS_BIN=1: never)")->required();
   c->add_option("--output", o->output, "poses file to write (opmloc.poses/1)")->required();
-  c->add_option("--method", o->lo.method, "joint (one ML estimate of all poses) or patent (pairwise, averaged, chained)")->capture_default_str();
+  c->add_option("--method", o->method, "joint (one ML estimate of all poses) or patent (pairwise, averaged, chained)")->capture_default_str();
   c->add_option("--reference", o->lo.reference, "sensor id whose layout pose anchors the frame (default: rigid fit to the nominal layout, or the fixed sources)");
   c->add_option("--model", o->model, "field model of the estimator: exact or dipole")->capture_default_str();
   c->add_option("--calibrate", o->calibrate, "none, gains (each axis gain and coil moment) or full (also every axis tilt), "
@@ -91,6 +92,7 @@ Command register_localize(CLI::App& app) {
             lo.model = field_model(o->model);
             lo.loss = parse_loss(o->loss);
             lo.calibration = calibration_level(o->calibrate, "--calibrate");
+            lo.method = localize_method(o->method, "--method");
             lo.repair = !o->no_repair;
             if (!o->write_layout.empty() && lo.calibration == CalibrationLevel::kNone)
               throw InputError("--write-layout: needs --calibrate gains or full");
@@ -102,7 +104,7 @@ Command register_localize(CLI::App& app) {
             int ok = 0;
             for (const auto& e : P.sensors) ok += e.ok();
             if (ok == 0) throw InputError(o->couplings + ": no sensor could be localized (see the statuses in " + o->output + ")");
-            print_summary(lo.method, P, o->output);
+            print_summary(to_string(lo.method), P, o->output);
             return 0;
           }};
 }

@@ -35,13 +35,13 @@ Command register_report(CLI::App& app) {
 
 Command register_export(CLI::App& app) {
   struct Opt {
-    std::string poses, output, layout, frame = "device";
+    std::string poses, output, layout, frame = "device", format;
     ExportOptions ex;
   };
   auto o = std::make_shared<Opt>();
   auto* c = app.add_subcommand("export", "poses to FIL/BIDS (_positions.tsv beside the recording), FieldTrip (grad .mat) or SPM (positions .tsv)");
   c->add_option("--poses", o->poses, "poses file (opmloc.poses/1)")->required();
-  c->add_option("--format", o->ex.format, "fil, fieldtrip or spm (fil and spm tables in mm, as FIL's convention "
+  c->add_option("--format", o->format, "fil, fieldtrip or spm (fil and spm tables in mm, as FIL's convention "
                                           "is; fieldtrip in m and T)")->required();
   c->add_option("--output", o->output, "file to write (fil: ROOT_positions.tsv, fieldtrip: NAME.mat, spm: NAME.tsv)")->required();
   c->add_option("--layout", o->layout, "layout giving each sensor's measuring axes and channel names (default: tri-axial x, y, z)");
@@ -53,6 +53,7 @@ Command register_export(CLI::App& app) {
             check_output(o->output, {o->poses, o->layout});
             if (o->frame != "device" && o->frame != "head")
               throw InputError("--frame: expected device or head, got \"" + o->frame + "\"");
+            o->ex.format = export_format(o->format, "--format");
             o->ex.output = o->output;
             o->ex.head_frame = o->frame == "head";
             const PosesFile P = read_poses(o->poses);
@@ -68,7 +69,7 @@ Command register_export(CLI::App& app) {
             }();
             const bool gains = std::any_of(P.sensors.begin(), P.sensors.end(),
                                            [](const PoseEstimate& e) { return e.ok() && e.calibration; });
-            if (gains && (o->ex.format == "spm" || (o->ex.format == "fil" && !o->ex.update_channels)))
+            if (gains && (o->ex.format == ExportFormat::kSpm || (o->ex.format == ExportFormat::kFil && !o->ex.update_channels)))
               info("note: the estimated gains are not in these files (the positions table has no column for them): "
                    "--update-channels (fil) writes them into _channels.tsv, the fieldtrip format into grad.tra\n");
             for (const auto& f : r.written) info("wrote %s\n", f.c_str());
@@ -78,7 +79,7 @@ Command register_export(CLI::App& app) {
             if (!r.bad_channels.empty())
               info("%zu channel(s) of sensors not ok (first %s) exported at the pose they have and marked bad%s\n",
                    r.bad_channels.size(), r.bad_channels.front().c_str(),
-                   o->ex.format == "fil" && !o->ex.update_channels ? " only with --update-channels" : "");
+                   o->ex.format == ExportFormat::kFil && !o->ex.update_channels ? " only with --update-channels" : "");
             return 0;
           }};
 }

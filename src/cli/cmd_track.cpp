@@ -42,14 +42,53 @@ void warn_unmeasured(const Layout& L, const TrackResult& R, bool head_pos) {
 
 }  // namespace
 
+namespace {
+
+struct TrackCli {
+  std::string layout, recording, output, head_pos, schedule, evolution = "auto", init = "auto";
+  RawInputOptions ri;
+  double gate = 0.9999, qp = -1, qr = -1;
+  bool q_given = false;  // --q-position or --q-rotation on the command line
+  TrackerOptions t;
+};
+
+// The tracker's options from the flags, checked before anything is read.
+TrackerOptions tracker_options(const TrackCli& o) {
+  TrackerOptions t = o.t;
+  t.evolution = evolution_from_string(o.evolution, "--evolution");
+  t.init = track_init_from_string(o.init, "--init");
+  if (o.q_given) {  // given, whatever the value (a negative one is refused)
+    if (!(o.qp >= 0 && o.qr >= 0) || !std::isfinite(o.qp) || !std::isfinite(o.qr) || o.qp > 1e3 || o.qr > 1e3)
+      throw InputError("--q-position/--q-rotation: give both, in [0, 1000]");
+    t.custom_noise = true;
+    t.ekf.q_position = o.qp;
+    t.ekf.q_rotation = o.qr;
+  }
+  if (!(o.gate > 0 && o.gate <= 1)) throw InputError("--gate: must be in (0, 1]");
+  t.ekf.gate_probability = o.gate;
+  if (t.hop > t.window)
+    warn("warning: --hop %g s is longer than --window %g s: %.0f %% of the samples are never used\n", t.hop, t.window,
+         100.0 * (1.0 - t.window / t.hop));
+  t.progress = [](double f) { progress("track", f); };
+  return t;
+}
+
+RecordingInfo read_track_input(const TrackCli& o, std::vector<double>* samples) {
+  RawInputOptions ri = o.ri;
+  ri.layout = o.layout;
+  ri.schedule = o.schedule;
+  std::vector<std::string> input_warnings;
+  ri.warnings = &input_warnings;
+  StageTimer timer("track: read recording");
+  const RecordingInfo rec = read_any_recording(o.recording, ri, samples);
+  for (const auto& w : input_warnings) warn("warning: %s\n", w.c_str());
+  return rec;
+}
+
+}  // namespace
+
 Command register_track(CLI::App& app) {
-  struct Opt {
-    std::string layout, recording, output, head_pos, schedule;
-    RawInputOptions ri;
-    double gate = 0.9999, qp = -1, qr = -1;
-    TrackerOptions t;
-  };
-  auto o = std::make_shared<Opt>();
+  auto o = std::make_shared<TrackCli>();
   auto* c = app.add_subcommand("track", "track moving sensors (and the head, with head coils) through a recording (extended Kalman filter)");
   c->add_option("--layout", o->layout, "layout (nominal poses: the prior; fixed sources anchor the frame)")->required();
   c->add_option("--recording", o->recording, "recording directory, a .fif raw file, or a FIL/BIDS _meg.bin (give the "
@@ -58,14 +97,14 @@ Command register_track(CLI::App& app) {
                 "that emitted, on which carriers, when");
   add_vendor_input_options(c, &o->ri, "T: samples at or beyond it are left out (default: the layout's, else 4e-9)");
   c->add_option("--output", o->output, "track file to write (TSV)")->required();
-  c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion in MNE's .pos format, in the frame of the sensor poses of the track (the "
-                "layout's: the fixed sources' when external coils emit; docs/head_coils.md)");
+  c->add_option("--head-pos", o->head_pos, "with head coils: the head's motion in MNE's .pos format, in the frame of the "
+                "sensor poses of the track (the layout's: the fixed sources' when external coils emit; docs/head_coils.md)");
   c->add_option("--window", o->t.window, "s, sliding demodulation window")->capture_default_str();
   c->add_option("--hop", o->t.hop, "s between windows")->capture_default_str();
-  c->add_option("--evolution", o->t.evolution, "cv (constant velocity), identity (the patent's random walk) or auto "
+  c->add_option("--evolution", o->evolution, "cv (constant velocity), identity (the patent's random walk) or auto "
                 "(cv with fixed sources, identity for a self-localizing network)")->capture_default_str();
   c->add_option("--gate", o->gate, "chi-square gate probability of the innovation (1: no gate)")->capture_default_str();
-  c->add_option("--init", o->t.init, "nominal, batch (joint solve of the first window) or auto")->capture_default_str();
+  c->add_option("--init", o->init, "nominal, batch (joint solve of the first window) or auto")->capture_default_str();
   c->add_flag("--smooth", o->t.smooth, "Rauch-Tung-Striebel smoother (offline)");
   c->add_flag("--single-model", [o](std::int64_t) { o->t.multiple_model = false; },
               "follow each sensor with the moving model alone (default with fixed sources: a moving, a steady and a still model, mixed)");
@@ -79,32 +118,11 @@ Command register_track(CLI::App& app) {
             check_output_file(o->output, {o->layout, o->recording, o->schedule});
             if (!o->head_pos.empty())
               check_output_file(o->head_pos, {o->layout, o->recording, o->schedule, o->output}, "--head-pos");
+            o->q_given = qp->count() > 0 || qr->count() > 0;
+            const TrackerOptions t = tracker_options(*o);
             const Layout L = read_layout_within_limits(o->layout);
             std::vector<double> samples;
-            RawInputOptions ri = o->ri;
-            ri.layout = o->layout;
-            ri.schedule = o->schedule;
-            std::vector<std::string> input_warnings;
-            ri.warnings = &input_warnings;
-            const RecordingInfo rec = [&] {
-              StageTimer timer("track: read recording");
-              return read_any_recording(o->recording, ri, &samples);
-            }();
-            for (const auto& w : input_warnings) warn("warning: %s\n", w.c_str());
-            TrackerOptions t = o->t;
-            if (qp->count() > 0 || qr->count() > 0) {  // given, whatever the value (a negative one is refused)
-              if (!(o->qp >= 0 && o->qr >= 0) || !std::isfinite(o->qp) || !std::isfinite(o->qr) || o->qp > 1e3 || o->qr > 1e3)
-                throw InputError("--q-position/--q-rotation: give both, in [0, 1000]");
-              t.custom_noise = true;
-              t.ekf.q_position = o->qp;
-              t.ekf.q_rotation = o->qr;
-            }
-            if (!(o->gate > 0 && o->gate <= 1)) throw InputError("--gate: must be in (0, 1]");
-            if (t.hop > t.window)
-              warn("warning: --hop %g s is longer than --window %g s: %.0f %% of the samples are never used\n", t.hop,
-                   t.window, 100.0 * (1.0 - t.window / t.hop));
-            t.ekf.gate_probability = o->gate;
-            t.progress = [](double f) { progress("track", f); };
+            const RecordingInfo rec = read_track_input(*o, &samples);
             const TrackResult R = track_recording(L, rec, samples, t);
             {
               StageTimer timer("track: write");

@@ -183,7 +183,7 @@ void print_header(const DemoRun& d) {
 void localize_all(DemoRun* d) {
   auto run = [&](const std::string& name, const std::string& method, CalibrationLevel cal) {
     LocalizeOptions lo;
-    lo.method = method;
+    lo.method = localize_method(method, "method");
     lo.calibration = cal;
     lo.progress = [](const std::string& s, double f) { progress(s, f); };
     const auto t = Clock::now();

@@ -387,13 +387,63 @@ void check_extension(const std::string& output, const std::string& ext, const st
 
 }  // namespace
 
+namespace {
+
+ExportResult write_fil(const PosesFile& poses, const std::vector<ExportChannel>& ch, const ExportOptions& o) {
+  if (is_special_file(o.output)) {  // /dev/stdout, a FIFO, /dev/full: the table alone
+    write_text_file(o.output, positions_table(ch));
+    return ExportResult{{o.output}, "", {}};
+  }
+  return export_fil(poses, ch, o);
+}
+
+ExportResult write_spm(const PosesFile&, const std::vector<ExportChannel>& ch, const ExportOptions& o) {
+  check_extension(o.output, ".tsv", "the spm format is the positions table (tab-separated text, spm_opm_create's S.positions)");
+  refuse_recording_file(o.output, "name the positions table another way (e.g. <root>_positions.tsv)");
+  write_text_file(o.output, positions_table(ch));
+  return ExportResult{{o.output}, "", {}};
+}
+
+ExportResult write_fieldtrip(const PosesFile& poses, const std::vector<ExportChannel>& ch, const ExportOptions& o) {
+  check_extension(o.output, ".mat", "the fieldtrip format is a MATLAB file holding grad");
+  write_fieldtrip_mat(o.output, ch, poses, o.head_frame);
+  return ExportResult{{o.output}, "", {}};
+}
+
+// One entry per format: a new format is one row (and its enum value).
+struct FormatEntry {
+  ExportFormat format;
+  const char* name;
+  ExportResult (*write)(const PosesFile&, const std::vector<ExportChannel>&, const ExportOptions&);
+};
+constexpr FormatEntry kFormats[] = {
+    {ExportFormat::kFil, "fil", write_fil},
+    {ExportFormat::kFieldTrip, "fieldtrip", write_fieldtrip},
+    {ExportFormat::kSpm, "spm", write_spm},
+};
+
+const FormatEntry& entry_of(ExportFormat f) {
+  for (const FormatEntry& e : kFormats)
+    if (e.format == f) return e;
+  throw InputError("format: unknown export format");
+}
+
+}  // namespace
+
+const char* to_string(ExportFormat f) { return entry_of(f).name; }
+
+ExportFormat export_format(const std::string& s, const std::string& what) {
+  for (const FormatEntry& e : kFormats)
+    if (s == e.name) return e.format;
+  throw InputError(what + ": expected fil, fieldtrip or spm, got \"" + s + "\"");
+}
+
 void ExportOptions::validate() const {
-  if (format != "fil" && format != "spm" && format != "fieldtrip")
-    throw InputError("format: expected fil, fieldtrip or spm, got \"" + format + "\"");
-  if (head_frame && format != "fieldtrip")
+  entry_of(format);
+  if (head_frame && format != ExportFormat::kFieldTrip)
     throw InputError("frame: head coordinates are for fieldtrip only (FIL and SPM readers compute the head frame "
                      "from the _coordsystem.json head coils; their tables stay in the device frame)");
-  if (update_channels && format != "fil") throw InputError("update_channels: only with the fil format");
+  if (update_channels && format != ExportFormat::kFil) throw InputError("update_channels: only with the fil format");
 }
 
 ExportResult export_poses(const PosesFile& poses, const Layout* layout, const ExportOptions& o) {
@@ -401,26 +451,10 @@ ExportResult export_poses(const PosesFile& poses, const Layout* layout, const Ex
   if (o.head_frame && !poses.device_to_head)
     throw InputError("frame: the poses file has no device_to_head (it needs nasion, LPA and RPA head coils)");
   const std::vector<ExportChannel> ch = export_channels(poses, layout);
-  ExportResult res;
+  ExportResult res = entry_of(o.format).write(poses, ch, o);
+  res.bad_channels.clear();
   for (const auto& c : ch)
     if (!c.good) res.bad_channels.push_back(c.name);
-  if (o.format == "fil" && is_special_file(o.output)) {  // /dev/stdout, a FIFO, /dev/full: the table alone
-    write_text_file(o.output, positions_table(ch));
-    res.written = {o.output};
-  } else if (o.format == "fil") {
-    ExportResult f = export_fil(poses, ch, o);
-    f.bad_channels = res.bad_channels;
-    return f;
-  } else if (o.format == "spm") {
-    check_extension(o.output, ".tsv", "the spm format is the positions table (tab-separated text, spm_opm_create's S.positions)");
-    refuse_recording_file(o.output, "name the positions table another way (e.g. <root>_positions.tsv)");
-    write_text_file(o.output, positions_table(ch));
-    res.written = {o.output};
-  } else {
-    check_extension(o.output, ".mat", "the fieldtrip format is a MATLAB file holding grad");
-    write_fieldtrip_mat(o.output, ch, poses, o.head_frame);
-    res.written = {o.output};
-  }
   return res;
 }
 

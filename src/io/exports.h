@@ -54,8 +54,14 @@ struct ExportChannel {
 /// that is not positive and finite.
 std::vector<ExportChannel> export_channels(const PosesFile& poses, const Layout* layout);
 
+/// The formats, one writer each (export_poses dispatches through their table).
+enum class ExportFormat { kFil, kFieldTrip, kSpm };
+const char* to_string(ExportFormat f);
+/// "fil", "fieldtrip" or "spm"; anything else an InputError "what: ...".
+ExportFormat export_format(const std::string& s, const std::string& what);
+
 struct ExportOptions {
-  std::string format;            ///< fil, fieldtrip or spm
+  ExportFormat format = ExportFormat::kFil;
   std::string output;            ///< fil: <root>_positions.tsv (or <root>); spm: .tsv; fieldtrip: .mat
   bool head_frame = false;       ///< fieldtrip: positions in the Neuromag head frame (device_to_head)
   bool update_channels = false;  ///< fil: opmloc's columns into <root>_channels.tsv

@@ -246,9 +246,16 @@ std::vector<std::string> calibration_notes(const Layout& L, CalibrationLevel lev
   return out;
 }
 
+const char* to_string(LocalizeMethod m) { return m == LocalizeMethod::kPatent ? "patent" : "joint"; }
+
+LocalizeMethod localize_method(const std::string& s, const std::string& what) {
+  if (s == "joint") return LocalizeMethod::kJoint;
+  if (s == "patent") return LocalizeMethod::kPatent;
+  throw InputError(what + ": unknown method \"" + s + "\" (expected joint or patent)");
+}
+
 void LocalizeOptions::validate() const {
-  if (method != "joint" && method != "patent")
-    throw InputError("method: unknown method \"" + method + "\" (expected joint or patent)");
+  if (method != LocalizeMethod::kJoint && method != LocalizeMethod::kPatent) throw InputError("method: unknown method");
   loss.validate();
   if (max_iterations < 1 || max_iterations > 10000) throw InputError("max_iterations: expected 1 to 10000");
   patent.validate();
@@ -259,7 +266,7 @@ void LocalizeOptions::validate() const {
       throw InputError("scale_reference: \"" + r + "\" trusts that sensor's gains and moments, which only a "
                        "calibration (calibrate gains or full) estimates; without one every model is the layout's "
                        "(a known distance ID1,ID2=DIST still counts)");
-  if (method == "patent" && calibration != CalibrationLevel::kNone)
+  if (method == LocalizeMethod::kPatent && calibration != CalibrationLevel::kNone)
     throw InputError("calibrate: the patent method is uncalibrated; use the joint method");
 }
 
@@ -276,15 +283,15 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
     count_evidence_once(&couplings, &out.diagnostics);
   }
   out.frame = layout.frame;
-  out.method = opt.method;
+  out.method = to_string(opt.method);
   PatentOptions po = opt.patent;
   po.model = opt.model;
   po.loss = opt.loss;
   po.reference = opt.reference;
-  if (opt.method == "joint" && po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
+  if (opt.method == LocalizeMethod::kJoint && po.zone_hops <= 0) po.zone_radius = std::min(po.zone_radius, opt.init_zone_radius);
   // The patent result is the answer: its covariance propagated through the chain (the
   // joint solver's start needs none).
-  if (opt.method == "patent" && po.propagation_draws <= 0) po.propagation_draws = kPatentPropagationDraws;
+  if (opt.method == LocalizeMethod::kPatent && po.propagation_draws <= 0) po.propagation_draws = kPatentPropagationDraws;
   if (opt.progress) opt.progress("patent", 0.0);
   const DiagnosisOptions dopt = opt.diagnosis;
   // The one input of everything below: the diagnosis, the patent method, the joint solve,
@@ -294,7 +301,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   const PatentResult patent = [&] { StageTimer t("localize: patent start"); return patent_start(repair, po); }();
   out.diagnostics.insert(out.diagnostics.end(), couplings.diagnostics.begin(), couplings.diagnostics.end());  // what the acquisition saw
   out.diagnostics.insert(out.diagnostics.end(), repair.diagnostics.begin(), repair.diagnostics.end());
-  if (opt.method == "patent") {
+  if (opt.method == LocalizeMethod::kPatent) {
     out.sensors = patent.sensors;
     out.summary.method = "patent";
     out.summary.patent = patent.summary;
@@ -324,7 +331,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
         if (e.ok()) e.status = Status::kSolverFailed;
   }
   flag_implausible(layout, &out.sensors);
-  flag_uninformed(&out.sensors, opt.method == "patent" ? patent.summary.reference : opt.reference);
+  flag_uninformed(&out.sensors, opt.method == LocalizeMethod::kPatent ? patent.summary.reference : opt.reference);
   const std::vector<std::string> notes = calibration_notes(layout, opt.calibration);
   out.summary.warnings = notes;
   int n_ok = 0;
@@ -332,7 +339,7 @@ PosesFile localize(const Layout& layout, const CouplingSet& couplings_in, const 
   out.summary.sensors_ok = n_ok;
   out.summary.sensors_total = static_cast<int>(out.sensors.size());
   out.summary.measurements = static_cast<int>(couplings.measurements.size());
-  if (opt.progress) opt.progress(opt.method, 1.0);
+  if (opt.progress) opt.progress(to_string(opt.method), 1.0);
   return out;
 }
 

@@ -26,8 +26,15 @@ namespace opmloc {
 /// rigid fit) is reported "implausible": the helmet flexes by millimetres, not this.
 inline constexpr double kImplausibleDistance = 0.05;  // m
 
+/// The estimate: one maximum-likelihood solve of all poses (joint), or the patent's
+/// pairwise estimates averaged and chained (patent).
+enum class LocalizeMethod { kJoint, kPatent };
+const char* to_string(LocalizeMethod m);
+/// "joint" or "patent"; anything else an InputError "what: ...".
+LocalizeMethod localize_method(const std::string& s, const std::string& what);
+
 struct LocalizeOptions {
-  std::string method = "joint";  ///< "joint" or "patent"
+  LocalizeMethod method = LocalizeMethod::kJoint;
   std::string reference;         ///< sensor id anchoring the frame (empty: default gauge)
   FieldModel model = FieldModel::kExact;
   Loss loss;                     ///< robust loss of every coupling (loss.h; default Gaussian)

@@ -72,7 +72,7 @@ std::string localize_(const std::string& layout, const std::string& couplings_js
   const Layout L = layout_of(layout);
   const CouplingSet C = parse_couplings(parse(couplings_json, "couplings"), "couplings", L);
   LocalizeOptions o;
-  o.method = method;
+  o.method = localize_method(method, "method");
   o.reference = reference;
   o.calibration = calibration_level(calibrate, "calibrate");
   o.loss = loss_from_string(loss);
@@ -301,7 +301,7 @@ std::vector<std::string> export_(const std::string& poses, const std::string& la
   Layout L;
   if (!layout.empty()) L = layout_of(layout);
   ExportOptions eo;
-  eo.format = format;
+  eo.format = export_format(format, "format");
   eo.output = output;
   return export_poses(P, layout.empty() ? nullptr : &L, eo).written;
 }
@@ -368,10 +368,10 @@ TrackerOptions tracker_options(const py::dict& o) {
   TrackerOptions t;
   t.window = o["window"].cast<double>();
   t.hop = o["hop"].cast<double>();
-  t.evolution = o["evolution"].cast<std::string>();
+  t.evolution = evolution_from_string(o["evolution"].cast<std::string>(), "evolution");
   t.smooth = o["smooth"].cast<bool>();
   t.multiple_model = !o["single_model"].cast<bool>();
-  t.init = o["init"].cast<std::string>();
+  t.init = track_init_from_string(o["init"].cast<std::string>(), "init");
   t.ekf.gate_probability = o["gate"].cast<double>();
   if (!(t.ekf.gate_probability > 0 && t.ekf.gate_probability <= 1)) throw InputError("gate: must be in (0, 1]");
   const double qp = o["q_position"].cast<double>(), qr = o["q_rotation"].cast<double>();

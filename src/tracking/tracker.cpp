@@ -21,13 +21,23 @@
 
 namespace opmloc {
 
+Evolution evolution_from_string(const std::string& s, const std::string& what) {
+  if (s == "auto") return Evolution::kAuto;
+  if (s == "cv") return Evolution::kConstantVelocity;
+  if (s == "identity") return Evolution::kIdentity;
+  throw InputError(what + ": expected cv, identity or auto, got \"" + s + "\"");
+}
+
+TrackInit track_init_from_string(const std::string& s, const std::string& what) {
+  if (s == "auto") return TrackInit::kAuto;
+  if (s == "nominal") return TrackInit::kNominal;
+  if (s == "batch") return TrackInit::kBatch;
+  throw InputError(what + ": expected nominal, batch or auto, got \"" + s + "\"");
+}
+
 void TrackerOptions::validate() const {
   check_range(window, 0.0, 3600.0, "window", LowBound::kOpen);
   check_range(hop, 0.0, 3600.0, "hop", LowBound::kOpen);
-  if (init != "auto" && init != "nominal" && init != "batch")
-    throw InputError("init: expected nominal, batch or auto, got \"" + init + "\"");
-  if (evolution != "auto" && evolution != "cv" && evolution != "identity")
-    throw InputError("evolution: expected cv, identity or auto, got \"" + evolution + "\"");
   ekf.validate();
   demod.validate();
 }
@@ -71,8 +81,8 @@ std::vector<Window> make_windows(const RecordingInfo& info, const std::vector<st
 // The evolution model and its process noise for the mode (see TrackerOptions::evolution).
 EkfOptions filter_options(const TrackerOptions& o, bool fixed_only) {
   EkfOptions eo = o.ekf;
-  const std::string evolution = o.evolution == "auto" ? (fixed_only ? "cv" : "identity") : o.evolution;
-  eo.constant_velocity = evolution == "cv";
+  eo.constant_velocity =
+      o.evolution == Evolution::kConstantVelocity || (o.evolution == Evolution::kAuto && fixed_only);
   if (o.custom_noise) return eo;
   if (eo.constant_velocity) {
     eo.q_position = 1e-3;  // m^2/s^3: head accelerations of a few cm/s^2
@@ -366,7 +376,8 @@ TrackResult track_recording(const Layout& L, const RecordingInfo& info,
   std::vector<Mat6d> prior_cov;
   for (const auto& e : L.sensors()) poses.push_back(e.pose);
   // Head coils: the batch start also gives their constellation, converged with the sensors.
-  const bool batch = o.init == "batch" || (o.init == "auto" && (!fixed_only || L.num_head_coils() > 0));
+  const bool batch =
+      o.init == TrackInit::kBatch || (o.init == TrackInit::kAuto && (!fixed_only || L.num_head_coils() > 0));
   std::vector<HeadCoilState> head_start;
   if (batch && !windows.empty()) {
     StageTimer timer_start("track: start (batch solve)");

@@ -23,14 +23,24 @@
 
 namespace opmloc {
 
+/// The evolution model: constant velocity, the patent's identity (random walk), or auto
+/// (constant velocity with fixed sources, identity for a self-localizing network).
+enum class Evolution { kAuto, kConstantVelocity, kIdentity };
+/// "auto", "cv" or "identity"; anything else an InputError "what: ...".
+Evolution evolution_from_string(const std::string& s, const std::string& what);
+/// The filters' start: the nominal layout, a joint solve of the first round, or auto.
+enum class TrackInit { kAuto, kNominal, kBatch };
+/// "auto", "nominal" or "batch"; anything else an InputError "what: ...".
+TrackInit track_init_from_string(const std::string& s, const std::string& what);
+
 struct TrackerOptions {
   double window = 0.2;  ///< s
   double hop = 0.1;     ///< s
-  /// cv | identity | auto: constant velocity with fixed sources (head motion), the patent's
+  /// cv, identity or auto: constant velocity with fixed sources (head motion), the patent's
   /// identity evolution for a self-localizing network (slowly moving sensors, velocity
   /// not observable window by window). With auto, the process noise defaults to the
   /// mode's (ekf.q_* are used when `custom_noise`).
-  std::string evolution = "auto";
+  Evolution evolution = Evolution::kAuto;
   bool custom_noise = false;
   EkfOptions ekf;
   DemodOptions demod = [] {
@@ -44,10 +54,10 @@ struct TrackerOptions {
   /// (tracking/motion_models.h): a helmet at rest is tracked with the precision of a
   /// static fit, and a slow drift is followed with an honest std.
   bool multiple_model = true;
-  /// nominal | batch | auto: nominal with fixed sources (the iterated EKF converges from
+  /// nominal, batch or auto: nominal with fixed sources (the iterated EKF converges from
   /// it in one window), batch (joint solve of the first round) for a self-localizing network
   /// or with head coils (their constellation then starts converged with the sensors)
-  std::string init = "auto";
+  TrackInit init = TrackInit::kAuto;
   std::function<void(double)> progress;
   /// Throws InputError "field: expected ..." for a value outside its meaning.
   void validate() const;
