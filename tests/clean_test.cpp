@@ -158,6 +158,23 @@ TEST(Clean, AScheduleThatDidNotPlayIsNamedInAWarningByCleanAndDemodulate) {
   for (const auto& w : dr.warnings) EXPECT_EQ(w.find("does not seem to match"), std::string::npos) << w;
 }
 
+// Short spans (0.1 s, a flat response): the cleaner takes the response the demodulator's
+// identification finds. From its own window fits (carriers a fraction of a bin from the
+// line harmonics and the drift terms) it had found a delay of -0.27 ms (6 low-passes)
+// that are not there, and then warned that the schedule did not match.
+TEST(Clean, ShortSpansOfAFlatResponseGiveAFlatResponseAndNoMismatch) {
+  const Layout truth = perturb_layout(helmet_preset("adult32"), 0.004, 8.0 * kPi / 180, 61);
+  RecordingSimOptions o;
+  o.duration_per_source = 0.1;
+  o.seed = 62;
+  const SimulatedRecording r = simulate_recording(truth, o);
+  std::vector<double> y = r.samples;
+  const CleanReport rep = clean_recording(r.info, &y);
+  std::printf("[ clean ] 0.1 s spans, flat response: %s\n", rep.response.c_str());
+  for (const auto& w : rep.warnings) EXPECT_EQ(w.find("does not seem to match"), std::string::npos) << w;
+  EXPECT_LT(std::abs(rep.response_estimate.common_delay), 0.05e-3);  // 1/10 of a sample
+}
+
 TEST(Clean, EveryEmitterIsAnnotatedOverItsSpans) {
   const Twins t = render(4, "shielded");
   std::vector<double> y = t.with.samples;

@@ -736,8 +736,13 @@ CleanReport clean_recording(const RecordingInfo& info, std::vector<double>* samp
     StageTimer t("clean: window fits");
     return fit_windows(info, *samples, windows, o, settle, &phases, &rep);
   }();
-  ResponseEstimate resp = o.demod.no_response ? ResponseEstimate{} : estimate_response(phases, o.demod.delay_prior, info.sample_rate);
-  if (!resp.estimated && !o.demod.no_response) resp = demod.response();
+  // The demodulator's identification pass (demodulate's own, on its probe slices) is the
+  // response; the window fits' phases only where it found none. The fits' phases are
+  // biased on short spans (0.1 s: carriers a fraction of a bin from the line harmonics and
+  // the drift terms), where they gave a delay of -0.13 to -0.27 ms and low-passes on receivers that
+  // have none, and so a warning that the schedule did not match a recording it did.
+  ResponseEstimate resp = o.demod.no_response ? ResponseEstimate{} : demod.response();
+  if (!resp.estimated && !o.demod.no_response) resp = estimate_response(phases, o.demod.delay_prior, info.sample_rate);
   StageTimer t_mask("clean: untouched runs");
   Subtraction sub{info, windows, fits, resp, untouched_runs(info), o.quadrature_sigmas};
   t_mask.stop();
