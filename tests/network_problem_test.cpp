@@ -358,6 +358,22 @@ TEST(NetworkProblem, OptionsNamingSensorsTheLayoutDoesNotHaveAreRefusedAtConstru
   refused([&](ProblemOptions* o) { o->distances = {{SensorIndex(0), SensorIndex(n), 0.05, 1e-6}}; }, "distances");
 }
 
+// Two graphs with the same edges, bit for bit.
+void expect_same_edges(const MeasurementGraph& a, const MeasurementGraph& b) {
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(a.unit_weights(), b.unit_weights());
+  EXPECT_EQ(a.frequencies(), b.frequencies());
+  EXPECT_EQ(a.receiver_curvature_prior(), b.receiver_curvature_prior());
+  for (int e = 0; e < a.size(); ++e) {
+    const Edge &x = a.edges()[e], &y = b.edges()[e];
+    EXPECT_EQ(x.measurement, y.measurement);
+    EXPECT_EQ(x.measured, y.measured);
+    EXPECT_EQ(x.noise.whitener(), y.noise.whitener());
+    EXPECT_EQ(x.frequency, y.frequency);
+    EXPECT_EQ(x.unit_weight, y.unit_weight);
+  }
+}
+
 TEST(NetworkProblem, GraphSubsetEqualsABuildWithTheSameKeep) {
   Case c = calibrated_case(43);
   for (size_t k = 0; k < c.couplings.measurements.size(); k += 7) c.couplings.measurements[k].covariance.resize(0, 0);
@@ -372,18 +388,7 @@ TEST(NetworkProblem, GraphSubsetEqualsABuildWithTheSameKeep) {
     std::vector<bool> keep(c.couplings.measurements.size());
     for (size_t k = 0; k < keep.size(); ++k) keep[k] = (rng() % 4) != 0 && (trial < 2 || k % 7 != 0);
     const MeasurementGraph a = MeasurementGraph::build(c.nominal, c.couplings, mask, keep), b = full.subset(keep);
-    ASSERT_EQ(a.size(), b.size());
-    EXPECT_EQ(a.unit_weights(), b.unit_weights()) << trial;
-    EXPECT_EQ(a.frequencies(), b.frequencies());
-    EXPECT_EQ(a.receiver_curvature_prior(), b.receiver_curvature_prior());
-    for (int e = 0; e < a.size(); ++e) {
-      const Edge &x = a.edges()[e], &y = b.edges()[e];
-      EXPECT_EQ(x.measurement, y.measurement);
-      EXPECT_EQ(x.measured, y.measured);
-      EXPECT_EQ(x.noise.whitener(), y.noise.whitener());
-      EXPECT_EQ(x.frequency, y.frequency);
-      EXPECT_EQ(x.unit_weight, y.unit_weight);
-    }
+    expect_same_edges(a, b);
   }
   EXPECT_TRUE(full.unit_weights());
   EXPECT_FALSE(full.subset(std::vector<bool>(c.couplings.measurements.size(), false)).unit_weights());
@@ -392,20 +397,6 @@ TEST(NetworkProblem, GraphSubsetEqualsABuildWithTheSameKeep) {
 // The repairs of the graph are new graphs built by build()'s rules: masking a built graph
 // equals building with the mask, and measurements negated inside the graph (reversals
 // undone) equal a build of the negated couplings (covariance D Sigma D).
-void expect_same_edges(const MeasurementGraph& a, const MeasurementGraph& b) {
-  ASSERT_EQ(a.size(), b.size());
-  EXPECT_EQ(a.unit_weights(), b.unit_weights());
-  EXPECT_EQ(a.frequencies(), b.frequencies());
-  EXPECT_EQ(a.receiver_curvature_prior(), b.receiver_curvature_prior());
-  for (int e = 0; e < a.size(); ++e) {
-    const Edge &x = a.edges()[e], &y = b.edges()[e];
-    EXPECT_EQ(x.measurement, y.measurement);
-    EXPECT_EQ(x.measured, y.measured);
-    EXPECT_EQ(x.noise.whitener(), y.noise.whitener());
-    EXPECT_EQ(x.unit_weight, y.unit_weight);
-  }
-}
-
 TEST(MeasurementGraph, RepairsAreBuildsOfTheRepairedData) {
   Case c = calibrated_case(47);
   for (size_t k = 0; k < c.couplings.measurements.size(); k += 5) c.couplings.measurements[k].covariance.resize(0, 0);

@@ -410,16 +410,22 @@ TEST(TrackCli, NetworkSmootherGivesFiniteRowsThatImproveOnTheFilter) {
   EXPECT_LT(sum_s, sum_f);  // the smoother uses the future too
 }
 
-// A sensor moved by --faults move: during a motion moves in the truth track too (it was
-// the motion's alone, and the 2 mm jump showed up as a 2 mm tracking "error").
-TEST(TrackCli, AMovedSensorsTruthTrackMovesWithIt) {
-  const std::string d = test::workdir("track_move_");
+// adult16 with three external coil sets: d/n.json (nominal) and d/t.json (truth).
+void external_layouts(const std::string& d) {
   std::string err;
   ASSERT_EQ(test::run_cli("layout --preset adult16 --external-sources 3 --seed 2 --output " + d + "/n.json --truth " + d +
                               "/t.json",
                           &err),
             0)
       << err;
+}
+
+// A sensor moved by --faults move: during a motion moves in the truth track too (it was
+// the motion's alone, and the 2 mm jump showed up as a 2 mm tracking "error").
+TEST(TrackCli, AMovedSensorsTruthTrackMovesWithIt) {
+  const std::string d = test::workdir("track_move_");
+  std::string err;
+  ASSERT_NO_FATAL_FAILURE(external_layouts(d));
   for (const char* f : {"", " --faults move:S003/2mm@1.5"})
     ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion nod --duration 3 --output " + d + "/r" +
                                 (*f ? "m" : "0") + f,
@@ -459,11 +465,7 @@ TEST(TrackCli, AMovedSensorsTruthTrackMovesWithIt) {
 TEST(TrackCli, WindowsThatWasteTheDataAndAMismatchedRecordingAreNamed) {
   const std::string d = test::workdir("track_odd_");
   std::string err;
-  ASSERT_EQ(test::run_cli("layout --preset adult16 --external-sources 3 --seed 2 --output " + d + "/n.json --truth " + d +
-                              "/t.json",
-                          &err),
-            0)
-      << err;
+  ASSERT_NO_FATAL_FAILURE(external_layouts(d));
   ASSERT_EQ(test::run_cli("simulate --layout " + d + "/t.json --motion nod --duration 3 --output " + d + "/rec", &err), 0)
       << err;
   const std::string track = "track --layout " + d + "/n.json --output " + d + "/t.tsv --recording " + d + "/rec";
