@@ -287,6 +287,10 @@ TEST(Cli, OptionsThatWouldSilentlyDoNothingAreRefused) {
   EXPECT_FALSE(std::filesystem::exists(d + "/rec"));
   EXPECT_EQ(run_cli("layout --preset adult16 --seed -1 --output " + d + "/x.json", &err), 2);
   EXPECT_NE(err.find("--seed"), std::string::npos) << err;
+  EXPECT_EQ(run_cli("layout --preset adult16 --output " + d + "/x.json --truth " + d + "/x.json", &err), 2);
+  EXPECT_NE(err.find("--truth: the same file as --output"), std::string::npos) << err;
+  EXPECT_EQ(run_cli("layout --preset adult16 --flex-mm 3 --output " + d + "/x.json", &err), 0) << err;
+  EXPECT_NE(err.find("warning: --flex-mm shapes the true layout, which only --truth writes"), std::string::npos) << err;
   ASSERT_EQ(run_cli("simulate --layout " + d + "/l.json --duration 9 --output " + d + "/rec", &err), 0) << err;
   ASSERT_EQ(run_cli("demodulate " + d + "/rec --output " + d + "/c.json", &err), 0) << err;
   EXPECT_EQ(run_cli("localize --layout " + d + "/l.json --couplings " + d + "/c.json --scale-reference S001 --output " +

@@ -2,6 +2,7 @@
 // true layouts, head coils; coupling-level simulation.
 #include "acquisition/coupling_simulator.h"
 #include "cli/commands.h"
+#include "io/file_util.h"
 #include "io/couplings_check.h"
 #include "io/helmet_presets.h"
 
@@ -32,7 +33,11 @@ Command register_layout(CLI::App& app) {
   c->add_option("--head-guess-mm", o->head_guess_mm, "mm, error of the head-coil positions written as guesses")->capture_default_str();
   c->add_option("--cell", o->cell, "MNE OPM coil type (8001, 8002, 8101, 8201): its reference vapour cell and coil_type "
                 "for every sensor (default: point cells)");
-  return {c, [o] {
+  return {c, [o, c] {
+            if (o->truth.empty())  // they draw the true layout only
+              for (const char* flag : {"--flex-mm", "--tilt-deg"})
+                if (c->get_option(flag)->count() > 0)
+                  warn("warning: %s shapes the true layout, which only --truth writes: it has no effect here\n", flag);
             if (o->external < 0 || o->external > 5) throw InputError("--external-sources: expected 0 to 5");
             if (!(o->flex >= 0) || !(o->tilt >= 0) || o->flex > 50 || o->tilt > 90)
               throw InputError("--flex-mm/--tilt-deg: expected 0..50 mm and 0..90 degrees");
@@ -48,7 +53,8 @@ Command register_layout(CLI::App& app) {
               set_tolerances(&truth, t);
             }
             add_head_coils(&nominal, &truth, o->head_coils, o->head_guess_mm * 1e-3, o->seed);
-            if (!o->truth.empty()) check_output(o->truth, {o->output}, "--truth");
+            if (!o->truth.empty() && same_path(o->truth, o->output))
+              throw InputError("--truth: the same file as --output; give each output its own name");
             write_layout_checked(o->output, nominal);
             if (!o->truth.empty()) write_layout_checked(o->truth, truth);
             info("wrote %d sensors to %s\n", nominal.num_sensors(), o->output.c_str());

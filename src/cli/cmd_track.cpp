@@ -3,6 +3,7 @@
 
 #include "acquisition/raw_input.h"
 #include "cli/commands.h"
+#include "io/file_util.h"
 #include "math/stage_timer.h"
 #include "tracking/tracker.h"
 
@@ -116,8 +117,10 @@ Command register_track(CLI::App& app) {
                            "with --q-position");
   return {c, [o, qp, qr] {
             check_output_file(o->output, {o->layout, o->recording, o->schedule});
+            if (!o->head_pos.empty() && same_path(o->head_pos, o->output))
+              throw InputError("--head-pos: the same file as --output; give each output its own name");
             if (!o->head_pos.empty())
-              check_output_file(o->head_pos, {o->layout, o->recording, o->schedule, o->output}, "--head-pos");
+              check_output_file(o->head_pos, {o->layout, o->recording, o->schedule}, "--head-pos");
             o->q_given = qp->count() > 0 || qr->count() > 0;
             const TrackerOptions t = tracker_options(*o);
             const Layout L = read_layout_within_limits(o->layout);
