@@ -58,13 +58,8 @@ TrackerOptions tracker_options(const TrackCli& o) {
   TrackerOptions t = o.t;
   t.evolution = evolution_from_string(o.evolution, "--evolution");
   t.init = track_init_from_string(o.init, "--init");
-  if (o.q_given) {  // given, whatever the value (a negative one is refused)
-    if (!(o.qp >= 0 && o.qr >= 0) || !std::isfinite(o.qp) || !std::isfinite(o.qr) || o.qp > 1e3 || o.qr > 1e3)
-      throw InputError("--q-position/--q-rotation: give both, in [0, 1000]");
-    t.custom_noise = true;
-    t.ekf.q_position = o.qp;
-    t.ekf.q_rotation = o.qr;
-  }
+  // Given, whatever the value: one alone (the other's -1 default) or a negative one is refused.
+  if (o.q_given) set_process_noise(&t, o.qp, o.qr, "--q-position/--q-rotation");
   if (!(o.gate > 0 && o.gate <= 1)) throw InputError("--gate: must be in (0, 1]");
   t.ekf.gate_probability = o.gate;
   if (t.hop > t.window)

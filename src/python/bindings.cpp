@@ -375,13 +375,7 @@ TrackerOptions tracker_options(const py::dict& o) {
   t.ekf.gate_probability = o["gate"].cast<double>();
   if (!(t.ekf.gate_probability > 0 && t.ekf.gate_probability <= 1)) throw InputError("gate: must be in (0, 1]");
   const double qp = o["q_position"].cast<double>(), qr = o["q_rotation"].cast<double>();
-  if (!std::isnan(qp) || !std::isnan(qr)) {
-    if (!(qp >= 0 && qr >= 0 && qp <= 1e3 && qr <= 1e3))
-      throw InputError("q_position/q_rotation: give both, in [0, 1000]");
-    t.custom_noise = true;
-    t.ekf.q_position = qp;
-    t.ekf.q_rotation = qr;
-  }
+  if (!std::isnan(qp) || !std::isnan(qr)) set_process_noise(&t, qp, qr, "q_position/q_rotation");  // NaN: not given
   const int jobs = o["jobs"].cast<int>();
   if (jobs < 0 || jobs > 256) throw InputError("jobs: expected 1 to 256 threads");
   if (jobs > 0) t.demod.jobs = jobs;

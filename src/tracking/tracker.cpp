@@ -35,6 +35,14 @@ TrackInit track_init_from_string(const std::string& s, const std::string& what) 
   throw InputError(what + ": expected nominal, batch or auto, got \"" + s + "\"");
 }
 
+void set_process_noise(TrackerOptions* t, double q_position, double q_rotation, const std::string& what) {
+  if (!(q_position >= 0 && q_rotation >= 0 && q_position <= 1e3 && q_rotation <= 1e3))
+    throw InputError(what + ": give both, in [0, 1000]");
+  t->custom_noise = true;
+  t->ekf.q_position = q_position;
+  t->ekf.q_rotation = q_rotation;
+}
+
 void TrackerOptions::validate() const {
   check_range(window, 0.0, 3600.0, "window", LowBound::kOpen);
   check_range(hop, 0.0, 3600.0, "hop", LowBound::kOpen);

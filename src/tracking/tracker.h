@@ -63,6 +63,11 @@ struct TrackerOptions {
   void validate() const;
 };
 
+/// Custom process noise (TrackerOptions::custom_noise), both values given: m^2/s^3 and
+/// rad^2/s^3 (cv) or m^2/s and rad^2/s (identity), each in [0, 1000]; else an InputError
+/// "what: give both, in [0, 1000]" (`what` names them as the caller does: flags, arguments).
+void set_process_noise(TrackerOptions* t, double q_position, double q_rotation, const std::string& what);
+
 /// Reporting limit of `opmloc track`: a window whose position std exceeds it says
 /// "uncertain" instead of "ok" (m).
 inline constexpr double kTrackUncertainStd = 5e-3;
